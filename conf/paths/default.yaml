@@ -1,0 +1,8 @@
+# Every path derives from the project root (the folder holding conf/ and src/),
+# never from the working directory. Override any of them on the command line.
+root_dir: ${uwpose_root:}
+data_dir: ${paths.root_dir}/data
+normalised_dir: ${paths.data_dir}/normalised
+models_dir: ${paths.root_dir}/models
+reports_dir: ${paths.root_dir}/reports
+log_dir: ${paths.root_dir}/logs

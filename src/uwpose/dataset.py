@@ -1,0 +1,328 @@
+"""The dataset contract between stages: a directory with images, a manifest and metadata.
+
+Layout (docs/architecture.md, "Dataset directory")::
+
+    <dataset>/
+      manifest.csv    one row per image (columns in MANIFEST_COLUMNS)
+      metadata.json   intrinsics, stereo extrinsic, frames, units, provenance
+      images/...      image files, referenced by relative paths in the manifest
+
+``load_dataset`` validates everything a later stage relies on and names the file,
+the row and the field of the first problem it finds.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uwpose.atomic import atomic_file, read_json, write_json
+
+FORMAT_NAME = "uwpose-dataset"
+FORMAT_VERSION = 1
+MANIFEST_NAME = "manifest.csv"
+METADATA_NAME = "metadata.json"
+MANIFEST_COLUMNS = (
+    "id",
+    "timestamp",
+    "camera",
+    "image",
+    "px",
+    "py",
+    "pz",
+    "qw",
+    "qx",
+    "qy",
+    "qz",
+    "split",
+    "sequence",
+    "stereo_image",
+)
+SPLITS = ("train", "val", "test")
+CAMERAS = ("left", "right")
+POSE_CONVENTION = (
+    "T_wc camera-to-world: position = camera centre in the world frame (m); "
+    "quaternion Hamilton (w, x, y, z), unit norm, w >= 0, rotating camera-frame "
+    "vectors into the world frame"
+)
+CAMERA_FRAME = "optical: x right, y down, z forward"
+UNITS = {"position": "m", "timestamp": "s", "angle": "deg"}
+
+
+class DatasetError(ValueError):
+    """A dataset directory violates the contract; the message names file and field."""
+
+
+@dataclass
+class Manifest:
+    """Column arrays of a manifest; row i describes one image."""
+
+    ids: np.ndarray
+    timestamps: np.ndarray
+    cameras: np.ndarray
+    images: np.ndarray
+    positions: np.ndarray
+    quaternions: np.ndarray
+    splits: np.ndarray
+    sequences: np.ndarray
+    stereo_images: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        n = len(self.ids)
+        if self.stereo_images is None:
+            self.stereo_images = np.full(n, "", dtype=object)
+        for name in ("ids", "cameras", "images", "splits", "sequences", "stereo_images"):
+            setattr(self, name, np.asarray(getattr(self, name), dtype=object))
+        self.timestamps = np.asarray(self.timestamps, dtype=np.float64)
+        self.positions = np.asarray(self.positions, dtype=np.float64).reshape(n, 3)
+        self.quaternions = np.asarray(self.quaternions, dtype=np.float64).reshape(n, 4)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def select(self, mask: np.ndarray) -> Manifest:
+        return Manifest(
+            ids=self.ids[mask],
+            timestamps=self.timestamps[mask],
+            cameras=self.cameras[mask],
+            images=self.images[mask],
+            positions=self.positions[mask],
+            quaternions=self.quaternions[mask],
+            splits=self.splits[mask],
+            sequences=self.sequences[mask],
+            stereo_images=self.stereo_images[mask],
+        )
+
+    def split(self, name: str) -> Manifest:
+        return self.select(self.splits == name)
+
+    @staticmethod
+    def concatenate(parts: list[Manifest]) -> Manifest:
+        def cat(attr: str) -> np.ndarray:
+            return np.concatenate([getattr(p, attr) for p in parts])
+
+        return Manifest(
+            ids=cat("ids"),
+            timestamps=cat("timestamps"),
+            cameras=cat("cameras"),
+            images=cat("images"),
+            positions=cat("positions"),
+            quaternions=cat("quaternions"),
+            splits=cat("splits"),
+            sequences=cat("sequences"),
+            stereo_images=cat("stereo_images"),
+        )
+
+    def rows(self) -> list[dict[str, str]]:
+        out = []
+        for i in range(len(self)):
+            p, q = self.positions[i], self.quaternions[i]
+            out.append(
+                {
+                    "id": self.ids[i],
+                    "timestamp": f"{self.timestamps[i]:.9f}",
+                    "camera": self.cameras[i],
+                    "image": self.images[i],
+                    "px": repr(float(p[0])),
+                    "py": repr(float(p[1])),
+                    "pz": repr(float(p[2])),
+                    "qw": repr(float(q[0])),
+                    "qx": repr(float(q[1])),
+                    "qy": repr(float(q[2])),
+                    "qz": repr(float(q[3])),
+                    "split": self.splits[i],
+                    "sequence": self.sequences[i],
+                    "stereo_image": self.stereo_images[i] or "",
+                }
+            )
+        return out
+
+
+@dataclass
+class Dataset:
+    root: Path
+    manifest: Manifest
+    metadata: dict[str, Any]
+
+    @property
+    def name(self) -> str:
+        return str(self.metadata.get("name", self.root.name))
+
+    def image_path(self, relative: str) -> Path:
+        return self.root / relative
+
+    def split(self, name: str) -> Manifest:
+        return self.manifest.split(name)
+
+
+def write_manifest(path: str | os.PathLike, manifest: Manifest) -> None:
+    with atomic_file(path) as handle:
+        writer = csv.DictWriter(handle, fieldnames=MANIFEST_COLUMNS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(manifest.rows())
+
+
+def base_metadata(name: str, **extra: Any) -> dict[str, Any]:
+    """Metadata fields every dataset carries; callers add cameras, T_lr, provenance."""
+    return {
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
+        "name": name,
+        "pose_convention": POSE_CONVENTION,
+        "camera_frame": CAMERA_FRAME,
+        "units": dict(UNITS),
+        **extra,
+    }
+
+
+def write_dataset(root: str | os.PathLike, manifest: Manifest, metadata: dict[str, Any]) -> None:
+    """Write manifest and metadata into ``root`` (images must already be there)."""
+    root = Path(root)
+    validate_manifest(manifest, root, root / MANIFEST_NAME)
+    write_manifest(root / MANIFEST_NAME, manifest)
+    write_json(root / METADATA_NAME, metadata)
+
+
+def _float(value: str, where: str, column: str) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise DatasetError(f"{where}, field '{column}': expected a number, got {value!r}") from None
+
+
+def read_manifest(path: str | os.PathLike) -> Manifest:
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: manifest not found")
+    with open(path, newline="", encoding="utf-8") as handle:
+        reader = csv.DictReader(handle)
+        header = reader.fieldnames or []
+        required = [c for c in MANIFEST_COLUMNS if c != "stereo_image"]
+        missing = [c for c in required if c not in header]
+        if missing:
+            raise DatasetError(
+                f"{path}: missing column(s) {missing}; expected columns {list(MANIFEST_COLUMNS)}"
+            )
+        cols: dict[str, list] = {c: [] for c in MANIFEST_COLUMNS}
+        for line, row in enumerate(reader, start=2):
+            where = f"{path}: line {line} (id {row.get('id')!r})"
+            for c in ("id", "camera", "image", "split", "sequence"):
+                cols[c].append(row[c] or "")
+            cols["stereo_image"].append(row.get("stereo_image") or "")
+            for c in ("timestamp", "px", "py", "pz", "qw", "qx", "qy", "qz"):
+                cols[c].append(_float(row[c], where, c))
+    return Manifest(
+        ids=np.array(cols["id"], dtype=object),
+        timestamps=np.array(cols["timestamp"]),
+        cameras=np.array(cols["camera"], dtype=object),
+        images=np.array(cols["image"], dtype=object),
+        positions=np.stack([cols["px"], cols["py"], cols["pz"]], axis=-1)
+        if cols["id"]
+        else np.zeros((0, 3)),
+        quaternions=np.stack([cols["qw"], cols["qx"], cols["qy"], cols["qz"]], axis=-1)
+        if cols["id"]
+        else np.zeros((0, 4)),
+        splits=np.array(cols["split"], dtype=object),
+        sequences=np.array(cols["sequence"], dtype=object),
+        stereo_images=np.array(cols["stereo_image"], dtype=object),
+    )
+
+
+def _inside(root: Path, relative: str) -> bool:
+    if not relative or os.path.isabs(relative):
+        return False
+    resolved = (root / relative).resolve()
+    return resolved.is_relative_to(root.resolve())
+
+
+def validate_manifest(manifest: Manifest, root: Path, source: Path) -> None:
+    """Check every row against the contract; raise DatasetError naming row and field."""
+    seen: set[str] = set()
+    for i in range(len(manifest)):
+        where = f"{source}: line {i + 2} (id {manifest.ids[i]!r})"
+        ident = manifest.ids[i]
+        if not ident:
+            raise DatasetError(f"{where}, field 'id': expected a non-empty id")
+        if ident in seen:
+            raise DatasetError(f"{where}, field 'id': duplicate id")
+        seen.add(ident)
+        if not np.isfinite(manifest.timestamps[i]):
+            raise DatasetError(f"{where}, field 'timestamp': expected a finite number")
+        if manifest.cameras[i] not in CAMERAS:
+            raise DatasetError(
+                f"{where}, field 'camera': expected one of {CAMERAS}, got {manifest.cameras[i]!r}"
+            )
+        if manifest.splits[i] not in SPLITS:
+            raise DatasetError(
+                f"{where}, field 'split': expected one of {SPLITS}, got {manifest.splits[i]!r}"
+            )
+        for axis, column in enumerate(("px", "py", "pz")):
+            if not np.isfinite(manifest.positions[i, axis]):
+                raise DatasetError(f"{where}, field '{column}': expected a finite position (m)")
+        q = manifest.quaternions[i]
+        norm = float(np.linalg.norm(q))
+        if not np.all(np.isfinite(q)) or norm < 1e-12:
+            raise DatasetError(
+                f"{where}, fields 'qw,qx,qy,qz': expected a finite non-zero quaternion, got {q}"
+            )
+        if abs(norm - 1.0) > 1e-6:
+            raise DatasetError(
+                f"{where}, fields 'qw,qx,qy,qz': expected a unit quaternion, norm is {norm:.6g}"
+            )
+        for column, rel in (("image", manifest.images[i]), ("stereo_image", manifest.stereo_images[i])):
+            if column == "stereo_image" and not rel:
+                continue
+            if not _inside(root, rel):
+                raise DatasetError(
+                    f"{where}, field '{column}': path {rel!r} escapes the dataset directory {root}"
+                )
+            if not (root / rel).is_file():
+                raise DatasetError(f"{where}, field '{column}': image file {root / rel} not found")
+
+
+def load_dataset(root: str | os.PathLike) -> Dataset:
+    """Read and validate a dataset directory."""
+    root = Path(root)
+    if not root.is_dir():
+        raise DatasetError(f"{root}: dataset directory not found")
+    meta_path = root / METADATA_NAME
+    try:
+        metadata = read_json(meta_path)
+    except (FileNotFoundError, ValueError) as exc:
+        raise DatasetError(str(exc)) from None
+    if metadata.get("format") != FORMAT_NAME:
+        raise DatasetError(
+            f"{meta_path}, field 'format': expected {FORMAT_NAME!r}, got {metadata.get('format')!r}"
+        )
+    if metadata.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(
+            f"{meta_path}, field 'format_version': expected {FORMAT_VERSION}, "
+            f"got {metadata.get('format_version')!r}"
+        )
+    manifest_path = root / MANIFEST_NAME
+    manifest = read_manifest(manifest_path)
+    validate_manifest(manifest, root, manifest_path)
+    return Dataset(root=root, manifest=manifest, metadata=metadata)
+
+
+def file_sha256(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        while block := handle.read(chunk):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def dataset_fingerprint(root: str | os.PathLike) -> str:
+    """Short content hash of manifest and metadata (images are hashed by DVC)."""
+    root = Path(root)
+    digest = hashlib.sha256()
+    for name in (MANIFEST_NAME, METADATA_NAME):
+        digest.update(file_sha256(root / name).encode())
+    return digest.hexdigest()[:16]

@@ -1,0 +1,244 @@
+"""The normalise stage: a dataset directory -> fast, memory-mappable training arrays.
+
+Layout of a normalised directory (docs/architecture.md, "Normalised directory")::
+
+    <normalised>/
+      stats.json              image mean/std (training split), position min/max, sizes
+      <split>/images.npy      uint8 (N, S, S, 3) RGB, resized to S x S
+      <split>/poses.npy       float64 (N, 7) metric pose: px py pz qw qx qy qz (T_wc)
+      <split>/frames.csv      id, timestamp, camera, sequence (row order = array order)
+
+Images are stored resized but not cropped or scaled, so the data module crops and
+normalises on the fly from a memory map, and the statistics stay exact.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from uwpose.atomic import atomic_dir, read_json, write_json
+from uwpose.dataset import SPLITS, Dataset, DatasetError, dataset_fingerprint, load_dataset
+
+FORMAT_NAME = "uwpose-normalised"
+FORMAT_VERSION = 1
+STATS_NAME = "stats.json"
+ZERO_RANGE_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class PositionScaler:
+    """Per-axis min-max scaling of positions to [-1, 1] with an exact inverse.
+
+    An axis whose training range is (near) zero is only shifted, not scaled, so it
+    maps to -1 and back without dividing by zero.
+    """
+
+    minimum: np.ndarray
+    maximum: np.ndarray
+
+    @property
+    def scale(self) -> np.ndarray:
+        span = np.asarray(self.maximum, dtype=np.float64) - np.asarray(self.minimum)
+        return np.where(span > ZERO_RANGE_EPS, span / 2.0, 1.0)
+
+    def transform(self, positions: np.ndarray) -> np.ndarray:
+        return (np.asarray(positions, dtype=np.float64) - self.minimum) / self.scale - 1.0
+
+    def inverse(self, normalised: np.ndarray) -> np.ndarray:
+        return (np.asarray(normalised, dtype=np.float64) + 1.0) * self.scale + self.minimum
+
+    @classmethod
+    def fit(cls, positions: np.ndarray) -> PositionScaler:
+        return cls(minimum=positions.min(axis=0), maximum=positions.max(axis=0))
+
+
+@dataclass
+class NormalisedSplit:
+    images: np.ndarray  # uint8 (N, S, S, 3), memory-mapped
+    poses: np.ndarray  # float64 (N, 7) metric
+    frames: list[dict[str, str]]
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        return np.array([float(f["timestamp"]) for f in self.frames])
+
+
+@dataclass
+class NormalisedData:
+    root: Path
+    stats: dict[str, Any]
+
+    @property
+    def scaler(self) -> PositionScaler:
+        return PositionScaler(
+            np.array(self.stats["position_min"]), np.array(self.stats["position_max"])
+        )
+
+    @property
+    def image_mean(self) -> np.ndarray:
+        return np.array(self.stats["image_mean"], dtype=np.float64)
+
+    @property
+    def image_std(self) -> np.ndarray:
+        return np.array(self.stats["image_std"], dtype=np.float64)
+
+    def has_split(self, split: str) -> bool:
+        return self.stats["counts"].get(split, 0) > 0
+
+    def split(self, split: str) -> NormalisedSplit:
+        if split not in SPLITS:
+            raise ValueError(f"unknown split {split!r}; expected one of {SPLITS}")
+        directory = self.root / split
+        if not self.has_split(split):
+            raise DatasetError(f"{self.root}: split {split!r} is empty")
+        images = np.load(directory / "images.npy", mmap_mode="r")
+        poses = np.load(directory / "poses.npy")
+        with open(directory / "frames.csv", newline="", encoding="utf-8") as handle:
+            frames = list(csv.DictReader(handle))
+        if not (len(images) == len(poses) == len(frames)):
+            raise DatasetError(
+                f"{directory}: images.npy, poses.npy and frames.csv disagree in length "
+                f"({len(images)}, {len(poses)}, {len(frames)})"
+            )
+        return NormalisedSplit(images=images, poses=poses, frames=frames)
+
+
+def load_normalised(root: str | os.PathLike) -> NormalisedData:
+    root = Path(root)
+    stats_path = root / STATS_NAME
+    try:
+        stats = read_json(stats_path)
+    except (FileNotFoundError, ValueError) as exc:
+        raise DatasetError(f"{exc} (is {root} the output of `uwpose normalise`?)") from None
+    if stats.get("format") != FORMAT_NAME or stats.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(
+            f"{stats_path}, field 'format': expected {FORMAT_NAME!r} version {FORMAT_VERSION}"
+        )
+    return NormalisedData(root=root, stats=stats)
+
+
+def _read_resized(path: Path, size: int) -> np.ndarray:
+    data = np.fromfile(path, dtype=np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    if image is None:
+        raise DatasetError(f"{path}: cannot decode image (missing, empty or corrupt)")
+    image = cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA)
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def _write_split(dataset: Dataset, split: str, size: int, out: Path, workers: int) -> np.ndarray:
+    rows = dataset.split(split)
+    directory = out / split
+    directory.mkdir()
+    images = np.lib.format.open_memmap(
+        directory / "images.npy", mode="w+", dtype=np.uint8, shape=(len(rows), size, size, 3)
+    )
+    paths = [dataset.image_path(rel) for rel in rows.images]
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        results = pool.map(lambda p: _read_resized(p, size), paths)
+        for i, image in enumerate(
+            tqdm(results, total=len(paths), desc=f"normalise {dataset.name}/{split}", unit="img")
+        ):
+            images[i] = image
+    images.flush()
+    poses = np.concatenate([rows.positions, rows.quaternions], axis=1)
+    np.save(directory / "poses.npy", poses)
+    with open(directory / "frames.csv", "w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(["id", "timestamp", "camera", "sequence"])
+        for i in range(len(rows)):
+            writer.writerow(
+                [rows.ids[i], f"{rows.timestamps[i]:.9f}", rows.cameras[i], rows.sequences[i]]
+            )
+    return np.asarray(images)
+
+
+def _channel_stats(images: np.ndarray, chunk: int = 256) -> tuple[list[float], list[float]]:
+    """Per-channel mean and std of uint8 RGB images on the [0, 1] scale."""
+    total = np.zeros(3)
+    total_sq = np.zeros(3)
+    count = 0
+    for start in range(0, len(images), chunk):
+        block = images[start : start + chunk].reshape(-1, 3).astype(np.float64) / 255.0
+        total += block.sum(axis=0)
+        total_sq += np.square(block).sum(axis=0)
+        count += len(block)
+    mean = total / count
+    std = np.sqrt(np.maximum(total_sq / count - mean**2, 0.0))
+    return mean.tolist(), np.maximum(std, 1e-6).tolist()
+
+
+def normalise_dataset(
+    source: str | os.PathLike, out: str | os.PathLike, size: int = 256, workers: int = 2
+) -> NormalisedData:
+    """Resize every image to ``size`` x ``size``, fit statistics on the training split."""
+    if size < 8:
+        raise ValueError(f"--size must be at least 8 pixels, got {size}")
+    dataset = load_dataset(source)
+    train = dataset.split("train")
+    if len(train) == 0:
+        raise DatasetError(f"{dataset.root / 'manifest.csv'}, field 'split': no 'train' rows")
+    scaler = PositionScaler.fit(train.positions)
+    counts = {split: int(np.sum(dataset.manifest.splits == split)) for split in SPLITS}
+    with atomic_dir(out) as tmp:
+        image_mean = image_std = None
+        for split in SPLITS:
+            if counts[split] == 0:
+                continue
+            images = _write_split(dataset, split, size, tmp, workers)
+            if split == "train":
+                image_mean, image_std = _channel_stats(images)
+            del images
+        stats = {
+            "format": FORMAT_NAME,
+            "format_version": FORMAT_VERSION,
+            "dataset": dataset.name,
+            "source": str(Path(source)),
+            "source_fingerprint": dataset_fingerprint(dataset.root),
+            "image_size": size,
+            "image_channels": "RGB",
+            "image_mean": image_mean,
+            "image_std": image_std,
+            "image_stats_scale": "pixel / 255, training split",
+            "position_min": scaler.minimum.tolist(),
+            "position_max": scaler.maximum.tolist(),
+            "position_scaling": "p_norm = (p - min) / ((max - min) / 2) - 1 per axis, training split",
+            "counts": counts,
+            "metadata": dataset.metadata,
+        }
+        write_json(tmp / STATS_NAME, stats)
+    return load_normalised(out)
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "normalise",
+        help="resize images, fit training-split image and position statistics",
+        description="Turn a dataset directory into memory-mappable uint8 arrays resized to "
+        "SIZE x SIZE, with the training split's per-channel image mean/std and per-axis "
+        "position min/max saved in stats.json (the data module crops and normalises).",
+    )
+    parser.add_argument("dataset", type=Path, help="dataset directory (output of ingest/augment)")
+    parser.add_argument("--out", type=Path, required=True, help="normalised output directory")
+    parser.add_argument("--size", type=int, default=256, help="resize to SIZE x SIZE (default 256)")
+    parser.add_argument("--workers", type=int, default=2, help="decoding threads (default 2)")
+    parser.set_defaults(func=_run)
+
+
+def _run(args: Any) -> int:
+    data = normalise_dataset(args.dataset, args.out, size=args.size, workers=args.workers)
+    counts = ", ".join(f"{k} {v}" for k, v in data.stats["counts"].items())
+    print(f"normalised {data.stats['dataset']} -> {args.out} ({counts}; {args.size} px)")
+    return 0
