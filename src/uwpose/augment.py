@@ -34,14 +34,18 @@ def stereo_extrinsic(dataset: Dataset) -> Pose:
 def right_camera_rows(dataset: Dataset) -> Manifest:
     """New manifest rows for the right images of the left-camera training rows."""
     manifest = dataset.manifest
-    mask = (manifest.splits == "train") & (manifest.cameras == "left") & (manifest.stereo_images != "")
+    mask = (
+        (manifest.splits == "train") & (manifest.cameras == "left") & (manifest.stereo_images != "")
+    )
     if not np.any(mask):
         raise DatasetError(
             f"{dataset.root / 'manifest.csv'}, field 'stereo_image': no training row has a "
             "right image to augment with"
         )
     left = manifest.select(mask)
-    positions, quaternions = compose_arrays(left.positions, left.quaternions, stereo_extrinsic(dataset))
+    positions, quaternions = compose_arrays(
+        left.positions, left.quaternions, stereo_extrinsic(dataset)
+    )
     return Manifest(
         ids=np.array([f"{i}_right" for i in left.ids], dtype=object),
         timestamps=left.timestamps,

@@ -275,7 +275,10 @@ def validate_manifest(manifest: Manifest, root: Path, source: Path) -> None:
             raise DatasetError(
                 f"{where}, fields 'qw,qx,qy,qz': expected a unit quaternion, norm is {norm:.6g}"
             )
-        for column, rel in (("image", manifest.images[i]), ("stereo_image", manifest.stereo_images[i])):
+        for column, rel in (
+            ("image", manifest.images[i]),
+            ("stereo_image", manifest.stereo_images[i]),
+        ):
             if column == "stereo_image" and not rel:
                 continue
             if not _inside(root, rel):

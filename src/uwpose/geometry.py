@@ -119,7 +119,9 @@ class Pose:
     def __mul__(self, other: Pose) -> Pose:
         """Composition T_ac = T_ab * T_bc."""
         rotation = self.rotation * other.rotation
-        return Pose(self.position + self.rotation.apply(other.position), quat_from_rotation(rotation))
+        return Pose(
+            self.position + self.rotation.apply(other.position), quat_from_rotation(rotation)
+        )
 
     def inverse(self) -> Pose:
         inv = self.rotation.inv()

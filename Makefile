@@ -1,0 +1,36 @@
+# The two commands of the README:
+#   make repro   set up .venv if missing, install, run the DVC pipeline on built-in data
+#   make test    set up .venv if missing, install, run the default test suite
+PYTHON ?= python3.11
+VENV ?= .venv
+BIN := $(VENV)/bin
+export PATH := $(abspath $(BIN)):$(PATH)
+
+.PHONY: setup repro test test-slow lint format bench clean-outputs
+
+setup: $(VENV)/.installed
+
+# torch==2.14.1 / torchvision==0.29.1 are pinned in pyproject.toml; pip (not uv/poetry)
+# takes them from the machine's local wheel store where one exists.
+$(VENV)/.installed: pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@touch $@
+
+repro: setup
+	$(BIN)/dvc repro
+
+test: setup
+	$(BIN)/pytest
+
+test-slow: setup
+	$(BIN)/pytest -m slow
+
+lint: setup
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff format --check src tests benchmarks
+
+format: setup
+	$(BIN)/ruff format src tests benchmarks
+	$(BIN)/ruff check --fix src tests benchmarks

@@ -1,0 +1,99 @@
+# The uwpose pipeline. `dvc repro` rebuilds reports/results.md from nothing; values in
+# ${...} come from params.yaml and are tracked as parameters.
+stages:
+  generate:
+    foreach: ${generate.scenarios}
+    do:
+      cmd: >-
+        uwpose generate ${key} --out data/raw/${key} --frames ${item.frames}
+        --size ${generate.size} --seed ${generate.seed} --water ${generate.water}
+      deps:
+        - src/uwpose/synth
+        - src/uwpose/generate.py
+        - conf/scenes
+        - conf/water
+      outs:
+        - data/raw/${key}
+
+  ingest:
+    foreach: ${generate.scenarios}
+    do:
+      cmd: uwpose ingest data/raw/${key} --out data/datasets/${key}
+      deps:
+        - data/raw/${key}
+        - src/uwpose/ingest
+        - src/uwpose/dataset.py
+        - conf/ingest
+      outs:
+        - data/datasets/${key}
+
+  augment:
+    cmd: uwpose augment data/datasets/tank1 --out data/datasets/tank1_aug
+    deps:
+      - data/datasets/tank1
+      - src/uwpose/augment.py
+      - src/uwpose/dataset.py
+    outs:
+      - data/datasets/tank1_aug
+
+  normalise:
+    foreach: ${datasets}
+    do:
+      cmd: uwpose normalise data/datasets/${item} --out data/normalised/${item} --size ${normalise.size}
+      deps:
+        - data/datasets/${item}
+        - src/uwpose/normalise.py
+      outs:
+        - data/normalised/${item}
+
+  train:
+    matrix:
+      model: ${models}
+      dataset: ${datasets}
+    cmd: >-
+      uwpose train model=${item.model} data.name=${item.dataset}
+      experiment=${train.experiment} data.crop=${train.crop} data.batch_size=${train.batch_size}
+      trainer.max_epochs=${train.max_epochs} loss.beta=${train.beta} seed=${train.seed}
+      run_dir=models/${item.model}-${item.dataset}
+    deps:
+      - data/normalised/${item.dataset}
+      - src/uwpose/train.py
+      - src/uwpose/models
+      - src/uwpose/data
+      - src/uwpose/tracking.py
+      - conf
+    outs:
+      - models/${item.model}-${item.dataset}
+
+  evaluate:
+    matrix:
+      model: ${models}
+      dataset: ${datasets}
+    cmd: >-
+      uwpose evaluate checkpoint=models/${item.model}-${item.dataset}/best.ckpt
+      data.name=${item.dataset} data.batch_size=${evaluate.batch_size}
+      out_dir=reports/eval/${item.model}-${item.dataset}
+    deps:
+      - models/${item.model}-${item.dataset}
+      - data/normalised/${item.dataset}
+      - src/uwpose/evaluate.py
+      - src/uwpose/metrics.py
+      - src/uwpose/baselines.py
+      - src/uwpose/plots.py
+      - conf/evaluate.yaml
+    outs:
+      - reports/eval/${item.model}-${item.dataset}
+
+  report:
+    cmd: >-
+      uwpose report --eval-dir reports/eval --normalised-dir data/normalised
+      --out reports/results.md --metrics-out reports/metrics.json
+    deps:
+      - reports/eval
+      - src/uwpose/report.py
+    outs:
+      - reports/results.md:
+          cache: false
+    metrics:
+      - reports/metrics.json:
+          cache: false

@@ -1,0 +1,43 @@
+# DVC-facing parameters of the pipeline (dvc.yaml reads them; `dvc exp run -S key=value`
+# changes one). This is the `demo` profile: the whole results table on a 2-core CPU in
+# under 30 minutes, on reduced frame counts, image sizes and epochs, from random
+# initialisation. The paper profile (full sizes, 256 -> 224, ImageNet weights, GPU) is
+# params-paper.yaml: `dvc exp run --set-param ... ` or copy it over this file.
+profile: demo
+
+generate:
+  seed: 1
+  water: clear
+  size: 160x120            # W x H of the rendered stereo images
+  scenarios:               # frames = all passes (train / val / test) together
+    simulator:
+      frames: 1200
+    tank1:
+      frames: 900
+    tank2:
+      frames: 1000
+
+normalise:
+  size: 64                 # resize to size x size (paper: 256)
+
+train:
+  crop: 56                 # centre crop (paper: 224)
+  batch_size: 32
+  max_epochs: 12
+  beta: 30
+  seed: 42
+  experiment: demo         # conf/experiment/<name>.yaml: optimiser, schedule, precision
+
+evaluate:
+  batch_size: 64
+
+models:
+  - posenet_googlenet
+  - posenet_resnet50
+  - poselstm_resnet50
+
+datasets:
+  - simulator
+  - tank1
+  - tank2
+  - tank1_aug

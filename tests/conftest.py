@@ -1,0 +1,69 @@
+"""Shared fixtures: small dataset directories written through the real contract."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from uwpose.dataset import Manifest, base_metadata, write_dataset
+from uwpose.geometry import canonical_quat
+
+BASELINE_M = 0.08
+
+
+def write_toy_dataset(
+    root: Path,
+    counts: dict[str, int] | None = None,
+    size: tuple[int, int] = (32, 24),
+    stereo: bool = True,
+    seed: int = 0,
+) -> Path:
+    """A valid dataset of random images and poses (for contract tests, not learning)."""
+    counts = counts or {"train": 6, "val": 3, "test": 3}
+    rng = np.random.default_rng(seed)
+    root.mkdir(parents=True, exist_ok=True)
+    rows: dict[str, list] = {k: [] for k in ("ids", "images", "stereo", "splits")}
+    for split, n in counts.items():
+        for i in range(n):
+            ident = f"{split}_{i:04d}"
+            for camera in ("left", "right") if stereo else ("left",):
+                rel = f"images/{camera}/{split}/{ident}.png"
+                (root / rel).parent.mkdir(parents=True, exist_ok=True)
+                image = rng.integers(0, 256, size=(size[1], size[0], 3), dtype=np.uint8)
+                cv2.imwrite(str(root / rel), image)
+            rows["ids"].append(ident)
+            rows["images"].append(f"images/left/{split}/{ident}.png")
+            rows["stereo"].append(f"images/right/{split}/{ident}.png" if stereo else "")
+            rows["splits"].append(split)
+    n = len(rows["ids"])
+    manifest = Manifest(
+        ids=np.array(rows["ids"], dtype=object),
+        timestamps=np.arange(n) * 0.1,
+        cameras=np.full(n, "left", dtype=object),
+        images=np.array(rows["images"], dtype=object),
+        positions=rng.uniform(-0.3, 0.3, size=(n, 3)),
+        quaternions=canonical_quat(rng.normal(size=(n, 4))),
+        splits=np.array(rows["splits"], dtype=object),
+        sequences=np.array(rows["splits"], dtype=object),
+        stereo_images=np.array(rows["stereo"], dtype=object),
+    )
+    metadata = base_metadata(
+        root.name,
+        world_frame="toy world, z up",
+        T_lr={"position": [BASELINE_M, 0.0, 0.0], "quaternion": [1.0, 0.0, 0.0, 0.0]},
+        provenance={"source": "tests/conftest.py"},
+    )
+    write_dataset(root, manifest, metadata)
+    return root
+
+
+@pytest.fixture
+def toy_dataset(tmp_path: Path) -> Callable[..., Path]:
+    def make(name: str = "toy", **kwargs) -> Path:
+        return write_toy_dataset(tmp_path / name, **kwargs)
+
+    return make
