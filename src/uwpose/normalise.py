@@ -214,7 +214,7 @@ def normalise_dataset(
             "image_stats_scale": "pixel / 255, training split",
             "position_min": scaler.minimum.tolist(),
             "position_max": scaler.maximum.tolist(),
-            "position_scaling": "p_norm = (p - min) / ((max - min) / 2) - 1 per axis, training split",
+            "position_scaling": "p_norm = (p - min) / ((max - min) / 2) - 1, training split",
             "counts": counts,
             "metadata": dataset.metadata,
         }
