@@ -1,0 +1,261 @@
+"""Raw recording -> dataset directory: read, synchronise, pair, split, write.
+
+Everything is written inside ``uwpose.atomic.atomic_dir``: the reader places images
+in the staging directory as it streams them, frames dropped later are deleted there,
+and the directory replaces ``out`` only once the manifest validated. Any error leaves
+``out`` as it was.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig
+
+from uwpose import __version__
+from uwpose.atomic import atomic_dir
+from uwpose.dataset import MANIFEST_NAME, METADATA_NAME, Manifest, base_metadata, write_dataset
+from uwpose.geometry import compose_arrays
+from uwpose.ingest import splits as splitting
+from uwpose.ingest.calib import pose_dict, pose_from_config, read_camchain
+from uwpose.ingest.config import config_path, load_config, plain
+from uwpose.ingest.formats import detect_format, load_reader
+from uwpose.ingest.model import Calibration, PoseTrack, RawSequence, Recording
+from uwpose.ingest.sink import ImageSink
+from uwpose.ingest.summary import IngestSummary, SequenceSummary, offset_stats
+from uwpose.ingest.sync import NO_PAIR, pair_stereo, synchronise
+
+
+def ingest(
+    source: str | Path,
+    out: str | Path,
+    fmt: str | None = None,
+    config: str | Path | Mapping[str, Any] | None = None,
+    overrides: Sequence[str] = (),
+) -> IngestSummary:
+    """Ingest ``source`` into the dataset directory ``out``; see conf/ingest/default.yaml."""
+    source, out = Path(source).expanduser(), Path(out).expanduser()
+    if not source.exists():
+        raise ValueError(f"{source}: source not found")
+    cfg = load_config(source, config, overrides)
+    name = fmt or cfg.format
+    name = detect_format(source, cfg) if name == "auto" else name
+    reader = load_reader(name)
+    _check_out(source, out)
+    with atomic_dir(out) as tmp, ImageSink(tmp, int(cfg.workers)) as sink:
+        recording = reader.read(source, cfg, sink)
+        sink.flush()
+        summary = IngestSummary(out=out, format=name, sequences=[])
+        manifest = _assemble(recording, cfg, sink, summary)
+        calibration = _calibration(recording.calibration, cfg, source, sink, summary)
+        metadata = _metadata(source, out, name, cfg, recording, calibration, summary)
+        write_dataset(tmp, manifest, metadata)
+    return summary
+
+
+def _check_out(source: Path, out: Path) -> None:
+    """Refuse an --out whose replacement would destroy the source or unrelated files."""
+    src, dst = source.resolve(), out.resolve()
+    if src == dst or src.is_relative_to(dst):
+        raise ValueError(f"--out {out}: would replace the source {source}; choose another folder")
+    if dst.exists():
+        is_dataset = (dst / MANIFEST_NAME).exists() or (dst / METADATA_NAME).exists()
+        if not dst.is_dir() or (any(dst.iterdir()) and not is_dataset):
+            raise ValueError(
+                f"--out {out}: exists and is not a dataset directory; refusing to replace it"
+            )
+
+
+# --- per sequence -----------------------------------------------------------------------
+
+
+def _camera_track(seq: RawSequence) -> PoseTrack:
+    """Poses of the left camera: T_wc = T_wb * T_bc where the track is of a body."""
+    track = seq.poses
+    assert track is not None
+    if seq.body_camera is None:
+        return track
+    positions, quats = compose_arrays(track.positions, track.quaternions, seq.body_camera)
+    return PoseTrack(track.stamps_ns, positions, quats, track.frame_id, track.child_frame_id)
+
+
+def _poses(
+    seq: RawSequence, cfg: DictConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, Any, str]:
+    """(positions, quaternions, drop reasons, offsets, method) per left frame."""
+    n = len(seq.left)
+    if seq.frame_positions is not None:
+        reasons = np.full(n, "", dtype=object)
+        return seq.frame_positions, seq.frame_quaternions, reasons, None, "per-image poses"
+    query = seq.left.stamps_ns + int(round(float(cfg.sync.time_offset) * 1e9))
+    s = cfg.sync
+    result = synchronise(query, _camera_track(seq), s.method, float(s.tolerance), s.max_gap)
+    matched = int(np.sum(result.keep))
+    if matched < float(s.min_matched) * n:
+        o = offset_stats(result.offsets_s) or {}
+        limit = (
+            f"tolerance {s.tolerance} s"
+            if result.method == "nearest"
+            else f"max_gap {s.max_gap if s.max_gap is not None else '2.5 pose periods'}"
+        )
+        raise ValueError(
+            f"{seq.pose_source}: only {matched} of {n} images have a pose ({result.method}, "
+            f"{limit}); image - nearest pose stamp: median {o['median']:+.3f} s, min "
+            f"{o['min']:+.3f} s, max {o['max']:+.3f} s. Check the pose topic, "
+            "sync.time_offset and sync.tolerance"
+        )
+    return (
+        result.positions,
+        result.quaternions,
+        result.reasons.copy(),
+        result.offsets_s,
+        result.method,
+    )
+
+
+def _process(
+    seq: RawSequence, cfg: DictConfig, sink: ImageSink, split_method: str
+) -> tuple[Manifest, SequenceSummary]:
+    left = seq.left
+    positions, quats, reasons, offsets, method = _poses(seq, cfg)
+    matched = int(np.sum(reasons == ""))
+    pairs = np.full(len(left), -1, dtype=np.int64)
+    if seq.right is not None:
+        pairs = pair_stereo(
+            left.stamps_ns, seq.right.stamps_ns, cfg.stereo.pairing, cfg.stereo.tolerance
+        )
+        if cfg.stereo.require:
+            reasons[(reasons == "") & (pairs < 0)] = NO_PAIR
+    split, split_reasons = splitting.assign(
+        split_method, cfg.splits, seq.name, left.stamps_ns * 1e-9, seq.native_splits
+    )
+    reasons = np.where((reasons == "") & (split_reasons != ""), split_reasons, reasons)
+    keep = reasons == ""
+    stereo = _place_files(seq, sink, keep, pairs)
+    ids = np.array([Path(p).stem for p in left.paths], dtype=object)
+    part = Manifest(
+        ids=ids[keep],
+        timestamps=left.stamps_ns[keep] * 1e-9,
+        cameras=np.full(int(keep.sum()), "left", dtype=object),
+        images=np.array(left.paths, dtype=object)[keep],
+        positions=positions[keep],
+        quaternions=quats[keep],
+        splits=split[keep],
+        sequences=np.full(int(keep.sum()), seq.name, dtype=object),
+        stereo_images=stereo[keep],
+    )
+    summary = SequenceSummary(
+        name=seq.name,
+        source=seq.source,
+        sync=method,
+        read=len(left),
+        matched=matched,
+        kept=int(keep.sum()),
+        dropped=dict(Counter(r for r in reasons if r)),
+        splits={s: int(np.sum(part.splits == s)) for s in ("train", "val", "test")},
+        offsets_s=offsets,
+        right_read=len(seq.right) if seq.right is not None else 0,
+        paired=int(np.sum(stereo[keep] != "")),
+    )
+    return part, summary
+
+
+def _place_files(
+    seq: RawSequence, sink: ImageSink, keep: np.ndarray, pairs: np.ndarray
+) -> np.ndarray:
+    """Delete images of dropped frames; name each kept right image after its left frame."""
+    for i in np.flatnonzero(~keep):
+        sink.remove(seq.left.paths[i])
+    stereo = np.full(len(seq.left), "", dtype=object)
+    if seq.right is None:
+        return stereo
+    used = np.zeros(len(seq.right), dtype=bool)
+    for i in np.flatnonzero(keep & (pairs >= 0)):
+        j = int(pairs[i])
+        used[j] = True
+        stereo[i] = sink.rename(seq.right.paths[j], Path(seq.left.paths[i]).stem)
+    for j in np.flatnonzero(~used):
+        sink.remove(seq.right.paths[j])
+    return stereo
+
+
+def _assemble(
+    recording: Recording, cfg: DictConfig, sink: ImageSink, summary: IngestSummary
+) -> Manifest:
+    names = [s.name for s in recording.sequences]
+    if len(set(names)) != len(names):
+        raise ValueError(f"sequence names must be unique, got {names}")
+    has_native = all(s.native_splits is not None for s in recording.sequences)
+    method = splitting.resolve_method(cfg.splits, names, has_native)
+    parts = []
+    for seq in recording.sequences:
+        part, seq_summary = _process(seq, cfg, sink, method)
+        parts.append(part)
+        summary.sequences.append(seq_summary)
+    manifest = Manifest.concatenate(parts)
+    if not len(manifest):
+        raise ValueError("no frame survived synchronisation and splitting; nothing to write")
+    return manifest
+
+
+# --- calibration and metadata ------------------------------------------------------------
+
+
+def _calibration(
+    found: Calibration, cfg: DictConfig, source: Path, sink: ImageSink, summary: IngestSummary
+) -> Calibration:
+    """The reader's calibration, overridden by a camchain, then by explicit config values."""
+    calib = Calibration(dict(found.cameras), found.T_lr, found.source)
+    if (path := config_path(source, cfg.calibration)) is not None:
+        calib = read_camchain(path)
+    for side, camera in (plain(cfg.cameras) or {}).items():
+        calib.cameras[side] = dict(camera)
+        calib.source += f"; cameras.{side} from config"
+    if cfg.T_lr is not None:
+        calib.T_lr = pose_from_config(plain(cfg.T_lr), "T_lr")
+    for side, (width, height) in sink.sizes.items():
+        camera = calib.cameras.setdefault(
+            side, {"width": width, "height": height, "K": None, "distortion": []}
+        )
+        if (camera.get("width"), camera.get("height")) != (width, height):
+            summary.warnings.append(
+                f"{side} images are {width}x{height} but the calibration says "
+                f"{camera.get('width')}x{camera.get('height')}"
+            )
+    return calib
+
+
+def _metadata(
+    source: Path,
+    out: Path,
+    fmt: str,
+    cfg: DictConfig,
+    recording: Recording,
+    calib: Calibration,
+    summary: IngestSummary,
+) -> dict[str, Any]:
+    world = {
+        "name": cfg.world_frame.name or recording.world_frame or "world",
+        "description": cfg.world_frame.description or "",
+    }
+    provenance = {
+        "source": str(source.resolve()),
+        "format": fmt,
+        "tool": "uwpose ingest",
+        "tool_version": __version__,
+        "calibration_source": calib.source,
+        **recording.provenance,
+        "settings": plain(cfg),
+        "summary": summary.as_dict(),
+    }
+    return base_metadata(
+        cfg.name or out.name,
+        world_frame=world,
+        cameras=calib.cameras,
+        T_lr=pose_dict(calib.T_lr),
+        provenance=provenance,
+    )

@@ -1,0 +1,138 @@
+"""Write source images into the staging dataset directory, checked but not re-encoded.
+
+Compressed bytes (JPEG/PNG from a bag, files of a folder format) are written as they
+are; each one is decoded at 1/8 scale first (cheap with libjpeg's DCT scaling), so a
+corrupt or truncated image stops ingestion with its source named. Only raw
+``sensor_msgs/Image`` pixels need encoding, and they are written as lossless PNG.
+
+Checking and writing run on a few worker threads (OpenCV and file writes release
+the GIL) while the reader deserialises the next messages; ``flush`` waits for them
+and raises the first failure, so callers flush before touching the files.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from types import TracebackType
+
+import cv2
+import numpy as np
+
+_MAGIC = ((b"\xff\xd8\xff", ".jpg"), (b"\x89PNG\r\n\x1a\n", ".png"), (b"BM", ".bmp"))
+
+
+def image_extension(data: bytes | memoryview | np.ndarray) -> str | None:
+    head = bytes(memoryview(data)[:8])
+    for magic, ext in _MAGIC:
+        if head.startswith(magic):
+            return ext
+    return None
+
+
+class ImageSink:
+    """Places images under ``root/images/<camera>/<sequence>/`` and remembers their sizes."""
+
+    def __init__(self, root: Path, workers: int = 0) -> None:
+        self.root = Path(root)
+        self.sizes: dict[str, tuple[int, int]] = {}  # camera -> (width, height), first image
+        self._dirs: set[Path] = set()
+        self._pool = ThreadPoolExecutor(workers, "ingest-io") if workers > 0 else None
+        self._pending: deque[Future] = deque()
+        self._max_pending = 8 * max(workers, 1)  # bounds the image bytes held in memory
+
+    def __enter__(self) -> ImageSink:
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def flush(self) -> None:
+        """Wait for every queued image; raise the first failure."""
+        while self._pending:
+            self._pending.popleft().result()
+
+    def _submit(self, job: Callable[..., None], *args: object) -> None:
+        if self._pool is None:
+            job(*args)
+            return
+        self._pending.append(self._pool.submit(job, *args))
+        while len(self._pending) > self._max_pending:
+            self._pending.popleft().result()
+
+    def _target(self, camera: str, sequence: str, name: str) -> tuple[Path, str]:
+        rel = f"images/{camera}/{sequence}/{name}"
+        path = self.root / rel
+        if path.parent not in self._dirs:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._dirs.add(path.parent)
+        return path, rel
+
+    def _check(self, camera: str, data: bytes | memoryview | np.ndarray, where: str) -> str:
+        ext = image_extension(data)
+        buffer = np.frombuffer(data, dtype=np.uint8)
+        first = camera not in self.sizes
+        flags = cv2.IMREAD_UNCHANGED if first else cv2.IMREAD_REDUCED_GRAYSCALE_8
+        image = cv2.imdecode(buffer, flags) if ext else None
+        if image is None:
+            raise ValueError(
+                f"{where}: corrupt or unsupported compressed image ({buffer.size} bytes; "
+                "expected a complete JPEG or PNG)"
+            )
+        if first:
+            self.sizes[camera] = (int(image.shape[1]), int(image.shape[0]))
+        return ext
+
+    def write_encoded(
+        self,
+        camera: str,
+        sequence: str,
+        stem: str,
+        data: bytes | memoryview | np.ndarray,
+        where: str,
+    ) -> str:
+        """Check and write compressed image bytes as they are; return the relative path."""
+        ext = self._check(camera, data, where)
+        path, rel = self._target(camera, sequence, stem + ext)
+        with open(path, "wb") as handle:
+            handle.write(data)
+        return rel
+
+    def write_pixels(
+        self, camera: str, sequence: str, stem: str, pixels: np.ndarray, where: str
+    ) -> str:
+        """Encode decoded pixels (BGR, grey, or 16-bit) losslessly as PNG."""
+        ok, encoded = cv2.imencode(".png", pixels)
+        if not ok:
+            raise ValueError(f"{where}: cannot encode image of shape {pixels.shape} as PNG")
+        self.sizes.setdefault(camera, (int(pixels.shape[1]), int(pixels.shape[0])))
+        path, rel = self._target(camera, sequence, stem + ".png")
+        with open(path, "wb") as handle:
+            handle.write(encoded)
+        return rel
+
+    def copy_file(self, camera: str, sequence: str, stem: str, source: Path) -> str:
+        """Copy an image file of a folder format, checked like bag images."""
+        try:
+            data = source.read_bytes()
+        except FileNotFoundError:
+            raise ValueError(f"{source}: image file not found") from None
+        return self.write_encoded(camera, sequence, stem, data, str(source))
+
+    def remove(self, rel: str) -> None:
+        self.flush()
+        (self.root / rel).unlink()
+
+    def rename(self, rel: str, stem: str) -> str:
+        """Give an image a new file stem in its folder; return the new relative path."""
+        self.flush()
+        old = Path(rel)
+        new = old.with_name(stem + old.suffix).as_posix()
+        os.replace(self.root / rel, self.root / new)
+        return new
