@@ -234,11 +234,13 @@ def read_manifest(path: str | os.PathLike) -> Manifest:
     )
 
 
-def _inside(root: Path, relative: str) -> bool:
+def _inside(relative: str) -> bool:
+    """A relative path that stays inside the dataset directory (checked lexically: cheap
+    enough for every row of a large manifest)."""
     if not relative or os.path.isabs(relative):
         return False
-    resolved = (root / relative).resolve()
-    return resolved.is_relative_to(root.resolve())
+    normal = os.path.normpath(relative)
+    return normal != ".." and not normal.startswith(".." + os.sep)
 
 
 def validate_manifest(manifest: Manifest, root: Path, source: Path) -> None:
@@ -281,7 +283,7 @@ def validate_manifest(manifest: Manifest, root: Path, source: Path) -> None:
         ):
             if column == "stereo_image" and not rel:
                 continue
-            if not _inside(root, rel):
+            if not _inside(rel):
                 raise DatasetError(
                     f"{where}, field '{column}': path {rel!r} escapes the dataset directory {root}"
                 )
