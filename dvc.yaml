@@ -80,6 +80,8 @@ stages:
       - src/uwpose/metrics.py
       - src/uwpose/baselines.py
       - src/uwpose/plots.py
+      - src/uwpose/models
+      - src/uwpose/data
       - conf/evaluate.yaml
     outs:
       - reports/eval/${item.model}-${item.dataset}

@@ -26,6 +26,7 @@ VERBS = {
     "train": "uwpose.train",
     "evaluate": "uwpose.evaluate",
     "report": "uwpose.report",
+    "compare": "uwpose.compare",
 }
 HYDRA_VERBS = ("train", "evaluate")
 

@@ -1,0 +1,60 @@
+# `uwpose evaluate`: test-split metrics, predictions, trajectories and plots of one
+# checkpoint, logged into the checkpoint's MLflow training run.
+#   uwpose evaluate checkpoint=models/posenet_resnet50-tank1/best.ckpt data.name=tank1 \
+#     out_dir=reports/eval/posenet_resnet50-tank1
+defaults:
+  - paths: default
+  - _self_
+
+checkpoint: ???            # a best.ckpt written by `uwpose train`
+train_summary: null        # default: train_summary.json beside the checkpoint
+split: test                # the test split is read here and nowhere else
+out_dir: null              # default: ${paths.reports_dir}/eval/<model>-<dataset>
+device: auto               # auto (cuda if available) | cpu | cuda | cuda:N
+
+data:
+  name: ???                # dataset key, e.g. tank1; must match the checkpoint's
+  root: ${paths.normalised_dir}/${data.name}
+  batch_size: 64
+  num_workers: 0
+
+metrics:
+  # Accuracy = fraction of frames within BOTH thresholds, [metres, degrees]
+  # (tank scale: the built-in tank spans 0.4 x 0.6 x 0.2 m).
+  thresholds: [[0.01, 1.0], [0.025, 2.0], [0.05, 5.0]]
+
+timing:
+  warmup_batches: 1        # excluded from inference_ms_per_image (allocator, cudnn autotune)
+
+baselines:
+  enabled: true
+  nearest_neighbour:
+    descriptor: thumbnail  # thumbnail | hog | thumbnail+hog
+    thumbnail_size: 32     # colour thumbnail side, pixels
+    hog_size: 64           # grey image side the HOG is computed on, pixels
+
+plots:
+  dpi: 120
+
+mlflow:
+  enabled: true            # log test_* metrics and artifacts into the training run
+  tracking_uri: null       # default: MLFLOW_TRACKING_URI, else the train summary's
+
+hydra:
+  help:
+    app_name: uwpose evaluate
+    header: |
+      uwpose evaluate: test-split metrics of one checkpoint (metrics.json, predictions.csv,
+      true.tum / pred.tum, trajectory.png, error_cdf.png, error_time.png, error_cdf.csv),
+      with the mean-pose and nearest-neighbour baselines, logged into its MLflow run.
+        uwpose evaluate checkpoint=models/M-D/best.ckpt data.name=D out_dir=reports/eval/M-D
+    footer: |
+      Required: checkpoint, data.name. Keys of this app: checkpoint, train_summary, split,
+      out_dir, device, data.*, metrics.thresholds, timing.*, baselines.*, plots.*, mlflow.*
+  run:
+    dir: ${paths.log_dir}/evaluate/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: ${paths.log_dir}/evaluate-multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

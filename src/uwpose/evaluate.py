@@ -1,0 +1,428 @@
+"""The evaluate stage: one checkpoint on one split of its normalised dataset.
+
+``uwpose evaluate checkpoint=models/M-D/best.ckpt data.name=D out_dir=reports/eval/M-D``
+writes atomically into ``out_dir`` (docs/architecture.md, "Training and evaluation
+outputs"): metrics.json, predictions.csv, true.tum / pred.tum (TUM trajectory files
+for evo), trajectory.png (the paper's Figure 4), error_cdf.png, error_time.png and
+error_cdf.csv, and logs the metrics (prefixed with the split, ``test_``) and the files
+into the checkpoint's MLflow training run.
+
+The model runs in eval mode under ``torch.inference_mode`` (dropout off, identical
+numbers on every run); the checkpoint's normalisation statistics must be those of
+the normalised directory, or the de-normalised positions would be wrong.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import pickle
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from uwpose import baselines, metrics, plots
+from uwpose.atomic import atomic_dir, atomic_file, read_json, write_json
+from uwpose.config import project_root
+from uwpose.dataset import DatasetError
+from uwpose.geometry import canonical_quat, quat_wxyz_to_xyzw
+from uwpose.normalise import STATS_NAME, NormalisedData, NormalisedSplit, load_normalised
+
+FORMAT_NAME = "uwpose-metrics"
+FORMAT_VERSION = 1
+POSE_COLUMNS = ("px", "py", "pz", "qw", "qx", "qy", "qz")
+# Checkpoint normalisation fields that must equal the normalised directory's stats.json.
+EXACT_FIELDS = ("source_fingerprint", "image_size")
+CLOSE_FIELDS = ("position_min", "position_max", "image_mean", "image_std")
+
+
+def check_normalisation(norm: dict[str, Any], stats: dict[str, Any], where: str, stats_path: Path):
+    """Raise ValueError unless the checkpoint was trained on these statistics."""
+    for key in EXACT_FIELDS + CLOSE_FIELDS:
+        if key not in norm:
+            raise ValueError(f"{where}: hparams.normalisation has no field {key!r}")
+    for key in EXACT_FIELDS:
+        if norm[key] != stats.get(key):
+            raise ValueError(
+                f"{where}: normalisation.{key} is {norm[key]!r} but {stats_path} has "
+                f"{stats.get(key)!r}; evaluate the checkpoint on the data it was trained on "
+                "(retrain after re-normalising)"
+            )
+    for key in CLOSE_FIELDS:
+        if not np.allclose(norm[key], stats[key], rtol=0.0, atol=1e-9):
+            raise ValueError(
+                f"{where}: normalisation.{key} {norm[key]} differs from {stats_path} "
+                f"{stats[key]}; de-normalised positions would be wrong"
+            )
+
+
+def resolve_device(name: str):
+    import torch
+
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device={name!r} but no CUDA device is available (use device=cpu)")
+    return torch.device(name)
+
+
+def _numpy_safe_globals() -> list:
+    core = np._core if hasattr(np, "_core") else np.core  # numpy 2 renamed core to _core
+    dtypes = [getattr(np.dtypes, name) for name in np.dtypes.__all__]
+    return [core.multiarray._reconstruct, np.ndarray, np.dtype, *dtypes]
+
+
+def load_model(checkpoint: Path, device):
+    import torch
+
+    from uwpose.models import PoseRegressor
+
+    if not checkpoint.is_file():
+        raise FileNotFoundError(f"checkpoint {checkpoint}: file not found")
+    try:
+        # weights_only loading (torch's default): a checkpoint is data, never code to run.
+        # numpy arrays (e.g. an RNG state saved for resuming) are data too: allow them.
+        with torch.serialization.safe_globals(_numpy_safe_globals()):
+            model = PoseRegressor.load_from_checkpoint(str(checkpoint), map_location="cpu")
+    except (pickle.UnpicklingError, RuntimeError, EOFError, KeyError) as exc:
+        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()] or [type(exc).__name__]
+        reason = next((ln for ln in lines if "Unsupported global" in ln), lines[0])[:300]
+        raise ValueError(f"checkpoint {checkpoint}: cannot load it ({reason})") from None
+    return model.to(device).eval()
+
+
+def _numpy(value: Any) -> np.ndarray:
+    if hasattr(value, "detach"):
+        value = value.detach().to("cpu").double().numpy()
+    return np.asarray(value, dtype=np.float64)
+
+
+def predict_split(
+    model, root: Path, split: str, n: int, cfg: DictConfig, device
+) -> tuple[np.ndarray, float]:
+    """(N, 7) metric predictions in split row order, and inference ms per image."""
+    import torch
+
+    from uwpose.data import PoseDataModule
+
+    crop = int(model.hparams["normalisation"]["crop"])
+    module = PoseDataModule(
+        str(root), crop=crop, batch_size=cfg.data.batch_size, num_workers=cfg.data.num_workers
+    )
+    predictions = np.full((n, 7), np.nan)
+    seen = np.zeros(n, dtype=bool)
+    timed_s, timed_images, total_s = 0.0, 0, 0.0
+    model.eval()
+    with torch.inference_mode():
+        for batch_index, batch in enumerate(module.split_dataloader(split, shuffle=False)):
+            images = batch["image"].to(device)
+            start = time.perf_counter()
+            position, quaternion = model.predict_metric(images)
+            if device.type == "cuda":
+                torch.cuda.synchronize(device)
+            elapsed = time.perf_counter() - start
+            total_s += elapsed
+            if batch_index >= cfg.timing.warmup_batches:
+                timed_s, timed_images = timed_s + elapsed, timed_images + len(images)
+            index = _numpy(batch["index"]).astype(np.int64)
+            predictions[index] = np.concatenate([_numpy(position), _numpy(quaternion)], axis=1)
+            seen[index] = True
+    if not seen.all():
+        raise RuntimeError(f"data loader for split {split!r} left {int((~seen).sum())} rows out")
+    if timed_images == 0:  # no batch after the warm-up: time them all rather than none
+        timed_s, timed_images = total_s, n
+    return predictions, 1000.0 * timed_s / timed_images
+
+
+def run_baselines(
+    data: NormalisedData, test: NormalisedSplit, cfg: DictConfig
+) -> dict[str, tuple[np.ndarray, dict[str, Any]]]:
+    """name -> ((N, 7) predictions, extra JSON fields) for the mean-pose and NN baselines."""
+    train = data.split("train")
+    mean = baselines.mean_pose_predict(train.poses, len(test))
+    nn_cfg = cfg.nearest_neighbour
+    nearest, neighbours = baselines.nearest_neighbour_predict(
+        train.images,
+        train.poses,
+        test.images,
+        descriptor=nn_cfg.descriptor,
+        thumbnail_size=nn_cfg.thumbnail_size,
+        hog_size=nn_cfg.hog_size,
+    )
+    train_ids = np.array([f["id"] for f in train.frames])
+    return {
+        "mean_pose": (
+            np.concatenate([mean.position, mean.quaternion], axis=1),
+            {"position": mean.position[0].tolist(), "quaternion": mean.quaternion[0].tolist()},
+        ),
+        "nearest_neighbour": (
+            np.concatenate([nearest.position, nearest.quaternion], axis=1),
+            {"descriptor": nn_cfg.descriptor, "train_ids": train_ids[neighbours].tolist()},
+        ),
+    }
+
+
+def _errors(truth: np.ndarray, pred: np.ndarray, ids: list[str]) -> metrics.PoseErrors:
+    return metrics.pose_errors(truth[:, :3], truth[:, 3:7], pred[:, :3], pred[:, 3:7], ids)
+
+
+def write_predictions(
+    path: Path,
+    frames: list[dict[str, str]],
+    truth: np.ndarray,
+    pred: np.ndarray,
+    errors: metrics.PoseErrors,
+    nn_ids: list[str] | None,
+) -> None:
+    header = ["id", "timestamp", "sequence"]
+    header += [f"true_{c}" for c in POSE_COLUMNS] + [f"pred_{c}" for c in POSE_COLUMNS]
+    header += ["position_error_m", "orientation_error_deg"]
+    header += ["nn_train_id"] if nn_ids is not None else []
+    with atomic_file(path) as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(header)
+        for i, frame in enumerate(frames):
+            row = [frame["id"], frame["timestamp"], frame.get("sequence", "")]
+            row += [f"{v:.9g}" for v in (*truth[i], *pred[i])]
+            row += [f"{errors.position_m[i]:.9g}", f"{errors.orientation_deg[i]:.9g}"]
+            row += [nn_ids[i]] if nn_ids is not None else []
+            writer.writerow(row)
+
+
+def write_tum(path: Path, timestamps: np.ndarray, poses: np.ndarray) -> None:
+    """TUM trajectory: `timestamp tx ty tz qx qy qz qw` (scalar last), as evo reads it."""
+    xyzw = quat_wxyz_to_xyzw(poses[:, 3:7])
+    with atomic_file(path) as handle:
+        handle.write("# timestamp tx ty tz qx qy qz qw\n")
+        for t, p, q in zip(timestamps, poses[:, :3], xyzw, strict=True):
+            handle.write(f"{t:.9f} " + " ".join(f"{v:.9f}" for v in (*p, *q)) + "\n")
+
+
+def _train_summary(checkpoint: Path, cfg: DictConfig) -> dict[str, Any] | None:
+    path = (
+        Path(cfg.train_summary) if cfg.train_summary else checkpoint.parent / "train_summary.json"
+    )
+    return read_json(path) if path.is_file() else None
+
+
+def _run_id(summary: dict | None) -> str | None:
+    return (summary or {}).get("mlflow_run_id") or None
+
+
+def _display_path(path: Path) -> str:
+    """Path relative to the project root when inside it, so outputs do not name the machine."""
+    try:
+        return str(path.resolve().relative_to(project_root()))
+    except ValueError:
+        return str(path.resolve())
+
+
+def _model_name(summary: dict | None, model) -> str:
+    from uwpose.models import model_name
+
+    if summary and summary.get("model"):
+        return str(summary["model"])
+    return model_name(dict(model.hparams["model"]))
+
+
+def mlflow_metrics(result: dict[str, Any], prefix: str) -> dict[str, float]:
+    """The flat metric names logged to MLflow, e.g. test_position_error_m_median."""
+    keys = ("position_error_m", "orientation_error_deg", "position_axis_error_m", "rpy_error_deg")
+    flat = metrics.flatten({k: result[k] for k in keys}, prefix)
+    for key, acc in result["accuracy"].items():
+        flat[f"{prefix}accuracy_{key}"] = acc["fraction"]
+    if np.isfinite(result["inference_ms_per_image"]):
+        flat[f"{prefix}inference_ms_per_image"] = result["inference_ms_per_image"]
+    for name, block in result.get("baselines", {}).items():
+        for key in ("position_error_m", "orientation_error_deg"):
+            flat.update(metrics.flatten(block[key], f"{prefix}baseline_{name}_{key}_"))
+    return flat
+
+
+def log_to_mlflow(result: dict[str, Any], files: Path, summary: dict, cfg: DictConfig) -> str:
+    import mlflow
+    from mlflow.exceptions import MlflowException
+
+    uri = cfg.mlflow.tracking_uri or os.environ.get("MLFLOW_TRACKING_URI")
+    uri = uri or summary.get("tracking_uri")
+    if not uri:
+        raise ValueError("train_summary.json, field 'tracking_uri': missing and no override set")
+    mlflow.set_tracking_uri(uri)
+    run_id = summary.get("mlflow_run_id")
+    try:
+        mlflow.get_run(run_id)
+    except MlflowException as exc:
+        raise ValueError(
+            f"train_summary.json, field 'mlflow_run_id': run {run_id!r} not found in {uri} "
+            f"({exc.message}); set MLFLOW_TRACKING_URI to the store training used, or "
+            "mlflow.enabled=false"
+        ) from None
+    with mlflow.start_run(run_id=run_id):
+        mlflow.log_metrics(mlflow_metrics(result, f"{result['split']}_"))
+        mlflow.set_tag(f"evaluated_{result['split']}", "true")
+        mlflow.log_artifacts(str(files), artifact_path=f"evaluate/{result['split']}")
+    return uri
+
+
+def _model_info(model, summary: dict | None) -> dict[str, Any]:
+    """backbone, head and beta: from the train summary, else the checkpoint's hparams."""
+    hparams = model.hparams
+    fallback = {
+        "backbone": hparams["model"].get("backbone"),
+        "head": hparams["model"].get("head"),
+        "beta": (hparams.get("loss") or {}).get("beta"),
+    }
+    return {k: (summary or {}).get(k, fallback[k]) for k in fallback}
+
+
+def _baseline_results(
+    data: NormalisedData, split: NormalisedSplit, cfg: DictConfig, thresholds: list, curves: dict
+) -> tuple[dict[str, Any], list[str]]:
+    """Baseline metrics blocks; adds their error curves to ``curves``; NN train ids."""
+    ids = [f["id"] for f in split.frames]
+    blocks, nn_ids = {}, []
+    for key, (pred, extra) in run_baselines(data, split, cfg.baselines).items():
+        errors = _errors(split.poses, pred, ids)
+        nn_ids = extra.pop("train_ids", nn_ids)
+        blocks[key] = {**metrics.error_report(errors, thresholds), **extra}
+        curves[key.replace("_", " ")] = (errors.position_m, errors.orientation_deg)
+    return blocks, nn_ids
+
+
+def _load_checked(cfg: DictConfig) -> tuple[Path, NormalisedData, Any, Any]:
+    """Checkpoint path, normalised data, eval-mode model and device, checked to agree."""
+    if cfg.split == "train":
+        raise ValueError("split=train: evaluate reports held-out splits (val or test)")
+    checkpoint = Path(cfg.checkpoint)
+    data = load_normalised(cfg.data.root)
+    device = resolve_device(cfg.device)
+    model = load_model(checkpoint, device)
+    norm = dict(model.hparams["normalisation"])
+    check_normalisation(norm, data.stats, str(checkpoint), data.root / STATS_NAME)
+    if norm.get("dataset") != cfg.data.name:
+        raise ValueError(
+            f"{checkpoint}: trained on dataset {norm.get('dataset')!r}, "
+            f"but data.name={cfg.data.name!r}"
+        )
+    return checkpoint, data, model, device
+
+
+def _write_outputs(
+    out_dir: Path, cfg: DictConfig, result: dict, split: NormalisedSplit, pred: np.ndarray,
+    errors: metrics.PoseErrors, curves: dict, nn_ids: list[str] | None, summary: dict | None,
+) -> None:  # fmt: skip
+    title = f"{result['model']} on {result['dataset']} ({result['split']})"
+    with atomic_dir(out_dir) as tmp:
+        write_json(tmp / "metrics.json", _json_safe(result))
+        write_predictions(tmp / "predictions.csv", split.frames, split.poses, pred, errors, nn_ids)
+        write_tum(tmp / "true.tum", split.timestamps, split.poses)
+        write_tum(tmp / "pred.tum", split.timestamps, pred)
+        plots.write_all(tmp, split.timestamps, split.poses, pred, curves, title, cfg.plots.dpi)
+        if cfg.mlflow.enabled and _run_id(summary):
+            # Logged from the temporary directory: a failed log leaves no output either.
+            result["mlflow_tracking_uri"] = log_to_mlflow(result, tmp, summary, cfg)
+            write_json(tmp / "metrics.json", _json_safe(result))
+
+
+def run_evaluate(cfg: DictConfig) -> dict[str, Any]:
+    """Evaluate ``cfg.checkpoint`` on ``cfg.split`` of ``cfg.data.root``; returns metrics.json."""
+    checkpoint, data, model, device = _load_checked(cfg)
+    split = data.split(cfg.split)
+    ids = [f["id"] for f in split.frames]
+    pred, ms_per_image = predict_split(model, data.root, cfg.split, len(split), cfg, device)
+    errors = _errors(split.poses, pred, ids)  # raises on a NaN or zero prediction
+    pred[:, 3:7] = canonical_quat(pred[:, 3:7])
+    summary = _train_summary(checkpoint, cfg)
+    thresholds = OmegaConf.to_container(cfg.metrics.thresholds)
+    name = _model_name(summary, model)
+    result: dict[str, Any] = {
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
+        "model": name,
+        "dataset": cfg.data.name,
+        "split": cfg.split,
+        **_model_info(model, summary),
+        "checkpoint": _display_path(checkpoint),
+        "mlflow_run_id": _run_id(summary),
+        "dataset_fingerprint": data.stats["source_fingerprint"],
+        **metrics.error_report(errors, thresholds),
+        "inference_ms_per_image": ms_per_image,
+        "inference": _inference_info(device, cfg),
+    }
+    curves = {name: (errors.position_m, errors.orientation_deg)}
+    nn_ids = None
+    if cfg.baselines.enabled:
+        result["baselines"], nn_ids = _baseline_results(data, split, cfg, thresholds, curves)
+    out_dir = Path(cfg.out_dir or Path(cfg.paths.reports_dir) / "eval" / f"{name}-{cfg.data.name}")
+    _write_outputs(out_dir, cfg, result, split, pred, errors, curves, nn_ids, summary)
+    if cfg.mlflow.enabled and not _run_id(summary):
+        print(f"uwpose evaluate: no MLflow run in a train_summary.json beside {checkpoint}; "
+              "metrics not logged to MLflow")  # fmt: skip
+    return result
+
+
+def _inference_info(device, cfg: DictConfig) -> dict[str, Any]:
+    import torch
+
+    return {
+        "device": str(device),
+        "batch_size": int(cfg.data.batch_size),
+        "torch_threads": torch.get_num_threads(),
+        "warmup_batches": int(cfg.timing.warmup_batches),
+    }
+
+
+def _json_safe(value: Any) -> Any:
+    """NaN (e.g. an untimed inference) as null: metrics.json stays strict JSON."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+def _print_summary(result: dict[str, Any]) -> None:
+    pos, ori = result["position_error_m"], result["orientation_error_deg"]
+    line = (
+        f"{result['model']} on {result['dataset']}/{result['split']} (n={result['n']}): "
+        f"position mean {pos['mean']:.4f} m, median {pos['median']:.4f} m; "
+        f"orientation mean {ori['mean']:.2f} deg, median {ori['median']:.2f} deg"
+    )
+    print(line)
+    for key, block in result.get("baselines", {}).items():
+        print(f"  baseline {key}: position median {block['position_error_m']['median']:.4f} m")
+
+
+def hydra_entry() -> int:
+    """`uwpose evaluate [overrides]`: Hydra app on conf/evaluate.yaml."""
+    import hydra
+    from omegaconf.errors import MissingMandatoryValue
+
+    from uwpose.cli import UserError
+    from uwpose.config import config_dir, register_resolvers
+
+    register_resolvers()
+    exit_code = 0
+
+    @hydra.main(config_path=str(config_dir()), config_name="evaluate", version_base="1.3")
+    def _main(cfg: DictConfig) -> None:
+        nonlocal exit_code
+        try:
+            _print_summary(run_evaluate(cfg))
+        except (UserError, DatasetError, ValueError, OSError, MissingMandatoryValue) as exc:
+            if os.environ.get("UWPOSE_DEBUG"):
+                raise
+            message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            if isinstance(exc, MissingMandatoryValue):
+                message = f"missing required setting {exc.full_key} (pass {exc.full_key}=...)"
+            print(f"uwpose evaluate: error: {message}", file=sys.stderr)
+            exit_code = 2
+
+    _main()
+    return exit_code

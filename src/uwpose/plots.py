@@ -1,0 +1,185 @@
+"""Evaluation figures (PNG, matplotlib Agg) and the CSVs `dvc plots` draws from.
+
+- trajectory.png: the seed paper's Figure 4, predicted against true trajectory: a top
+  view (x-y) and x, y, z, roll, pitch, yaw over time;
+- error_cdf.png: cumulative distribution of position and orientation error, the
+  model beside its baselines;
+- error_time.png: position and orientation error over time.
+
+Roll, pitch, yaw are ``uwpose.geometry.euler_rpy_deg`` (extrinsic x-y-z, degrees);
+the true angles are unwrapped and each prediction drawn within 180 degrees of its
+true value, so a +-180 degree wrap does not draw as a jump.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from uwpose.atomic import atomic_file
+from uwpose.geometry import euler_rpy_deg
+from uwpose.metrics import wrap_deg
+
+TRUE_STYLE = {"color": "black", "linewidth": 1.2, "label": "true"}
+PRED_STYLE = {"color": "tab:red", "linewidth": 0.9, "alpha": 0.85, "label": "predicted"}
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: str | os.PathLike, dpi: int) -> None:
+    with atomic_file(path, "wb") as handle:
+        fig.savefig(handle, format="png", dpi=dpi, bbox_inches="tight")
+
+
+def rpy_for_plot(q_true: np.ndarray, q_pred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unwrapped true roll/pitch/yaw and predictions placed within 180 deg of them."""
+    true = np.unwrap(euler_rpy_deg(q_true), period=360.0, axis=0)
+    pred = true + wrap_deg(euler_rpy_deg(q_pred) - true)
+    return true, pred
+
+
+def relative_time(timestamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Seconds since the first frame, and the order that sorts frames by time."""
+    timestamps = np.asarray(timestamps, dtype=np.float64)
+    order = np.argsort(timestamps, kind="stable")
+    return timestamps - (timestamps.min() if timestamps.size else 0.0), order
+
+
+def trajectory_figure(
+    path: str | os.PathLike,
+    timestamps: np.ndarray,
+    true_poses: np.ndarray,
+    pred_poses: np.ndarray,
+    title: str = "",
+    dpi: int = 120,
+) -> None:
+    """Figure 4 of the seed paper for (N, 7) metric poses px py pz qw qx qy qz."""
+    plt = _pyplot()
+    t, order = relative_time(timestamps)
+    t, true_poses, pred_poses = t[order], true_poses[order], pred_poses[order]
+    rpy_true, rpy_pred = rpy_for_plot(true_poses[:, 3:7], pred_poses[:, 3:7])
+    fig = plt.figure(figsize=(13, 7), layout="constrained")
+    grid = fig.add_gridspec(3, 3, width_ratios=[1.4, 1, 1])
+    top = fig.add_subplot(grid[:, 0])
+    top.plot(true_poses[:, 0], true_poses[:, 1], **TRUE_STYLE)
+    top.plot(pred_poses[:, 0], pred_poses[:, 1], ".", markersize=2.5, color="tab:red",
+             label="predicted")  # fmt: skip
+    top.set(xlabel="x (m)", ylabel="y (m)", title="top view", aspect="equal")
+    top.legend(loc="best", fontsize="small")
+    series = [
+        ("x (m)", true_poses[:, 0], pred_poses[:, 0]),
+        ("roll (deg)", rpy_true[:, 0], rpy_pred[:, 0]),
+        ("y (m)", true_poses[:, 1], pred_poses[:, 1]),
+        ("pitch (deg)", rpy_true[:, 1], rpy_pred[:, 1]),
+        ("z (m)", true_poses[:, 2], pred_poses[:, 2]),
+        ("yaw (deg)", rpy_true[:, 2], rpy_pred[:, 2]),
+    ]
+    for i, (label, true, pred) in enumerate(series):
+        ax = fig.add_subplot(grid[i // 2, 1 + i % 2])
+        ax.plot(t, true, **TRUE_STYLE)
+        ax.plot(t, pred, **PRED_STYLE)
+        ax.set(ylabel=label, xlabel="time (s)" if i >= 4 else None)
+    fig.suptitle(title or "predicted vs true trajectory")
+    _save(fig, path, dpi)
+    plt.close(fig)
+
+
+def cdf_points(errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sorted errors and the fraction of frames at or below each."""
+    sorted_errors = np.sort(np.asarray(errors, dtype=np.float64))
+    return sorted_errors, np.arange(1, len(sorted_errors) + 1) / len(sorted_errors)
+
+
+def error_cdf_figure(
+    path: str | os.PathLike,
+    curves: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    title: str = "",
+    dpi: int = 120,
+) -> None:
+    """CDFs of (position_m, orientation_deg) errors per predictor name (model first)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
+    for name, (position, orientation) in curves.items():
+        for ax, errors in zip(axes, (position, orientation), strict=True):
+            x, y = cdf_points(errors)
+            ax.step(x, y, where="post", label=name)
+    axes[0].set(xlabel="position error (m)", ylabel="fraction of frames")
+    axes[1].set(xlabel="orientation error (deg)")
+    for ax in axes:
+        ax.set_xlim(left=0)
+        ax.set_ylim(0, 1.01)
+        ax.grid(alpha=0.3)
+    axes[1].legend(loc="lower right", fontsize="small")
+    fig.suptitle(title or "error CDF")
+    _save(fig, path, dpi)
+    plt.close(fig)
+
+
+def error_time_figure(
+    path: str | os.PathLike,
+    timestamps: np.ndarray,
+    position_m: np.ndarray,
+    orientation_deg: np.ndarray,
+    title: str = "",
+    dpi: int = 120,
+) -> None:
+    plt = _pyplot()
+    t, order = relative_time(timestamps)
+    t, position_m, orientation_deg = t[order], position_m[order], orientation_deg[order]
+    fig, axes = plt.subplots(2, 1, figsize=(11, 5), sharex=True, layout="constrained")
+    axes[0].plot(t, position_m, color="tab:blue", linewidth=0.9)
+    axes[0].set(ylabel="position error (m)")
+    axes[1].plot(t, orientation_deg, color="tab:orange", linewidth=0.9)
+    axes[1].set(ylabel="orientation error (deg)", xlabel="time (s)")
+    for ax in axes:
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title or "error over time")
+    _save(fig, path, dpi)
+    plt.close(fig)
+
+
+def write_cdf_csv(
+    path: str | os.PathLike, curves: Mapping[str, tuple[np.ndarray, np.ndarray]]
+) -> None:
+    """Long-format CDF table for `dvc plots`: predictor, fraction, position, orientation."""
+    with atomic_file(path) as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(["predictor", "fraction", "position_error_m", "orientation_error_deg"])
+        for name, (position, orientation) in curves.items():
+            pos_sorted, fraction = cdf_points(position)
+            ori_sorted = np.sort(orientation)
+            for f, p, o in zip(fraction, pos_sorted, ori_sorted, strict=True):
+                writer.writerow([name, f"{f:.6f}", f"{p:.6g}", f"{o:.6g}"])
+
+
+def write_all(
+    out_dir: str | os.PathLike,
+    timestamps: np.ndarray,
+    true_poses: np.ndarray,
+    pred_poses: np.ndarray,
+    curves: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    title: str,
+    dpi: int = 120,
+) -> list[Path]:
+    """All evaluation figures and the CDF CSV into ``out_dir``; the first curve is the model."""
+    out_dir = Path(out_dir)
+    model_position, model_orientation = next(iter(curves.values()))
+    trajectory_figure(out_dir / "trajectory.png", timestamps, true_poses, pred_poses, title, dpi)
+    error_cdf_figure(out_dir / "error_cdf.png", curves, title, dpi)
+    error_time_figure(
+        out_dir / "error_time.png", timestamps, model_position, model_orientation, title, dpi
+    )
+    write_cdf_csv(out_dir / "error_cdf.csv", curves)
+    return [out_dir / n for n in ("trajectory.png", "error_cdf.png", "error_time.png")]

@@ -1,0 +1,403 @@
+"""The report stage: every evaluation's metrics.json -> reports/results.md.
+
+``uwpose report --eval-dir reports/eval --normalised-dir data/normalised
+--out reports/results.md`` reads ``<eval-dir>/<model>-<dataset>/metrics.json`` and
+writes, atomically, the seed paper's Table 1 layout (datasets x models, plus the
+mean-pose and nearest-neighbour baselines), the learning check against the
+mean-position baseline, the paper's own Table 1 as a reference, details
+(percentiles, accuracy, inference time), the figures, the MLflow run ids, the
+dataset fingerprints and the git commit. A missing or unreadable evaluation is a
+"not run" cell, never a crash.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from uwpose.atomic import atomic_file, read_json, write_json
+from uwpose.config import project_root
+from uwpose.tracking import git_commit
+
+# Table 1 of Peng et al. 2024: row and column keys and labels, in the paper's order.
+DATASETS = {
+    "simulator": "Simulator",
+    "tank1": "Tank 1",
+    "tank2": "Tank 2",
+    "tank1_aug": "Tank 1 (Augmented)",
+}
+MODELS = {
+    "posenet_googlenet": "Baseline model (GoogLeNet)",
+    "posenet_resnet50": "with ResNet-50",
+    "poselstm_resnet50": "with LSTM",
+}
+BASELINES = {"mean_pose": "Mean pose (train)", "nearest_neighbour": "Nearest neighbour"}
+# The paper's Table 1 (mean position m, mean orientation deg), transcribed from
+# shared/paper/peng-2024-improved-pose-regressors-underwater.tex; None = "NA" there.
+PAPER_TABLE1: dict[str, dict[str, tuple[float, float] | None]] = {
+    "simulator": {
+        "posenet_googlenet": (0.0891, 2.91),
+        "posenet_resnet50": (0.0657, 2.15),
+        "poselstm_resnet50": (0.0624, 2.06),
+    },
+    "tank1": {
+        "posenet_googlenet": (0.0427, 1.29),
+        "posenet_resnet50": (0.0507, 1.17),
+        "poselstm_resnet50": (0.0340, 0.786),
+    },
+    "tank2": {
+        "posenet_googlenet": (0.0464, 1.42),
+        "posenet_resnet50": (0.107, 2.18),
+        "poselstm_resnet50": (0.0649, 1.45),
+    },
+    "tank1_aug": {
+        "posenet_googlenet": None,
+        "posenet_resnet50": (0.0234, 4.71),
+        "poselstm_resnet50": (0.0406, 0.568),
+    },
+}
+LEARNING_FRACTION = 1.0 / 3.0  # issue 2: a model's median must beat a third of the baseline's
+NOT_RUN = "not run"
+FIGURES = ("trajectory.png", "error_cdf.png", "error_time.png")
+
+
+@dataclass
+class Results:
+    """What the report is made of: metrics per (model, dataset) and what was missing."""
+
+    eval_dir: Path
+    datasets: list[str]
+    models: list[str]
+    metrics: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
+
+    def get(self, model: str, dataset: str) -> dict[str, Any] | None:
+        return self.metrics.get((model, dataset))
+
+    def baselines(self, dataset: str) -> dict[str, Any]:
+        """The dataset's baselines (identical in every model's evaluation): the first found."""
+        for model in self.models:
+            found = (self.get(model, dataset) or {}).get("baselines")
+            if found:
+                return found
+        return {}
+
+
+def _valid_metrics(data: Any) -> bool:
+    try:
+        return all(
+            isinstance(data[k]["mean"], float | int) and isinstance(data[k]["median"], float | int)
+            for k in ("position_error_m", "orientation_error_deg")
+        )
+    except (KeyError, TypeError):
+        return False
+
+
+def load_results(eval_dir: Path, datasets: Sequence[str], models: Sequence[str]) -> Results:
+    results = Results(Path(eval_dir), list(datasets), list(models))
+    for dataset in datasets:
+        for model in models:
+            path = results.eval_dir / f"{model}-{dataset}" / "metrics.json"
+            if not path.is_file():
+                continue
+            try:
+                data = read_json(path)
+            except (OSError, ValueError) as exc:
+                results.problems.append(f"{path}: unreadable ({exc}); shown as {NOT_RUN}")
+                continue
+            if not _valid_metrics(data):
+                results.problems.append(
+                    f"{path}: no numeric position_error_m / orientation_error_deg mean and "
+                    f"median; shown as {NOT_RUN}"
+                )
+                continue
+            results.metrics[(model, dataset)] = data
+    return results
+
+
+def fmt(value: float | None, unit: str) -> str:
+    if value is None:
+        return "?"
+    return f"{value:.3g}{'°' if unit == 'deg' else ' ' + unit}"
+
+
+def cell(block: dict[str, Any] | None) -> str:
+    """'mean m, mean deg (median m, median deg)' of a metrics or baseline block."""
+    if not block:
+        return NOT_RUN
+    pos, ori = block["position_error_m"], block["orientation_error_deg"]
+    return (
+        f"{fmt(pos['mean'], 'm')}, {fmt(ori['mean'], 'deg')} "
+        f"(median {fmt(pos['median'], 'm')}, {fmt(ori['median'], 'deg')})"
+    )
+
+
+def _label(key: str, labels: dict[str, str]) -> str:
+    return labels.get(key, key)
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return lines + ["| " + " | ".join(row) + " |" for row in rows]
+
+
+def main_table(results: Results) -> list[str]:
+    header = ["Dataset", *(_label(m, MODELS) for m in results.models), *BASELINES.values()]
+    rows = []
+    for dataset in results.datasets:
+        base = results.baselines(dataset)
+        row = [_label(dataset, DATASETS)]
+        row += [cell(results.get(m, dataset)) for m in results.models]
+        row += [cell(base.get(b)) for b in BASELINES]
+        rows.append(row)
+    return _table(header, rows)
+
+
+def learning_lines(results: Results) -> list[str]:
+    """Per dataset: the mean-position baseline median and each model's verdict."""
+    lines = []
+    for dataset in results.datasets:
+        base = results.baselines(dataset).get("mean_pose")
+        label = _label(dataset, DATASETS)
+        if not base:
+            lines.append(f"- **{label}**: mean-position baseline {NOT_RUN}.")
+            continue
+        limit = base["position_error_m"]["median"] * LEARNING_FRACTION
+        verdicts = []
+        for model in results.models:
+            block = results.get(model, dataset)
+            if block is None:
+                verdicts.append(f"{model} {NOT_RUN}")
+                continue
+            median = block["position_error_m"]["median"]
+            verdict = "below" if median < limit else "NOT below"
+            verdicts.append(f"{model} {fmt(median, 'm')} {verdict}")
+        lines.append(
+            f"- **{label}**: mean-position baseline median "
+            f"{fmt(base['position_error_m']['median'], 'm')}, a third is {fmt(limit, 'm')}; "
+            + "; ".join(verdicts)
+            + "."
+        )
+    return lines
+
+
+def paper_table(models: Sequence[str]) -> list[str]:
+    header = ["Dataset", *(_label(m, MODELS) for m in models)]
+    rows = []
+    for dataset, label in DATASETS.items():
+        values = [PAPER_TABLE1[dataset].get(m) for m in models]
+        rows.append([label, *(f"{v[0]:g} m, {v[1]:g}°" if v else "NA" for v in values)])
+    return _table(header, rows)
+
+
+def details_table(results: Results) -> list[str]:
+    thresholds: list[str] = []
+    for block in results.metrics.values():
+        thresholds += [k for k in block.get("accuracy", {}) if k not in thresholds]
+    header = ["Dataset", "Model", "n", "p90 position", "p90 orientation"]
+    header += [f"within {t.replace('_', ' / ')}" for t in thresholds] + ["ms / image"]
+    rows = []
+    for dataset in results.datasets:
+        entries = [(m, results.get(m, dataset)) for m in results.models]
+        entries += [(BASELINES[b], blk) for b, blk in results.baselines(dataset).items()]
+        for name, block in entries:
+            if block is None:
+                continue
+            accuracy = block.get("accuracy", {})
+            ms = block.get("inference_ms_per_image")
+            rows.append(
+                [_label(dataset, DATASETS), _label(name, MODELS), str(block.get("n", "?"))]
+                + [fmt(block["position_error_m"].get("p90"), "m")]
+                + [fmt(block["orientation_error_deg"].get("p90"), "deg")]
+                + [f"{accuracy[t]['fraction']:.1%}" if t in accuracy else "-" for t in thresholds]
+                + [f"{ms:.2f}" if isinstance(ms, float | int) else "-"]
+            )
+    return _table(header, rows) if rows else [f"_No evaluation found in {results.eval_dir}._"]
+
+
+def _relative(target: Path, out: Path) -> str:
+    return Path(os.path.relpath(target.resolve(), out.resolve().parent)).as_posix()
+
+
+def figure_lines(results: Results, out: Path) -> list[str]:
+    lines = []
+    for dataset in results.datasets:
+        models = [m for m in results.models if results.get(m, dataset) is not None]
+        if not models:
+            continue
+        lines += [f"### {_label(dataset, DATASETS)}", ""]
+        rows = []
+        for figure in FIGURES:
+            row = [figure.removesuffix(".png").replace("_", " ")]
+            for model in models:
+                path = results.eval_dir / f"{model}-{dataset}" / figure
+                link = f"![{model} {figure}]({_relative(path, out)})"
+                row.append(link if path.is_file() else NOT_RUN)
+            rows.append(row)
+        lines += _table(["", *(_label(m, MODELS) for m in models)], rows) + [""]
+    return lines or ["_No figures: no evaluation found._"]
+
+
+def provenance_lines(results: Results, normalised_dir: Path | None) -> list[str]:
+    header = ["Dataset", "Model", "MLflow run id", "checkpoint", "dataset fingerprint"]
+    rows = []
+    for dataset in results.datasets:
+        expected = _fingerprint(normalised_dir, dataset) if normalised_dir else None
+        for model in results.models:
+            block = results.get(model, dataset)
+            if block is None:
+                continue
+            found = block.get("dataset_fingerprint") or "?"
+            if expected and found != expected:
+                found += f" (STALE: normalised data now {expected})"
+            rows.append(
+                [dataset, model, f"`{block.get('mlflow_run_id') or '-'}`"]
+                + [f"`{block.get('checkpoint', '?')}`", f"`{found}`"]
+            )
+    lines = _table(header, rows) if rows else []
+    if normalised_dir:
+        lines += ["", "Normalised datasets:", ""]
+        for dataset in results.datasets:
+            lines.append(
+                f"- {dataset}: fingerprint `{_fingerprint(normalised_dir, dataset) or 'missing'}`"
+            )
+    return lines
+
+
+def _fingerprint(normalised_dir: Path, dataset: str) -> str | None:
+    try:
+        return read_json(normalised_dir / dataset / "stats.json").get("source_fingerprint")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def _tracking_lines(results: Results) -> list[str]:
+    uris = sorted({str(b["mlflow_tracking_uri"]) for b in results.metrics.values()
+                   if b.get("mlflow_tracking_uri")})  # fmt: skip
+    return [
+        f"- MLflow tracking URI: `{uri}` (`mlflow ui --backend-store-uri {uri}`)" for uri in uris
+    ]
+
+
+def render(results: Results, out: Path, normalised_dir: Path | None, commit: str) -> str:
+    lines = [
+        "# uwpose results",
+        "",
+        "Test-split errors of each model and baseline: mean position error (m) and mean "
+        "orientation error (°), medians in brackets (docs/architecture.md, Errors). Layout of "
+        "Table 1 of Peng et al. 2024. Baselines use the training split only: the mean pose, "
+        "and the pose of the nearest training image by a classic global descriptor.",
+        "",
+        *main_table(results),
+        "",
+        "## Learning check",
+        "",
+        "A model has learned more than the mean when its median position error is below a "
+        "third of the mean-position baseline's median.",
+        "",
+        *learning_lines(results),
+        "",
+        "## Seed paper, Table 1 (reference)",
+        "",
+        "Mean errors as published by Peng et al. 2024, measured on the paper's own data "
+        "(a real ROV in a real tank; its simulator). A reference, not a like-for-like "
+        "comparison: the rows above come from uwpose's built-in synthetic recordings.",
+        "",
+        *paper_table(results.models),
+        "",
+        "## Details",
+        "",
+        *details_table(results),
+        "",
+        "## Figures",
+        "",
+        *figure_lines(results, out),
+        "",
+        "## Provenance",
+        "",
+        f"- git commit: `{commit}`",
+        f"- evaluations: `{_relative(results.eval_dir, out)}/` (relative to this file)",
+        *_tracking_lines(results),
+        "",
+        *provenance_lines(results, normalised_dir),
+    ]
+    if results.problems:
+        lines += ["", "## Problems", "", *(f"- {p}" for p in results.problems)]
+    return "\n".join(lines) + "\n"
+
+
+def _headline(block: dict[str, Any]) -> dict[str, float]:
+    pos, ori = block["position_error_m"], block["orientation_error_deg"]
+    return {
+        "position_mean_m": pos["mean"],
+        "position_median_m": pos["median"],
+        "orientation_mean_deg": ori["mean"],
+        "orientation_median_deg": ori["median"],
+    }
+
+
+def summary_metrics(results: Results) -> dict[str, dict[str, dict[str, float]]]:
+    """{dataset: {model or baseline: headline errors}} of the cells that ran (DVC metrics)."""
+    summary: dict[str, dict[str, dict[str, float]]] = {}
+    for dataset in results.datasets:
+        cells = {m: _headline(b) for m in results.models if (b := results.get(m, dataset))}
+        cells |= {f"baseline_{k}": _headline(b) for k, b in results.baselines(dataset).items()}
+        if cells:
+            summary[dataset] = cells
+    return summary
+
+
+def write_report(
+    eval_dir: Path,
+    out: Path,
+    normalised_dir: Path | None = None,
+    datasets: Sequence[str] = tuple(DATASETS),
+    models: Sequence[str] = tuple(MODELS),
+    metrics_out: Path | None = None,
+) -> Results:
+    """Write results.md (and, if asked, the headline numbers as JSON for `dvc metrics`)."""
+    results = load_results(eval_dir, datasets, models)
+    text = render(results, out, normalised_dir, git_commit(project_root()))
+    if metrics_out is not None:
+        write_json(metrics_out, summary_metrics(results))
+    with atomic_file(out) as handle:
+        handle.write(text)
+    return results
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "report",
+        help="collect evaluations into reports/results.md",
+        description="Write the results report: the seed paper's Table 1 layout (datasets x "
+        "models, plus mean-pose and nearest-neighbour baselines), the learning check, the "
+        "paper's published numbers as a reference, figures, MLflow run ids, dataset "
+        "fingerprints and the git commit. Missing evaluations are shown as 'not run'.",
+    )
+    root = project_root()
+    parser.add_argument("--eval-dir", type=Path, default=root / "reports" / "eval")
+    parser.add_argument("--normalised-dir", type=Path, default=root / "data" / "normalised")
+    parser.add_argument("--out", type=Path, default=root / "reports" / "results.md")
+    parser.add_argument("--datasets", nargs="+", default=list(DATASETS), metavar="DATASET")
+    parser.add_argument("--models", nargs="+", default=list(MODELS), metavar="MODEL")
+    parser.add_argument(
+        "--metrics-out",
+        type=Path,
+        default=None,
+        help="also write the table's mean/median errors as JSON (for `dvc metrics show`)",
+    )
+    parser.set_defaults(func=_run)
+
+
+def _run(args: Any) -> int:
+    results = write_report(
+        args.eval_dir, args.out, args.normalised_dir, args.datasets, args.models, args.metrics_out
+    )
+    cells = len(results.datasets) * len(results.models)
+    print(f"wrote {args.out}: {len(results.metrics)} of {cells} cells")
+    for problem in results.problems:
+        print(f"uwpose report: warning: {problem}")
+    return 0

@@ -1,0 +1,177 @@
+"""`uwpose report`: Table 1 layout, baselines, learning check, missing cells."""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uwpose import metrics, report
+from uwpose.atomic import read_json, write_json
+
+
+def _block(position_m: float, orientation_deg: float) -> dict:
+    n = 5
+    errors = metrics.PoseErrors(
+        position_m=np.full(n, position_m),
+        orientation_deg=np.full(n, orientation_deg),
+        axis_m=np.full((n, 3), position_m / 2),
+        rpy_deg=np.full((n, 3), orientation_deg / 2),
+    )
+    return metrics.error_report(errors, [[0.01, 1.0], [0.05, 5.0]])
+
+
+def _write_eval(eval_dir: Path, model: str, dataset: str, position_m: float) -> None:
+    out = eval_dir / f"{model}-{dataset}"
+    out.mkdir(parents=True)
+    result = {
+        "model": model,
+        "dataset": dataset,
+        "split": "test",
+        **_block(position_m, 1.5),
+        "checkpoint": f"models/{model}-{dataset}/best.ckpt",
+        "mlflow_run_id": f"run-{model}-{dataset}",
+        "dataset_fingerprint": f"fp-{dataset}",
+        "inference_ms_per_image": 3.25,
+        "baselines": {"mean_pose": _block(0.3, 20.0), "nearest_neighbour": _block(0.08, 4.0)},
+    }
+    write_json(out / "metrics.json", result)
+    for figure in report.FIGURES:
+        (out / figure).write_bytes(b"\x89PNG")
+
+
+@pytest.fixture()
+def evals(tmp_path: Path) -> Path:
+    eval_dir = tmp_path / "reports" / "eval"
+    _write_eval(eval_dir, "posenet_googlenet", "tank1", 0.05)  # below 0.3 / 3
+    _write_eval(eval_dir, "posenet_resnet50", "tank1", 0.2)  # not below
+    _write_eval(eval_dir, "poselstm_resnet50", "simulator", 0.02)
+    normalised = tmp_path / "data" / "normalised"
+    for dataset, fingerprint in (("tank1", "fp-tank1"), ("simulator", "fp-new")):
+        write_json(normalised / dataset / "stats.json", {"source_fingerprint": fingerprint})
+    return eval_dir
+
+
+def _row(text: str, label: str) -> list[str]:
+    line = next(ln for ln in text.splitlines() if ln.startswith(f"| {label} |"))
+    return [c.strip() for c in line.strip("|").split("|")]
+
+
+def test_table_has_paper_layout_and_not_run_cells(evals: Path, tmp_path: Path):
+    out = tmp_path / "reports" / "results.md"
+    results = report.write_report(evals, out, tmp_path / "data" / "normalised")
+    text = out.read_text()
+    assert len(results.metrics) == 3
+    header = next(ln for ln in text.splitlines() if ln.startswith("| Dataset |"))
+    assert "Baseline model (GoogLeNet) | with ResNet-50 | with LSTM" in header
+    assert "Mean pose (train) | Nearest neighbour" in header
+    tank1 = _row(text, "Tank 1")
+    assert tank1[1] == "0.05 m, 1.5° (median 0.05 m, 1.5°)"
+    assert tank1[2].startswith("0.2 m")
+    assert tank1[3] == "not run"
+    assert tank1[4] == "0.3 m, 20° (median 0.3 m, 20°)"
+    assert tank1[5].startswith("0.08 m, 4°")
+    assert _row(text, "Tank 2")[1:] == ["not run"] * 5
+    assert _row(text, "Tank 1 (Augmented)")[1:] == ["not run"] * 5
+
+
+def test_learning_check_line_per_dataset(evals: Path, tmp_path: Path):
+    out = tmp_path / "results.md"
+    report.write_report(evals, out)
+    line = next(ln for ln in out.read_text().splitlines() if ln.startswith("- **Tank 1**"))
+    assert "baseline median 0.3 m, a third is 0.1 m" in line
+    assert "posenet_googlenet 0.05 m below" in line
+    assert "posenet_resnet50 0.2 m NOT below" in line
+    assert "poselstm_resnet50 not run" in line
+
+
+def test_paper_reference_table_figures_and_provenance(evals: Path, tmp_path: Path):
+    out = tmp_path / "reports" / "results.md"
+    report.write_report(evals, out, tmp_path / "data" / "normalised")
+    text = out.read_text()
+    reference = text.split("## Seed paper, Table 1 (reference)")[1].split("## Details")[0]
+    assert "real ROV" in reference and "not a like-for-like" in reference
+    assert _row(reference, "Tank 1")[1:] == [
+        "0.0427 m, 1.29°",
+        "0.0507 m, 1.17°",
+        "0.034 m, 0.786°",
+    ]
+    assert _row(reference, "Tank 1 (Augmented)")[1] == "NA"
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert "eval/posenet_googlenet-tank1/trajectory.png" in links
+    assert all((out.parent / link).is_file() for link in links)
+    assert "`run-posenet_resnet50-tank1`" in text
+    assert "fp-simulator (STALE: normalised data now fp-new)" in text
+    assert re.search(r"git commit: `([0-9a-f]{40}|unknown)", text)
+    assert "100.0%" in text and "3.25" in text  # accuracy within 5cm/5deg, ms per image
+
+
+def test_missing_and_corrupt_evaluations_never_crash(tmp_path: Path):
+    eval_dir = tmp_path / "eval"
+    (eval_dir / "posenet_googlenet-tank2").mkdir(parents=True)
+    (eval_dir / "posenet_googlenet-tank2" / "metrics.json").write_text("{not json")
+    (eval_dir / "posenet_resnet50-tank2").mkdir()
+    write_json(eval_dir / "posenet_resnet50-tank2" / "metrics.json", {"model": "x"})
+    out = tmp_path / "results.md"
+    results = report.write_report(eval_dir, out, tmp_path / "missing")
+    text = out.read_text()
+    assert results.metrics == {}
+    assert len(results.problems) == 2
+    assert _row(text, "Tank 2")[1:] == ["not run"] * 5
+    assert "not valid JSON" in text and "## Problems" in text
+
+
+def test_cli_report_with_chosen_datasets_and_models(evals: Path, tmp_path: Path, capsys):
+    out = tmp_path / "custom.md"
+    argv = ["report", "--eval-dir", str(evals), "--out", str(out)]
+    argv += ["--datasets", "tank1", "--models", "posenet_googlenet", "my_model"]
+    argv += ["--metrics-out", str(tmp_path / "metrics.json")]
+    parser = argparse.ArgumentParser()
+    report.register(parser.add_subparsers())
+    args = parser.parse_args(argv)
+    assert args.func(args) == 0
+    assert "1 of 2 cells" in capsys.readouterr().out
+    text = out.read_text()
+    assert "| Dataset | Baseline model (GoogLeNet) | my_model |" in text
+    assert "Simulator" not in text.split("## Learning check")[0]
+    summary = read_json(tmp_path / "metrics.json")
+    assert list(summary) == ["tank1"]
+    assert list(summary["tank1"]) == [
+        "posenet_googlenet",
+        "baseline_mean_pose",
+        "baseline_nearest_neighbour",
+    ]
+    assert summary["tank1"]["posenet_googlenet"]["position_median_m"] == pytest.approx(0.05)
+
+
+def test_compare_prints_runs_side_by_side_by_id_or_name(tmp_path: Path):
+    import mlflow
+
+    from uwpose import compare
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    client = mlflow.tracking.MlflowClient(uri)
+    experiment = client.create_experiment("cmp", artifact_location=str(tmp_path / "artifacts"))
+    ids = []
+    for name, median in (("posenet_googlenet-tank1", 0.0123), ("poselstm_resnet50-tank1", 0.5)):
+        run = client.create_run(experiment, run_name=name)
+        client.log_param(run.info.run_id, "model", name.split("-")[0])
+        client.log_metric(run.info.run_id, "test_position_error_m_median", median)
+        client.log_metric(run.info.run_id, "test_accuracy_5cm_5deg", 0.75)
+        ids.append(run.info.run_id)
+    text = compare.compare([ids[0], "poselstm_resnet50-tank1"], uri, ["test_position_*", "nope"])
+    lines = text.splitlines()
+    assert lines[0].split("|")[2].strip() == ids[0][:12]
+    assert [c.strip() for c in lines[2].split("|")[1:-1]] == [
+        "run name",
+        "posenet_googlenet-tank1",
+        "poselstm_resnet50-tank1",
+    ]
+    row = next(ln for ln in lines if "test_position_error_m_median" in ln)
+    assert [c.strip() for c in row.split("|")[2:4]] == ["0.0123", "0.5"]
+    assert "test_accuracy" not in text
+    with pytest.raises(ValueError, match="no run with that id or run name"):
+        compare.compare(["missing-run"], uri, ["*"])
