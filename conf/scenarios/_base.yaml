@@ -1,0 +1,43 @@
+# Settings every scenario starts from (a scenario file overrides any key; `inherit`
+# names this file). Resolved values are written to scenario.json of each recording.
+size: [640, 480]              # W x H of both cameras (--size)
+seed: 0                       # textures, trajectory wobble, tracking and sensor noise (--seed)
+water: clear                  # conf/water/<name>.yaml (--water)
+turbidity_range: [clear, very_turbid]   # --turbidity T mixes these, log-linear (T = 0 .. 1)
+splits: {train: 0.70, val: 0.15, test: 0.15}   # --frames N is the total over the passes
+min_frames_per_pass: 3
+
+camera:
+  hfov_deg: 80                # pinhole, principal point at the image centre, no distortion
+  rate_hz: 10                 # stereo pairs per second (shared left/right stamps)
+  start_time_s: 1700000000    # stamp of the first image of the first pass (s since epoch)
+  pass_gap_s: 60              # idle time between passes
+
+rig:
+  baseline_m: 0.08            # right camera at (+b, 0, 0) in the left camera frame (--baseline)
+  lamp_gain: 1.0              # scales every lamp's intensity
+  lamps:                      # positions relative to the midpoint of the two cameras,
+    - position: [-0.14, -0.06, 0.0]    # optical axes (x right, y down, z forward)
+      axis: [0.12, 0.1, 1.0]
+      intensity: [0.5, 0.5, 0.5]
+      exponent: 3              # beam falloff cos^M(theta)
+    - position: [0.14, -0.06, 0.0]
+      axis: [-0.12, 0.1, 1.0]
+      intensity: [0.5, 0.5, 0.5]
+      exponent: 3
+
+sensor:
+  exposure: auto              # auto: set once per recording from a few noise-free frames
+  exposure_percentile: 99.0
+  exposure_target: 0.75       # that percentile of the linear image maps here
+  shot_noise: 2.5e-4          # Poisson-Gaussian: variance = shot * x + read^2 (x in 0..1)
+  read_noise: 0.004
+  gamma: 2.2
+  highlight_knee: 0.8         # tone curve: linear up to here, then a smooth shoulder (no clipping)
+  forward_scatter_angle: 0.02 # blur sigma (rad) per (1/m of scattering b) per m of range
+
+render:
+  subsample: null             # smooth terms (light, haze) every N pixels; null: 2 from 320 px wide
+texture_filter_range_m: 1.0   # textures are prefiltered for a pixel footprint at this range
+jpeg_quality: 92              # images in bags (tank); EuRoC folders use lossless PNG
+preview: {frames_per_pass: 4, tile_width: 160, waters: [clear, coastal, turbid, very_turbid]}

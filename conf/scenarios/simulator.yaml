@@ -1,0 +1,21 @@
+# simulator: spiral inspection of a vertical pipe (Peng et al. 2024, simulator), exact poses.
+inherit: _base
+description: spiral inspection around a vertical pipe over about 2 x 4 x 2 m
+scene: pipe
+format: euroc
+frames: 14400
+camera: {rate_hz: 20}
+texture_filter_range_m: 2.0
+
+trajectory:
+  kind: spiral
+  centre: [0.0, 0.0]
+  radii: [1.0, 2.0]           # x and y semi-axes: the 2 x 4 m footprint
+  pitch_deg: 12
+  max_speed_mps: 0.5          # a short recording of the route is taken at a lower frame rate
+  max_turn_rate_dps: 30
+  wobble: {position_m: 0.01, angle_deg: 0.5, band_hz: [0.02, 0.2]}
+  passes:
+    train: {z: [0.4, 2.4], turns: 6, phase_deg: 0, radius_scale: 1.0}
+    val: {z: [2.3, 0.5], turns: 2, phase_deg: 70, radius_scale: 0.88, clockwise: true}
+    test: {z: [0.5, 2.3], turns: 2, phase_deg: 200, radius_scale: 1.12}

@@ -1,0 +1,24 @@
+# tank2: rotation manoeuvres at 5 points (Peng et al. 2024, tank 2).
+inherit: _base
+description: tank yaw sweeps with some pitch and roll at 5 points
+scene: tank
+format: rosbag
+rig: {lamp_gain: 0.1}         # the lab lights the tank; the lamps add a hotspot
+frames: 4977
+texture_filter_range_m: 0.7
+
+pose_topic: {rate_hz: 30, offset_s: 0.0127, margin_s: 0.2, jitter_s: 0.0015}
+tracking_noise: {position_m: 0.003, rotation_deg: 0.3}
+
+trajectory:
+  kind: sweeps
+  points: [[0.0, 0.0, 0.45], [0.15, 0.22, 0.38], [0.15, -0.22, 0.52], [-0.15, -0.22, 0.4], [-0.15, 0.22, 0.5]]
+  heading_deg: 0
+  transit_fraction: 0.12      # share of each station's time spent moving to it
+  max_speed_mps: 0.25          # a short recording of the route is taken at a lower frame rate
+  max_turn_rate_dps: 30
+  wobble: {position_m: 0.006, angle_deg: 0.6, band_hz: [0.03, 0.3]}
+  passes:                     # yaw span, pitch and roll ranges (deg), sweep cycles and phase
+    train: {yaw: [-80, 80], pitch: [0, 30], roll: [-8, 8], cycles: 2.0, phase: 0.0}
+    val: {yaw: [-70, 70], pitch: [8, 22], roll: [-4, 4], cycles: 1.0, phase: 0.33}
+    test: {yaw: [-75, 75], pitch: [5, 25], roll: [-6, 6], cycles: 1.0, phase: 0.66}

@@ -1,0 +1,89 @@
+"""The generate stage: ``uwpose generate SCENARIO --out DIR`` writes a raw recording.
+
+Scenarios (``conf/scenarios``): ``simulator`` (pipe inspection spiral, EuRoC folders,
+exact poses), ``tank1`` (lawnmower, translations only) and ``tank2`` (yaw sweeps at 5
+points), both as ROS 2 MCAP bags with a noisy tracker pose topic. The work is done by
+``uwpose.synth``; this module only parses arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "generate",
+        help="render a synthetic underwater stereo recording (simulator, tank1, tank2)",
+        description="Render a built-in scenario into a raw recording directory: ROS 2 MCAP bags "
+        "(tank1, tank2) or EuRoC folders (simulator) with one pass per split (train, val, test), "
+        "plus ingest.yaml, scenario.json, preview.png and trajectory.png. Deterministic: the same "
+        "arguments give identical bytes.",
+    )
+    parser.add_argument("scenario", help="scenario name (conf/scenarios): simulator, tank1, tank2")
+    parser.add_argument(
+        "--out", type=Path, required=True, help="recording directory (replaced atomically)"
+    )
+    parser.add_argument(
+        "--frames",
+        type=int,
+        help="stereo pairs over all passes (split 70/15/15); default: the scenario's",
+    )
+    parser.add_argument("--seed", type=int, help="seed of textures, motion and noise (default 0)")
+    parser.add_argument(
+        "--water", help="water preset (conf/water): clear, ib, coastal, turbid, very_turbid"
+    )
+    parser.add_argument(
+        "--turbidity",
+        type=float,
+        help="instead of --water: 0 (clear) .. 1 (very turbid), log-linear",
+    )
+    parser.add_argument("--size", help="image size WxH (default 640x480)")
+    parser.add_argument("--baseline", type=float, help="stereo baseline in metres (default 0.08)")
+    parser.add_argument(
+        "--caustics", type=float, help="strength of floor caustics, 0 .. 2 (default: the scene's)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=0, help="render processes (default: all cores)"
+    )
+    parser.add_argument(
+        "--no-preview", action="store_true", help="skip preview.png and trajectory.png"
+    )
+    parser.add_argument("--quiet", action="store_true", help="print only the summary line")
+    parser.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from uwpose.synth import generate
+
+    workers = args.workers if args.workers > 0 else len(os.sched_getaffinity(0))
+    log = (
+        (lambda message: None)
+        if args.quiet
+        else (lambda message: print(message, file=sys.stderr, flush=True))
+    )
+    summary = generate(
+        args.scenario,
+        args.out,
+        frames=args.frames,
+        seed=args.seed,
+        water=args.water,
+        turbidity=args.turbidity,
+        size=args.size,
+        baseline=args.baseline,
+        caustics=args.caustics,
+        workers=workers,
+        preview=not args.no_preview,
+        log=log,
+    )
+    w, h = summary.size
+    print(
+        f"generated {summary.scenario} -> {summary.out}: {summary.frames} stereo pairs at {w}x{h}, "
+        f"water {summary.water}, {summary.seconds:.1f} s "
+        f"({summary.pairs_per_second:.1f} pairs/s rendered)"
+    )
+    return 0

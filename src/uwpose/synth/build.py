@@ -1,0 +1,188 @@
+"""The parts of a recording, built from its resolved settings: scene, rig, lamps,
+renderer, the passes' motion and stamps, the exposure and the tracker's measurements.
+
+Every random stream has its own sub-seed, so changing one never shifts another.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from uwpose.geometry import matrix_from_quat
+from uwpose.synth.camera import Intrinsics, StereoRig
+from uwpose.synth.render import Renderer, Sensor, lighting_from_config
+from uwpose.synth.scene import Scene, build_scene
+from uwpose.synth.settings import PASSES, Settings, load_yaml
+from uwpose.synth.trajectory import PassMotion, TrajectoryError, Wobble, make_plan, tracking_noise
+from uwpose.synth.water import Lamp, Water
+
+SEED_TEXTURES, SEED_WOBBLE, SEED_TRACKING, SEED_SENSOR, SEED_PARTICLES = 1, 2, 3, 4, 5
+
+Passes = dict[str, tuple[PassMotion, np.ndarray]]
+
+
+def make_rig(settings: Settings) -> StereoRig:
+    w, h = settings.size
+    camera = settings.config.get("camera", {})
+    return StereoRig(
+        Intrinsics.from_hfov(w, h, float(camera.get("hfov_deg", 80.0))), settings.baseline
+    )
+
+
+def make_lamps(settings: Settings) -> list[Lamp]:
+    """Lamps of the rig config, positions relative to the cameras' midpoint -> left frame."""
+    lamps = []
+    rig = settings.config.get("rig", {})
+    gain = float(rig.get("lamp_gain", 1.0))
+    for i, spec in enumerate(rig.get("lamps", [])):
+        try:
+            axis = np.asarray(spec["axis"], float)
+            lamps.append(
+                Lamp(
+                    position=np.asarray(spec["position"], float)
+                    + np.array([settings.baseline / 2, 0.0, 0.0]),
+                    axis=axis / np.linalg.norm(axis),
+                    intensity=np.asarray(spec["intensity"], float) * gain,
+                    exponent=int(spec.get("exponent", 2)),
+                )
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(
+                f"scenario {settings.scenario!r}: rig.lamps[{i}] is invalid ({exc})"
+            ) from None
+    return lamps
+
+
+def make_sensor(settings: Settings, exposure: float = 1.0) -> Sensor:
+    s = settings.config.get("sensor", {})
+    return Sensor(
+        exposure=exposure,
+        shot_noise=float(s.get("shot_noise", 2.5e-4)),
+        read_noise=float(s.get("read_noise", 0.004)),
+        gamma=float(s.get("gamma", 2.2)),
+        knee=float(s.get("highlight_knee", 0.8)),
+        forward_scatter_angle=float(s.get("forward_scatter_angle", 0.02)),
+    )
+
+
+def make_scene(settings: Settings) -> Scene:
+    config = load_yaml("scenes", settings.scene, "scene")
+    try:
+        return build_scene(config, np.random.default_rng([settings.seed, SEED_TEXTURES]))
+    except ValueError as exc:
+        raise ValueError(f"scene {settings.scene!r}: {exc}") from None
+
+
+def make_renderer(
+    settings: Settings, scene: Scene, rig: StereoRig, water: Water, atlas=None
+) -> Renderer:
+    lighting = lighting_from_config(scene.lighting, make_lamps(settings), settings.caustics)
+    render = settings.config.get("render", {})
+    return Renderer(
+        scene,
+        rig,
+        water,
+        lighting,
+        make_sensor(settings),
+        float(settings.config.get("texture_filter_range_m", 1.0)),
+        settings.seed,
+        subsample=render.get("subsample"),
+        atlas=atlas,
+    )
+
+
+def plan_passes(settings: Settings) -> dict[str, tuple[PassMotion, np.ndarray]]:
+    """Motion and image stamps (ns) of each pass; passes follow each other in time."""
+    camera = settings.config.get("camera", {})
+    rate = float(camera.get("rate_hz", 10.0))
+    t0 = int(round(float(camera.get("start_time_s", 1.7e9)) * 1e9))
+    gap = int(round(float(camera.get("pass_gap_s", 60.0)) * 1e9))
+    traj = settings.config.get("trajectory", {})
+    wobble = traj.get("wobble", {})
+    out = {}
+    for index, name in enumerate(PASSES):
+        n = settings.frames[name]
+        try:
+            plan = make_plan(traj, name)
+        except TrajectoryError as exc:
+            raise ValueError(f"scenario {settings.scenario!r}: {exc}") from None
+        length, turning = plan.extent()
+        duration = max(
+            (n - 1) / rate,
+            length / float(traj.get("max_speed_mps", 0.3)),
+            turning / float(traj.get("max_turn_rate_dps", 30.0)),
+        )
+        period_ns = int(round(duration * 1e6 / (n - 1))) * 1000  # whole microseconds
+        stamps = t0 + np.arange(n, dtype=np.int64) * period_ns
+        duration = (n - 1) * period_ns / 1e9
+        jitter = Wobble.random(
+            np.random.default_rng([settings.seed, SEED_WOBBLE, index]),
+            float(wobble.get("position_m", 0.0)),
+            float(wobble.get("angle_deg", 0.0)),
+            tuple(wobble.get("band_hz", [0.03, 0.3])),
+        )
+        out[name] = (PassMotion(name, plan, jitter, t0, duration), stamps)
+        t0 = int(stamps[-1]) + gap
+    return out
+
+
+def pass_rate(motion: PassMotion, stamps: np.ndarray) -> float:
+    """Images per second of a pass (below the camera rate when its route is long)."""
+    return round((len(stamps) - 1) / motion.duration_s, 6)
+
+
+def calibrate_exposure(
+    settings: Settings, renderer: Renderer, passes: dict[str, tuple[PassMotion, np.ndarray]]
+) -> float:
+    """Fixed exposure for the whole recording: a percentile of noise-free frames -> target."""
+    sensor = settings.config.get("sensor", {})
+    if sensor.get("exposure", "auto") != "auto":
+        return float(sensor["exposure"])
+    values = []
+    for motion, stamps in passes.values():
+        picks = stamps[np.linspace(0, len(stamps) - 1, 3).round().astype(int)]
+        pos, quat = motion.poses_at(picks)
+        for p, q, t in zip(pos, quat, picks, strict=True):
+            linear, _ = renderer.radiance(matrix_from_quat(q), p, (t - picks[0]) / 1e9, right=False)
+            values.append(linear.max(axis=-1).ravel())
+    level = float(
+        np.percentile(np.concatenate(values), float(sensor.get("exposure_percentile", 99.0)))
+    )
+    return float(sensor.get("exposure_target", 0.85)) / max(level, 1e-6)
+
+
+def measured_poses(settings: Settings, index: int, motion: PassMotion, stamps: np.ndarray):
+    """Tracker stamps (own rate, offset from the images) and noisy poses."""
+    topic = settings.config.get("pose_topic", {})
+    rate = float(topic.get("rate_hz", 30.0))
+    margin = float(topic.get("margin_s", 0.2))
+    start = (
+        int(stamps[0])
+        - int(round(margin * 1e9))
+        + int(round(float(topic.get("offset_s", 0.0127)) * 1e9))
+    )
+    end = int(stamps[-1]) + int(round(margin * 1e9))
+    count = int((end - start) * rate / 1e9) + 1
+    rng = np.random.default_rng([settings.seed, SEED_TRACKING, index])
+    # The tracker's own clock: nominal rate plus timing jitter, so the offsets to the
+    # image stamps vary (jitter stays far below the period: stamps keep increasing).
+    jitter = rng.normal(0.0, float(topic.get("jitter_s", 0.0)) * 1e9, count).clip(
+        -0.25e9 / rate, 0.25e9 / rate
+    )
+    pose_stamps = start + np.round(np.arange(count) * 1e9 / rate + jitter).astype(np.int64)
+    pos, quat = motion.poses_at(pose_stamps)
+    noise = settings.config.get("tracking_noise", {})
+    pos, quat = tracking_noise(
+        pos, quat, rng, float(noise.get("position_m", 0.003)), float(noise.get("rotation_deg", 0.3))
+    )
+    return pose_stamps, pos, quat
+
+
+def with_exposure(settings: Settings, renderer: Renderer, passes: Passes) -> Renderer:
+    """The renderer with its exposure set for the whole recording."""
+    renderer.sensor = replace(
+        renderer.sensor, exposure=calibrate_exposure(settings, renderer, passes)
+    )
+    return renderer
