@@ -1,0 +1,27 @@
+# best_checkpoint is required: run_dir/best.ckpt, lowest validation median position
+# error (m), weights and hyperparameters only. last_checkpoint: run_dir/last.ckpt, the
+# full training state for resume. Set an entry to null to drop it.
+best_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${run_dir}
+  filename: best
+  monitor: val/position_median_m
+  mode: min
+  save_top_k: 1
+  save_last: false
+  save_weights_only: true
+  auto_insert_metric_name: false
+  enable_version_counter: false
+last_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${run_dir}
+  save_top_k: 0
+  save_last: true
+  enable_version_counter: false
+lr_monitor:
+  _target_: lightning.pytorch.callbacks.LearningRateMonitor
+  logging_interval: epoch
+progress_bar:
+  _target_: lightning.pytorch.callbacks.TQDMProgressBar
+  refresh_rate: 10
+early_stopping: null

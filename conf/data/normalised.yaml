@@ -1,0 +1,9 @@
+# A normalised directory (output of `uwpose normalise`), read by PoseDataModule.
+_target_: uwpose.data.PoseDataModule
+name: tank1
+root: ${paths.normalised_dir}/${data.name}
+crop: 224            # centre crop of the stored S x S images (paper: 256 -> 224)
+batch_size: 32
+num_workers: 0       # > 0 starts worker processes (worth it only for large crops)
+pin_memory: false    # true on GPU
+seed: ${seed}        # shuffling order depends only on (seed, epoch)

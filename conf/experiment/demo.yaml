@@ -1,0 +1,22 @@
+# @package _global_
+# Demo profile: small crops (56-64 px) of a few hundred images, FROM RANDOM
+# INITIALISATION, on a 2-core CPU in about a minute per model. Measured on the
+# built-in tank and simulator scenes (see the training report); the paper profile
+# (224 px, ImageNet weights, GPU) is conf/experiment/paper.yaml.
+#   uwpose train experiment=demo model=poselstm_resnet50 data.name=tank1
+defaults:
+  - override /scheduler: onecycle   # warm-up then anneal: fast, stable from scratch
+  - override /trainer: cpu
+
+data:
+  batch_size: 16         # more updates per epoch; throughput drops < 20 % from 32
+model:
+  pretrained: none
+  dropout: 0.1           # 0.5 (paper) slows learning a lot in a handful of epochs
+  zero_init_residual: true  # ResNets start as identity blocks: trains from scratch in few epochs
+optimizer:
+  lr: 1.0e-3             # one-cycle peak (3e-3 let BN statistics blow up on small sets)
+  weight_decay: 0.0
+trainer:
+  max_epochs: 12
+  gradient_clip_val: 5.0

@@ -1,0 +1,4 @@
+# Kendall and Cipolla 2017: L = Lp exp(-s_x) + s_x + Lq exp(-s_q) + s_q, s_x and s_q learned.
+kind: learned
+s_x: 0.0
+s_q: -3.0

@@ -1,0 +1,38 @@
+# uwpose train: one pose regressor on one normalised dataset.
+#   uwpose train model=poselstm_resnet50 data.name=tank1 trainer.max_epochs=10
+#   uwpose train -m loss.beta=10,30 model.backbone=googlenet,resnet50   (sweep)
+#   uwpose train experiment=demo data.name=tank1 run_dir=models/posenet_googlenet-tank1
+# Groups: data model loss optimizer scheduler trainer callbacks logger experiment.
+defaults:
+  - _self_
+  - paths: default
+  - data: normalised
+  - model: posenet_googlenet
+  - loss: fixed
+  - optimizer: adam
+  - scheduler: none
+  - trainer: cpu
+  - callbacks: default
+  - logger: mlflow
+  - experiment: null
+
+seed: 42
+# Where best.ckpt, last.ckpt and train_summary.json go. Default: Hydra's output
+# directory, so sweep trials never overwrite each other; DVC passes models/<model>-<dataset>.
+run_dir: ${hydra:runtime.output_dir}
+# null: start fresh; auto: continue from run_dir/last.ckpt if present; or a checkpoint path.
+resume: null
+# torch CPU threads (null: torch's default, one per core).
+threads: null
+
+hydra:
+  run:
+    dir: ${paths.log_dir}/train/runs/${now:%Y-%m-%d_%H-%M-%S-%f}
+  sweep:
+    dir: ${paths.log_dir}/train/multiruns/${now:%Y-%m-%d_%H-%M-%S-%f}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false
+  callbacks:
+    mlflow_parent_run:
+      _target_: uwpose.tracking.ParentRunCallback

@@ -1,0 +1,167 @@
+"""``PoseDataModule``: batches from a normalised directory (docs/architecture.md).
+
+Images are memory-mapped uint8 (N, S, S, 3) arrays; an item is the centre crop as a
+uint8 (3, crop, crop) tensor, so nothing is decoded or scaled per item (the model
+normalises on the batch). Positions come out min-max scaled with the training
+statistics of stats.json. ``setup("fit")`` opens train and val only: the test split
+is read by evaluation, once.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from typing import Any
+
+import lightning.pytorch as pl
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from uwpose.dataset import DatasetError
+from uwpose.geometry import position_error
+from uwpose.normalise import NormalisedData, PositionScaler, load_normalised
+
+
+class PoseSplitDataset(Dataset):
+    """One split: centre-cropped uint8 images, normalised positions, w-first quaternions."""
+
+    def __init__(self, images: np.ndarray, poses: np.ndarray, scaler: PositionScaler, crop: int):
+        size = images.shape[1]
+        self.images = images
+        self.offset = (size - crop) // 2
+        self.crop = crop
+        self.positions = scaler.transform(poses[:, :3]).astype(np.float32)
+        self.quaternions = np.ascontiguousarray(poses[:, 3:7], dtype=np.float32)
+
+    def __len__(self) -> int:
+        return len(self.positions)
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        o, c = self.offset, self.crop
+        patch = self.images[index, o : o + c, o : o + c]
+        return {
+            "image": torch.from_numpy(np.ascontiguousarray(patch.transpose(2, 0, 1))),
+            "position": torch.from_numpy(self.positions[index]),
+            "quaternion": torch.from_numpy(self.quaternions[index]),
+            "index": index,
+        }
+
+
+class EpochShuffleSampler(Sampler[int]):
+    """A random order that depends only on (seed, epoch).
+
+    Lightning calls ``set_epoch`` each epoch, so a run resumed from a checkpoint sees
+    the same batches as an uninterrupted one, and the global RNG is left untouched.
+    """
+
+    def __init__(self, length: int, seed: int):
+        self.length = length
+        self.seed = seed
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __iter__(self) -> Iterator[int]:
+        generator = torch.Generator().manual_seed(self.seed + self.epoch)
+        return iter(torch.randperm(self.length, generator=generator).tolist())
+
+
+class PoseDataModule(pl.LightningDataModule):
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        crop: int,
+        batch_size: int = 32,
+        num_workers: int = 0,
+        pin_memory: bool = False,
+        name: str | None = None,
+        seed: int = 0,
+    ):
+        super().__init__()
+        self.root = root
+        self.normalised: NormalisedData = load_normalised(root)
+        self.name = name or str(self.normalised.stats.get("dataset", os.path.basename(root)))
+        size = int(self.normalised.stats["image_size"])
+        if not 1 <= int(crop) <= size:
+            raise ValueError(
+                f"data.crop: expected 1 to the stored image size {size} of "
+                f"{self.normalised.root / 'stats.json'}, got {crop}"
+            )
+        if int(batch_size) < 1:
+            raise ValueError(f"data.batch_size: expected a positive integer, got {batch_size}")
+        self.crop = int(crop)
+        self.batch_size = int(batch_size)
+        self.num_workers = int(num_workers)
+        self.pin_memory = bool(pin_memory)
+        self.seed = int(seed)
+        self._datasets: dict[str, PoseSplitDataset] = {}
+
+    def require_split(self, split: str) -> None:
+        if not self.normalised.has_split(split):
+            raise DatasetError(
+                f"{self.normalised.root / 'stats.json'}, field 'counts': the {split!r} split "
+                f"is empty; training needs 'train' and 'val' rows (model selection uses val)"
+            )
+
+    def split_dataset(self, split: str) -> PoseSplitDataset:
+        if split not in self._datasets:
+            self.require_split(split)
+            data = self.normalised.split(split)
+            self._datasets[split] = PoseSplitDataset(
+                data.images, data.poses, self.normalised.scaler, self.crop
+            )
+        return self._datasets[split]
+
+    def split_dataloader(self, split: str, shuffle: bool = False) -> DataLoader:
+        dataset = self.split_dataset(split)
+        sampler = EpochShuffleSampler(len(dataset), self.seed) if shuffle else None
+        return DataLoader(
+            dataset,
+            batch_size=self.batch_size,
+            sampler=sampler,
+            # Drop a ragged last training batch only where full batches remain.
+            drop_last=shuffle and len(dataset) >= self.batch_size,
+            num_workers=self.num_workers,
+            pin_memory=self.pin_memory,
+            persistent_workers=self.num_workers > 0,
+            # An own generator: creating iterators must not advance the global RNG.
+            generator=torch.Generator().manual_seed(self.seed),
+        )
+
+    def setup(self, stage: str | None = None) -> None:
+        if stage in (None, "fit", "validate"):
+            self.split_dataset("train")
+            self.split_dataset("val")
+
+    def train_dataloader(self) -> DataLoader:
+        return self.split_dataloader("train", shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self.split_dataloader("val")
+
+    def normalisation(self) -> dict[str, Any]:
+        """What a checkpoint needs to rebuild preprocessing and de-normalisation."""
+        stats = self.normalised.stats
+        return {
+            "position_min": list(stats["position_min"]),
+            "position_max": list(stats["position_max"]),
+            "image_mean": list(stats["image_mean"]),
+            "image_std": list(stats["image_std"]),
+            "crop": self.crop,
+            "image_size": int(stats["image_size"]),
+            "dataset": self.name,
+            "source_fingerprint": stats.get("source_fingerprint"),
+        }
+
+    def mean_position_baseline(self, split: str = "val") -> float:
+        """Median error (m) of always predicting the training split's mean position."""
+        self.require_split("train")
+        self.require_split(split)
+        mean = self.normalised.split("train").poses[:, :3].mean(axis=0)
+        truth = self.normalised.split(split).poses[:, :3]
+        return float(np.median(position_error(truth, np.broadcast_to(mean, truth.shape))))

@@ -1,0 +1,336 @@
+"""``PoseRegressor``: backbone x head as a self-contained LightningModule.
+
+The module takes uint8 RGB images and does the image normalisation itself (buffers
+from stats.json), so a checkpoint or an exported graph needs no preprocessing code.
+It predicts normalised positions; ``predict_metric`` inverts the min-max scaling
+exactly like ``uwpose.normalise.PositionScaler.inverse``. All hyperparameters,
+including the normalisation statistics, are saved, so
+``PoseRegressor.load_from_checkpoint(path)`` rebuilds it with no other input.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import lightning.pytorch as pl
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from uwpose.geometry import orientation_error_deg, position_error
+from uwpose.models.backbones import build_backbone
+from uwpose.models.heads import HEADS, AuxRegressor, build_head
+from uwpose.models.losses import build_loss, pose_terms
+from uwpose.normalise import PositionScaler
+
+NORMALISATION_KEYS = (
+    "position_min",
+    "position_max",
+    "image_mean",
+    "image_std",
+    "crop",
+    "image_size",
+    "dataset",
+    "source_fingerprint",
+)
+MONITOR = "val/position_median_m"
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The ``model`` config group (conf/model/*.yaml)."""
+
+    backbone: str = "googlenet"
+    head: str = "affine"
+    name: str | None = None  # None: posenet_<backbone> (affine) or poselstm_<backbone>
+    pretrained: str = "none"
+    weights_path: str | None = None
+    aux_heads: bool = False  # PoseNet's auxiliary regressors; GoogLeNet only
+    aux_loss_weight: float = 0.3
+    feature_dim: int = 2048
+    dropout: float = 0.5
+    lstm_hidden: int = 256
+    lstm_grid: tuple[int, int] = (32, 64)
+    channels_last: bool = True
+    zero_init_residual: bool = False  # ResNets: residual branches start at zero
+
+    @classmethod
+    def from_dict(cls, config: dict[str, Any]) -> ModelConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(config) - known)
+        if unknown:
+            raise ValueError(f"model: unknown setting(s) {unknown}; known: {sorted(known)}")
+        values = dict(config)
+        if "lstm_grid" in values:
+            values["lstm_grid"] = tuple(int(v) for v in values["lstm_grid"])
+        return cls(**values)
+
+    @property
+    def display_name(self) -> str:
+        family = "poselstm" if self.head == "lstm" else "posenet"
+        return self.name or f"{family}_{self.backbone}"
+
+
+def model_name(config: dict[str, Any]) -> str:
+    return ModelConfig.from_dict(config).display_name
+
+
+def _check_normalisation(normalisation: dict[str, Any]) -> None:
+    missing = [k for k in NORMALISATION_KEYS if k not in normalisation]
+    if missing:
+        raise ValueError(f"normalisation: missing field(s) {missing}")
+
+
+def validation_errors(
+    p_true_m: np.ndarray, p_pred_m: np.ndarray, q_true: np.ndarray, q_pred: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame errors (m, deg); a non-finite prediction scores +inf, never NaN."""
+    ok = np.all(np.isfinite(p_pred_m), axis=1) & np.all(np.isfinite(q_pred), axis=1)
+    ok &= np.linalg.norm(np.where(np.isfinite(q_pred), q_pred, 0.0), axis=1) > 1e-12
+    pos = np.full(len(p_true_m), np.inf)
+    ori = np.full(len(p_true_m), np.inf)
+    if np.any(ok):
+        pos[ok] = position_error(p_true_m[ok], p_pred_m[ok])
+        ori[ok] = orientation_error_deg(q_true[ok], q_pred[ok])
+    return pos, ori
+
+
+class PoseRegressor(pl.LightningModule):
+    def __init__(
+        self,
+        model: dict[str, Any],
+        normalisation: dict[str, Any],
+        loss: dict[str, Any] | None = None,
+        optimizer: dict[str, Any] | None = None,
+        scheduler: dict[str, Any] | None = None,
+        load_pretrained: bool = True,
+    ):
+        super().__init__()
+        # logger=False: train.py logs the whole resolved config itself.
+        self.save_hyperparameters(logger=False)
+        self.config = ModelConfig.from_dict(dict(model))
+        _check_normalisation(normalisation)
+        self._build_network(load_pretrained)
+        self.criterion = build_loss(loss or {"kind": "fixed", "beta": 30.0})
+        self._register_normalisation(normalisation)
+        self.best_val: dict[str, float] = {}
+        self._val_outputs: list[tuple[torch.Tensor, ...]] = []
+        if self.config.channels_last:
+            self.to(memory_format=torch.channels_last)
+
+    # -- construction ---------------------------------------------------------------
+    def _build_network(self, load_pretrained: bool) -> None:
+        cfg = self.config
+        if cfg.head not in HEADS:
+            raise ValueError(
+                f"model.head: unknown head {cfg.head!r}; known heads: {', '.join(HEADS)}"
+            )
+        pretrained = cfg.pretrained if load_pretrained else "none"
+        self.backbone = build_backbone(
+            cfg.backbone, pretrained, cfg.weights_path, zero_init_residual=cfg.zero_init_residual
+        )
+        self.head = build_head(
+            cfg.head,
+            self.backbone.out_dim,
+            hidden=cfg.feature_dim,
+            dropout=cfg.dropout,
+            lstm_hidden=cfg.lstm_hidden,
+            lstm_grid=cfg.lstm_grid,
+        )
+        # Auxiliary regressors exist only where the backbone has taps (GoogLeNet).
+        taps = self.backbone.tap_channels if cfg.aux_heads else ()
+        self.aux = nn.ModuleList(AuxRegressor(c) for c in taps)
+
+    def _register_normalisation(self, norm: dict[str, Any]) -> None:
+        mean = torch.tensor(norm["image_mean"], dtype=torch.float32).view(1, 3, 1, 1)
+        std = torch.tensor(norm["image_std"], dtype=torch.float32).view(1, 3, 1, 1)
+        scaler = PositionScaler(np.asarray(norm["position_min"]), np.asarray(norm["position_max"]))
+        # Non-persistent: the hyperparameters are the source of truth on reload.
+        self.register_buffer("image_mean", mean, persistent=False)
+        self.register_buffer("image_std", std, persistent=False)
+        self.register_buffer(
+            "position_min", torch.tensor(scaler.minimum, dtype=torch.float64), persistent=False
+        )
+        self.register_buffer(
+            "position_scale", torch.tensor(scaler.scale, dtype=torch.float64), persistent=False
+        )
+
+    # -- inference ------------------------------------------------------------------
+    def _prepare(self, images: torch.Tensor) -> torch.Tensor:
+        if images.dtype != torch.uint8 or images.ndim != 4 or images.shape[1] != 3:
+            raise TypeError(
+                f"PoseRegressor expects uint8 RGB images (B, 3, H, W), got {images.dtype} "
+                f"{tuple(images.shape)}"
+            )
+        x = (images.float() / 255.0 - self.image_mean) / self.image_std
+        return x.contiguous(memory_format=torch.channels_last) if self.config.channels_last else x
+
+    def _outputs(
+        self, images: torch.Tensor, with_aux: bool
+    ) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """(position, unit quaternion) of the final head, then of the auxiliary heads."""
+        use_aux = with_aux and len(self.aux) > 0
+        feature, taps = self.backbone(self._prepare(images), with_taps=use_aux)
+        raw = [self.head(feature)] + (
+            [aux(t) for aux, t in zip(self.aux, taps, strict=True)] if use_aux else []
+        )
+        return [(p.float(), F.normalize(q.float(), dim=1, eps=1e-12)) for p, q in raw]
+
+    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """uint8 (B, 3, H, W) RGB -> normalised position (B, 3), unit quaternion (B, 4)."""
+        return self._outputs(images, with_aux=False)[0]
+
+    def denormalise(self, position: torch.Tensor) -> torch.Tensor:
+        """Normalised -> metric positions (float64), as PositionScaler.inverse."""
+        return (position.double() + 1.0) * self.position_scale + self.position_min
+
+    @torch.no_grad()
+    def predict_metric(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        position, quaternion = self(images)
+        return self.denormalise(position), quaternion
+
+    # -- training -------------------------------------------------------------------
+    def _loss(self, outputs: list, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        weights = [1.0] + [self.config.aux_loss_weight] * (len(outputs) - 1)
+        total = torch.zeros((), device=self.device)
+        for i, ((p, q), w) in enumerate(zip(outputs, weights, strict=True)):
+            lp, lq = pose_terms(p, q, batch["position"], batch["quaternion"])
+            total = total + w * self.criterion(lp, lq)
+            if i == 0:
+                final_lp, final_lq = lp, lq
+        return {"loss": total, "position": final_lp, "orientation": final_lq}
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        terms = self._loss(self._outputs(batch["image"], with_aux=True), batch)
+        n = len(batch["image"])
+        self.log("train/loss", terms["loss"], on_step=True, on_epoch=True, batch_size=n)
+        self.log("train/position_loss", terms["position"], on_epoch=True, batch_size=n)
+        self.log("train/orientation_loss", terms["orientation"], on_epoch=True, batch_size=n)
+        return terms["loss"]
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        p, q = self(batch["image"])
+        terms = self._loss([(p, q)], batch)
+        self.log("val/loss", terms["loss"], on_epoch=True, batch_size=len(p), sync_dist=True)
+        self._val_outputs.append((p, q, batch["position"], batch["quaternion"]))
+
+    def on_validation_epoch_start(self) -> None:
+        self._val_outputs = []
+
+    def on_validation_epoch_end(self) -> None:
+        if not self._val_outputs:
+            return
+        p, q, p_true, q_true = (torch.cat(t) for t in zip(*self._val_outputs, strict=True))
+        self._val_outputs = []
+        if self.trainer.world_size > 1:
+            p, q, p_true, q_true = (
+                self.all_gather(t).flatten(0, 1) for t in (p, q, p_true, q_true)
+            )
+        pos, ori = validation_errors(
+            self.denormalise(p_true).cpu().numpy(),
+            self.denormalise(p).cpu().numpy(),
+            q_true.double().cpu().numpy(),
+            q.double().cpu().numpy(),
+        )
+        metrics = {
+            "val/position_median_m": float(np.median(pos)),
+            "val/position_mean_m": float(np.mean(pos)),
+            "val/orientation_median_deg": float(np.median(ori)),
+            "val/orientation_mean_deg": float(np.mean(ori)),
+        }
+        self.log_dict(metrics, sync_dist=False)
+        improved = metrics[MONITOR] < self.best_val.get(MONITOR, np.inf)
+        if not self.trainer.sanity_checking and improved:
+            self.best_val = {**metrics, "epoch": float(self.current_epoch)}
+
+    def configure_optimizers(self) -> Any:
+        from hydra.utils import instantiate
+
+        decay, no_decay = [], []
+        for name, param in self.named_parameters():
+            # Biases, norm layers and the learned loss weights take no weight decay.
+            (decay if param.ndim > 1 and not name.startswith("criterion.") else no_decay).append(
+                param
+            )
+        groups = [{"params": decay}, {"params": no_decay, "weight_decay": 0.0}]
+        opt_cfg = self.hparams.optimizer or {"_target_": "torch.optim.Adam", "lr": 1e-3}
+        optimizer = instantiate({**opt_cfg, "_partial_": True})(groups)
+        sched_cfg = dict(self.hparams.scheduler or {})
+        if not sched_cfg.get("_target_"):
+            return optimizer
+        interval = sched_cfg.pop("interval", "epoch")
+        scheduler = instantiate({**sched_cfg, "_partial_": True})
+        scheduler = scheduler(optimizer, **self._schedule_length(scheduler, sched_cfg, interval))
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": scheduler, "interval": interval},
+        }
+
+    def _schedule_length(self, factory: Any, config: dict, interval: str) -> dict[str, int]:
+        """Fill T_max / total_steps from the trainer when the config leaves them out."""
+        import inspect
+
+        params = inspect.signature(factory.func).parameters
+        steps = int(self.trainer.estimated_stepping_batches)
+        length = steps if interval == "step" else int(self.trainer.max_epochs)
+        return {
+            key: (steps if key == "total_steps" else length)
+            for key in ("T_max", "total_steps")
+            if key in params and config.get(key) is None
+        }
+
+    # -- checkpoints ----------------------------------------------------------------
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        # The weights are in the checkpoint: reloading must not fetch ImageNet weights.
+        checkpoint["hyper_parameters"] = {
+            **checkpoint["hyper_parameters"],
+            "load_pretrained": False,
+        }
+        checkpoint["uwpose"] = {
+            "best_val": dict(self.best_val),
+            # RNG states make a resumed run continue exactly like an uninterrupted one.
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "numpy": _numpy_rng_state(),
+                "python": random.getstate(),
+            },
+        }
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        state = checkpoint.get("uwpose", {})
+        self.best_val = dict(state.get("best_val", {}))
+        if getattr(self, "_trainer", None) is not None and "rng" in state:
+            torch.set_rng_state(state["rng"]["torch"])
+            _set_numpy_rng_state(state["rng"]["numpy"])
+            random.setstate(state["rng"]["python"])
+
+    def describe(self) -> dict[str, Any]:
+        """Model settings and parameter count, for logs and reports."""
+        return {
+            **asdict(self.config),
+            "name": self.config.display_name,
+            "parameters": sum(p.numel() for p in self.parameters()),
+        }
+
+
+def _numpy_rng_state() -> dict[str, Any]:
+    """numpy's legacy RNG state as tensors and numbers: a checkpoint that holds numpy
+    arrays cannot be read with torch.load(weights_only=True), the safe default."""
+    name, keys, pos, has_gauss, cached = np.random.get_state()
+    return {
+        "name": name,
+        "keys": torch.from_numpy(keys.astype(np.int64)),
+        "pos": int(pos),
+        "has_gauss": int(has_gauss),
+        "cached_gaussian": float(cached),
+    }
+
+
+def _set_numpy_rng_state(state: dict[str, Any]) -> None:
+    keys = state["keys"].numpy().astype(np.uint32)
+    np.random.set_state(
+        (state["name"], keys, state["pos"], state["has_gauss"], state["cached_gaussian"])
+    )

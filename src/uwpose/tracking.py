@@ -1,0 +1,155 @@
+"""MLflow helpers: where runs go, what they are tagged with, and sweep parent runs.
+
+- Tracking URI: the configured one, else MLFLOW_TRACKING_URI, else
+  ``sqlite:///<project root>/mlflow.db`` (MLflow 3 refuses a bare ./mlruns store).
+- Artifacts of a new experiment go beside a SQLite database (``mlartifacts/``), so
+  a test's temporary store keeps its artifacts in its own folder; a server decides
+  for itself.
+- A Hydra multirun creates one parent run (``ParentRunCallback``) and each trial
+  nests under it with the tag ``mlflow.parentRunId``; the parent's id is handed over
+  in a file in the sweep directory, which works for every launcher (in-process,
+  submitit local or SLURM) that shares the file system.
+
+mlflow is imported inside functions: importing this module stays cheap.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from hydra.experimental.callback import Callback
+
+from uwpose.config import project_root
+
+ENV_TRACKING_URI = "MLFLOW_TRACKING_URI"
+PARENT_RUN_FILE = "mlflow_parent_run.json"
+PARENT_TAG = "mlflow.parentRunId"
+PARAM_VALUE_LIMIT = 250
+
+
+def tracking_uri(configured: str | None = None) -> str:
+    if configured:
+        return str(configured)
+    return os.environ.get(ENV_TRACKING_URI) or f"sqlite:///{project_root() / 'mlflow.db'}"
+
+
+def artifact_location(uri: str, configured: str | None = None) -> str | None:
+    """Artifact root for a new experiment: beside a SQLite file, else the server's choice."""
+    if configured:
+        return str(configured)
+    if uri.startswith("sqlite:///"):
+        return str(Path(uri.removeprefix("sqlite:///")).resolve().parent / "mlartifacts")
+    return None
+
+
+def git_commit(root: Path | None = None) -> str:
+    """HEAD commit of the project, with '-dirty' for uncommitted changes; 'unknown' outside git."""
+    root = root or project_root()
+    try:
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return f"{sha}-dirty" if dirty else sha
+
+
+def flatten_params(config: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
+    """Nested config -> {'a.b': 'value'}, values cut to MLflow's 250 characters."""
+    flat: dict[str, str] = {}
+    for key, value in config.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping) and value:
+            flat.update(flatten_params(value, prefix=f"{name}."))
+        else:
+            flat[name] = str(value)[:PARAM_VALUE_LIMIT]
+    return flat
+
+
+def get_or_create_experiment(client: Any, name: str, artifacts: str | None) -> str:
+    experiment = client.get_experiment_by_name(name)
+    if experiment is not None:
+        return experiment.experiment_id
+    return client.create_experiment(name, artifact_location=artifacts)
+
+
+def make_logger(logger_config: Mapping[str, Any], run_name: str, tags: Mapping[str, str]) -> Any:
+    """Lightning's MLFlowLogger against the resolved tracking URI and artifact root."""
+    from lightning.pytorch.loggers import MLFlowLogger
+
+    uri = tracking_uri(logger_config.get("tracking_uri"))
+    return MLFlowLogger(
+        experiment_name=str(logger_config.get("experiment_name", "uwpose")),
+        run_name=run_name,
+        tracking_uri=uri,
+        tags=dict(tags),
+        artifact_location=artifact_location(uri, logger_config.get("artifact_location")),
+        log_model=False,
+    )
+
+
+def sweep_parent_run_id() -> str | None:
+    """The parent run of the Hydra multirun this process belongs to, if any."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    if not HydraConfig.initialized():
+        return None
+    hydra_cfg = HydraConfig.get()
+    if hydra_cfg.mode != RunMode.MULTIRUN:
+        return None
+    marker = Path(hydra_cfg.sweep.dir) / PARENT_RUN_FILE
+    if not marker.is_file():
+        return None
+    return json.loads(marker.read_text(encoding="utf-8"))["run_id"]
+
+
+class ParentRunCallback(Callback):
+    """Hydra callback: one MLflow parent run per multirun, finished when the sweep ends."""
+
+    def __init__(self) -> None:
+        self.client: Any = None
+        self.run_id: str | None = None
+
+    def on_multirun_start(self, config: Any, **kwargs: Any) -> None:
+        from mlflow import MlflowClient
+
+        logger_cfg = config.get("logger") or {}
+        if not logger_cfg.get("enabled", False):
+            return  # tracking switched off (logger=none)
+        uri = tracking_uri(logger_cfg.get("tracking_uri"))
+        self.client = MlflowClient(tracking_uri=uri)
+        experiment = get_or_create_experiment(
+            self.client,
+            str(logger_cfg.get("experiment_name", "uwpose")),
+            artifact_location(uri, logger_cfg.get("artifact_location")),
+        )
+        sweep_dir = Path(config.hydra.sweep.dir)
+        overrides = " ".join(config.hydra.overrides.task)
+        run = self.client.create_run(
+            experiment,
+            run_name=f"sweep-{sweep_dir.name}",
+            tags={"uwpose.sweep_dir": str(sweep_dir), "uwpose.overrides": overrides[:5000]},
+        )
+        self.run_id = run.info.run_id
+        sweep_dir.mkdir(parents=True, exist_ok=True)
+        from uwpose.atomic import write_json
+
+        write_json(sweep_dir / PARENT_RUN_FILE, {"run_id": self.run_id, "tracking_uri": uri})
+
+    def on_multirun_end(self, config: Any, **kwargs: Any) -> None:
+        if self.client is None or self.run_id is None:
+            return
+        self.client.set_terminated(self.run_id, "FINISHED")

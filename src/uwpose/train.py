@@ -1,0 +1,313 @@
+"""The train verb: a Hydra app composing data x model x loss x optimiser x trainer.
+
+``uwpose train [overrides]`` runs one training; ``uwpose train -m a=1,2 b=x,y`` a
+sweep (one MLflow parent run, trials nested under it). Outputs land in ``run_dir``
+(docs/architecture.md, "Training and evaluation outputs"): ``best.ckpt`` (lowest
+validation median position error, weights only), ``last.ckpt`` (full state, for
+``resume=auto``) and ``train_summary.json``.
+
+Everything that can be wrong with the input (dataset, model settings, weights
+file) is checked in ``prepare`` before the first training step.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+SUMMARY_NAME = "train_summary.json"
+BEST_NAME = "best.ckpt"
+LAST_NAME = "last.ckpt"
+
+
+@dataclass
+class Prepared:
+    """Everything built and checked before training starts."""
+
+    cfg: DictConfig
+    run_dir: Path
+    datamodule: Any
+    model: Any
+    trainer: Any
+    logger: Any
+    best_checkpoint: Any
+    baseline_m: float
+    ckpt_path: str | None
+
+
+def cpu_has_fast_bf16() -> bool:
+    """True where the CPU computes bf16 natively (AVX-512-BF16 or AMX), per /proc/cpuinfo."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text(encoding="utf-8")
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def resolve_precision(precision: str, accelerator: str) -> str:
+    """``auto``: bf16-mixed where the device has fast bf16, else 16-mixed (GPU) / 32 (CPU)."""
+    if precision != "auto":
+        return str(precision)
+    import torch
+
+    if accelerator in ("gpu", "cuda") or (accelerator == "auto" and torch.cuda.is_available()):
+        return "bf16-mixed" if torch.cuda.is_bf16_supported() else "16-mixed"
+    return "bf16-mixed" if cpu_has_fast_bf16() else "32-true"
+
+
+def _container(node: Any) -> Any:
+    return OmegaConf.to_container(node, resolve=True) if node is not None else None
+
+
+def _instantiate(node: Any, **kwargs: Any) -> Any:
+    """hydra.utils.instantiate, re-raising the constructor's own input error unwrapped."""
+    from hydra.errors import InstantiationException
+    from hydra.utils import instantiate
+
+    try:
+        return instantiate(node, **kwargs)
+    except InstantiationException as exc:
+        if isinstance(exc.__cause__, (ValueError, OSError)):
+            raise exc.__cause__ from None
+        raise
+
+
+def build_datamodule(cfg: DictConfig) -> Any:
+    datamodule = _instantiate(cfg.data)
+    datamodule.require_split("train")
+    datamodule.require_split("val")
+    return datamodule
+
+
+def build_model(cfg: DictConfig, datamodule: Any) -> Any:
+    from uwpose.models import PoseRegressor
+
+    return PoseRegressor(
+        model=_container(cfg.model),
+        normalisation=datamodule.normalisation(),
+        loss=_container(cfg.loss),
+        optimizer=_container(cfg.optimizer),
+        scheduler=_container(cfg.get("scheduler")) or None,
+    )
+
+
+def run_tags(cfg: DictConfig, model: Any, datamodule: Any) -> dict[str, str]:
+    from uwpose import tracking
+
+    tags = {
+        "model": model.config.display_name,
+        "backbone": model.config.backbone,
+        "head": model.config.head,
+        "dataset": datamodule.name,
+        "loss": str(cfg.loss.get("kind", "fixed")),
+        "beta": str(cfg.loss.get("beta", "learned")),
+        "git_commit": tracking.git_commit(),
+        "dataset_fingerprint": str(datamodule.normalised.stats.get("source_fingerprint")),
+        "uwpose.run_dir": str(cfg.run_dir),
+    }
+    parent = tracking.sweep_parent_run_id()
+    if parent:
+        tags[tracking.PARENT_TAG] = parent
+    return tags
+
+
+def build_logger(cfg: DictConfig, model: Any, datamodule: Any) -> Any:
+    """An MLflow run with tags, the resolved config as params and as an artifact."""
+    from uwpose import tracking
+
+    if not cfg.logger.get("enabled", False):
+        return None
+    run_name = f"{model.config.display_name}-{datamodule.name}"
+    logger = tracking.make_logger(cfg.logger, run_name, run_tags(cfg, model, datamodule))
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    params = tracking.flatten_params(resolved)
+    params["model.parameters"] = str(model.describe()["parameters"])
+    logger.log_hyperparams(params)
+    logger.experiment.log_text(logger.run_id, OmegaConf.to_yaml(resolved), "config/train.yaml")
+    return logger
+
+
+def build_callbacks(cfg: DictConfig, with_logger: bool) -> tuple[list[Any], Any]:
+    """Every ``callbacks.<name>`` with a ``_target_``; returns them and the best checkpoint."""
+    callbacks, best = [], None
+    for name, node in (cfg.get("callbacks") or {}).items():
+        if node is None or not node.get("_target_"):
+            continue
+        if name == "lr_monitor" and not with_logger:
+            continue  # LearningRateMonitor refuses a trainer without a logger
+        callback = _instantiate(node)
+        callbacks.append(callback)
+        if name == "best_checkpoint":
+            best = callback
+    if best is None:
+        raise ValueError("callbacks.best_checkpoint: the best-checkpoint callback is required")
+    return callbacks, best
+
+
+def build_trainer(cfg: DictConfig, callbacks: list[Any], logger: Any) -> Any:
+    trainer_cfg = OmegaConf.to_container(cfg.trainer, resolve=True)
+    precision = resolve_precision(
+        str(trainer_cfg.pop("precision", "auto")), trainer_cfg.get("accelerator", "auto")
+    )
+    return _instantiate(
+        trainer_cfg,
+        precision=precision,
+        callbacks=callbacks,
+        logger=logger if logger is not None else False,
+        default_root_dir=str(cfg.run_dir),
+    )
+
+
+def resume_path(cfg: DictConfig, run_dir: Path) -> str | None:
+    """``resume``: null (fresh), ``auto`` (run_dir/last.ckpt if present) or a checkpoint path."""
+    resume = cfg.get("resume")
+    if not resume:
+        return None
+    path = run_dir / LAST_NAME if resume == "auto" else Path(str(resume))
+    if resume == "auto" and not path.is_file():
+        return None
+    if not path.is_file():
+        raise ValueError(f"resume: checkpoint {path} not found")
+    return str(path)
+
+
+def prepare(cfg: DictConfig) -> Prepared:
+    """Build and check data, model, logger and trainer; no training step runs here."""
+    import lightning.pytorch as pl
+    import torch
+
+    if cfg.get("threads"):
+        torch.set_num_threads(int(cfg.threads))
+    pl.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    run_dir = Path(str(cfg.run_dir))
+    datamodule = build_datamodule(cfg)
+    baseline = datamodule.mean_position_baseline("val")
+    model = build_model(cfg, datamodule)
+    ckpt_path = resume_path(cfg, run_dir)
+    logger = build_logger(cfg, model, datamodule)
+    callbacks, best = build_callbacks(cfg, logger is not None)
+    trainer = build_trainer(cfg, callbacks, logger)
+    return Prepared(cfg, run_dir, datamodule, model, trainer, logger, best, baseline, ckpt_path)
+
+
+def _progress(prep: Prepared) -> tuple[dict[str, float], int]:
+    """Best validation metrics and epochs done, from the module or else from last.ckpt.
+
+    Under ddp_spawn the training ran in child processes: only the checkpoint knows.
+    """
+    if prep.model.best_val:
+        return prep.model.best_val, int(prep.trainer.current_epoch)
+    last = prep.run_dir / LAST_NAME
+    if not last.is_file():
+        return {}, int(prep.trainer.current_epoch)
+    import torch
+
+    checkpoint = torch.load(last, map_location="cpu", weights_only=False)
+    return checkpoint.get("uwpose", {}).get("best_val", {}), int(checkpoint["epoch"]) + 1
+
+
+def summarise(prep: Prepared) -> dict[str, Any]:
+    from uwpose import tracking
+
+    best, epochs = _progress(prep)
+    cfg = prep.cfg
+    return {
+        "mlflow_run_id": prep.logger.run_id if prep.logger is not None else None,
+        "tracking_uri": tracking.tracking_uri(cfg.logger.get("tracking_uri"))
+        if prep.logger is not None
+        else None,
+        "experiment": str(cfg.logger.get("experiment_name")) if prep.logger is not None else None,
+        "model": prep.model.config.display_name,
+        "dataset": prep.datamodule.name,
+        "backbone": prep.model.config.backbone,
+        "head": prep.model.config.head,
+        "beta": cfg.loss.get("beta"),
+        "epochs": epochs,
+        "best_epoch": int(best["epoch"]) if "epoch" in best else None,
+        "best_val_position_median_m": best.get("val/position_median_m"),
+        "best_val_position_mean_m": best.get("val/position_mean_m"),
+        "best_val_orientation_median_deg": best.get("val/orientation_median_deg"),
+        "best_val_orientation_mean_deg": best.get("val/orientation_mean_deg"),
+        "val_mean_baseline_position_median_m": prep.baseline_m,
+        "dataset_fingerprint": prep.datamodule.normalised.stats.get("source_fingerprint"),
+        "checkpoint": BEST_NAME,
+        "train_seconds": None,
+    }
+
+
+def log_results(prep: Prepared, summary: dict[str, Any]) -> None:
+    if prep.logger is None:
+        return
+    client, run_id = prep.logger.experiment, prep.logger.run_id
+    for key in (
+        "best_val_position_median_m",
+        "best_val_orientation_median_deg",
+        "val_mean_baseline_position_median_m",
+        "train_seconds",
+    ):
+        if summary.get(key) is not None:
+            client.log_metric(run_id, key, float(summary[key]))
+    client.log_artifact(run_id, str(prep.run_dir / SUMMARY_NAME))
+    best = prep.run_dir / BEST_NAME
+    if prep.cfg.logger.get("log_checkpoint", False) and best.is_file():
+        client.log_artifact(run_id, str(best), "checkpoints")
+
+
+def fit(prep: Prepared) -> dict[str, Any]:
+    import time
+
+    from uwpose.atomic import write_json
+
+    start = time.perf_counter()
+    prep.trainer.fit(prep.model, datamodule=prep.datamodule, ckpt_path=prep.ckpt_path)
+    summary = summarise(prep)
+    summary["train_seconds"] = round(time.perf_counter() - start, 2)
+    if prep.trainer.is_global_zero:
+        write_json(prep.run_dir / SUMMARY_NAME, summary)
+        log_results(prep, summary)
+    return summary
+
+
+def run_train(cfg: DictConfig) -> dict[str, Any]:
+    """Train one model as ``cfg`` says; returns train_summary.json's content."""
+    return fit(prepare(cfg))
+
+
+def _task(cfg: DictConfig) -> float:
+    from uwpose.cli import UserError
+
+    try:
+        prep = prepare(cfg)
+    except (UserError, ValueError, OSError) as exc:
+        print(f"uwpose train: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    summary = fit(prep)
+    best = summary["best_val_position_median_m"]
+    if best is None:  # every validation prediction was non-finite: the model diverged
+        print(
+            f"uwpose train: {summary['model']} produced no finite validation error", file=sys.stderr
+        )
+        return float("inf")
+    print(
+        f"trained {summary['model']} on {summary['dataset']}: val median {best:.4f} m / "
+        f"{summary['best_val_orientation_median_deg']:.2f} deg (mean-position baseline "
+        f"{summary['val_mean_baseline_position_median_m']:.4f} m) -> {prep.run_dir}"
+    )
+    # A float return lets Hydra sweepers minimise the validation median position error.
+    return float(best)
+
+
+def hydra_entry() -> int:
+    """Run the Hydra app on sys.argv (cli.main sets it to the overrides)."""
+    import hydra
+
+    from uwpose.config import config_dir, register_resolvers
+
+    register_resolvers()
+    app = hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="train")(_task)
+    app()
+    return 0

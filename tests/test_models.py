@@ -1,0 +1,245 @@
+"""Models: backbone x head shapes and sizes, the LSTM head, losses, pretrained weights."""
+
+from __future__ import annotations
+
+import urllib.error
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torchvision
+
+from uwpose.models import (
+    BACKBONES,
+    HEADS,
+    LSTMHead,
+    PoseRegressor,
+    WeightsError,
+    build_backbone,
+    build_loss,
+    hub_cache_path,
+    quaternion_distance,
+)
+from uwpose.models.losses import pose_terms
+from uwpose.normalise import PositionScaler
+
+NORMALISATION = {
+    "position_min": [-0.2, -0.3, 0.5],
+    "position_max": [0.2, 0.3, 0.5],  # z has zero range: only shifted
+    "image_mean": [0.3, 0.5, 0.4],
+    "image_std": [0.2, 0.25, 0.2],
+    "crop": 32,
+    "image_size": 40,
+    "dataset": "unit",
+    "source_fingerprint": "0" * 16,
+}
+
+# ImageNet classifier sizes from torchvision's weight metadata, minus the classifier
+# layers the backbone drops: the feature extractor's own parameter count.
+CLASSIFIER = {
+    "googlenet": 1024 * 1000 + 1000,
+    "resnet18": 512 * 1000 + 1000,
+    "resnet34": 512 * 1000 + 1000,
+    "resnet50": 2048 * 1000 + 1000,
+    "mobilenet_v3_large": 960 * 1280 + 1280 + 1280 * 1000 + 1000,
+    "efficientnet_b0": 1280 * 1000 + 1000,
+}
+FEATURE_DIM = {
+    "googlenet": 1024,
+    "resnet18": 512,
+    "resnet34": 512,
+    "resnet50": 2048,
+    "mobilenet_v3_large": 960,
+    "efficientnet_b0": 1280,
+}
+
+
+def backbone_parameters(name: str) -> int:
+    weights = getattr(torchvision.models, BACKBONES[name].weights_enum).DEFAULT
+    return weights.meta["num_params"] - CLASSIFIER[name]
+
+
+def head_parameters(head: str, d: int, hidden: int = 256) -> int:
+    fc = d * 2048 + 2048
+    if head == "affine":
+        return fc + 2048 * 7 + 7
+    lstm = lambda inputs: 2 * (4 * hidden * (inputs + hidden) + 8 * hidden)  # noqa: E731
+    return fc + lstm(64) + lstm(32) + 4 * hidden * 7 + 7
+
+
+def aux_parameters(channels: int) -> int:
+    return channels * 128 + 128 + 2048 * 1024 + 1024 + 1024 * 7 + 7
+
+
+def make(backbone: str = "googlenet", head: str = "affine", **model) -> PoseRegressor:
+    return PoseRegressor(
+        model={"backbone": backbone, "head": head, **model}, normalisation=NORMALISATION
+    )
+
+
+def images(batch: int, size: int = 32, seed: int = 0) -> torch.Tensor:
+    generator = torch.Generator().manual_seed(seed)
+    return torch.randint(0, 256, (batch, 3, size, size), dtype=torch.uint8, generator=generator)
+
+
+@pytest.mark.parametrize("head", HEADS)
+@pytest.mark.parametrize("backbone", list(BACKBONES))
+def test_backbone_head_shapes_and_parameter_counts(backbone: str, head: str) -> None:
+    model = make(backbone, head).eval()
+    with torch.no_grad():
+        position, quaternion = model(images(2))
+    assert position.shape == (2, 3) and quaternion.shape == (2, 4)
+    assert position.dtype == torch.float32 and quaternion.dtype == torch.float32
+    np.testing.assert_allclose(quaternion.norm(dim=1).numpy(), 1.0, atol=1e-6)
+    expected = backbone_parameters(backbone) + head_parameters(head, FEATURE_DIM[backbone])
+    assert sum(p.numel() for p in model.parameters()) == expected
+
+
+def test_googlenet_auxiliary_heads_are_switchable_and_train_only() -> None:
+    plain = make("googlenet", aux_heads=False)
+    with_aux = make("googlenet", aux_heads=True)
+    extra = sum(p.numel() for p in with_aux.parameters()) - sum(
+        p.numel() for p in plain.parameters()
+    )
+    assert extra == aux_parameters(512) + aux_parameters(528)  # inception 4a and 4d
+    assert len(with_aux._outputs(images(2), with_aux=True)) == 3
+    assert len(with_aux.eval()(images(2))) == 2  # forward: the final head only
+    # Backbones without inception taps ignore the switch.
+    assert len(make("resnet18", aux_heads=True).aux) == 0
+
+
+def test_lstm_head_is_deterministic_and_works_for_batch_of_one() -> None:
+    model = make("resnet18", "lstm").eval()
+    batch = images(3, seed=1)
+    with torch.no_grad():
+        first = model(batch)
+        second = model(batch)
+        single = model(batch[:1])
+    assert torch.equal(first[0], second[0]) and torch.equal(first[1], second[1])
+    assert single[0].shape == (1, 3) and single[1].shape == (1, 4)
+    torch.testing.assert_close(single[0], first[0][:1], atol=1e-5, rtol=1e-4)
+    head = LSTMHead(16, lstm_hidden=8)
+    assert head(torch.randn(1, 16))[0].shape == (1, 3)
+
+
+def test_quaternion_distance_is_hemisphere_consistent() -> None:
+    q = torch.nn.functional.normalize(torch.randn(5, 4), dim=1)
+    torch.testing.assert_close(quaternion_distance(q, -q), torch.zeros(5))
+    other = torch.nn.functional.normalize(torch.randn(5, 4), dim=1)
+    torch.testing.assert_close(quaternion_distance(q, other), quaternion_distance(q, -other))
+    expected = torch.minimum((q - other).norm(dim=1), (q + other).norm(dim=1))
+    torch.testing.assert_close(quaternion_distance(q, other), expected)
+
+
+def test_fixed_and_learned_losses_have_the_paper_values() -> None:
+    p_true = torch.zeros(2, 3)
+    p_pred = torch.tensor([[3.0, 4.0, 0.0], [0.0, 0.0, 1.0]])  # distances 5 and 1
+    q_true = torch.tensor([[1.0, 0.0, 0.0, 0.0]] * 2)
+    q_pred = torch.tensor([[-1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])  # 0 and sqrt 2
+    lp, lq = pose_terms(p_pred, q_pred, p_true, q_true)
+    assert lp.item() == pytest.approx(3.0)
+    assert lq.item() == pytest.approx(np.sqrt(2) / 2)
+    fixed = build_loss({"kind": "fixed", "beta": 30.0})
+    assert fixed(lp, lq).item() == pytest.approx(3.0 + 30.0 * np.sqrt(2) / 2)
+    learned = build_loss({"kind": "learned", "s_x": 0.5, "s_q": -3.0})
+    expected = 3.0 * np.exp(-0.5) + 0.5 + np.sqrt(2) / 2 * np.exp(3.0) - 3.0
+    assert learned(lp, lq).item() == pytest.approx(expected, rel=1e-6)
+    assert {n for n, _ in learned.named_parameters()} == {"s_x", "s_q"}
+    with pytest.raises(ValueError, match="loss.kind: unknown loss 'l1'"):
+        build_loss({"kind": "l1"})
+
+
+def test_loss_gradient_is_finite_at_zero_error() -> None:
+    p = torch.zeros(2, 3, requires_grad=True)
+    q = torch.tensor([[1.0, 0.0, 0.0, 0.0]] * 2, requires_grad=True)
+    lp, lq = pose_terms(p, q, p.detach().clone(), q.detach().clone())
+    (lp + 30 * lq).backward()
+    assert torch.all(torch.isfinite(p.grad)) and torch.all(torch.isfinite(q.grad))
+
+
+def test_model_normalises_images_inside_and_denormalises_positions_exactly() -> None:
+    model = make("resnet18").eval()
+    x = images(2)
+    prepared = model._prepare(x)
+    expected = (x.float() / 255 - torch.tensor([0.3, 0.5, 0.4]).view(1, 3, 1, 1)) / torch.tensor(
+        [0.2, 0.25, 0.2]
+    ).view(1, 3, 1, 1)
+    torch.testing.assert_close(prepared, expected)
+    normalised = torch.tensor([[-1.0, 1.0, -1.0], [0.25, -0.5, 0.0]])
+    scaler = PositionScaler(
+        np.array(NORMALISATION["position_min"]), np.array(NORMALISATION["position_max"])
+    )
+    metric = model.denormalise(normalised)
+    assert metric.dtype == torch.float64
+    np.testing.assert_array_equal(metric.numpy(), scaler.inverse(normalised.numpy()))
+    position_m, quaternion = model.predict_metric(x)
+    with torch.no_grad():
+        position, _ = model(x)
+    np.testing.assert_array_equal(position_m.numpy(), scaler.inverse(position.numpy()))
+    with pytest.raises(TypeError, match="uint8 RGB images"):
+        model(x.float())
+
+
+def test_unknown_backbone_and_head_name_the_known_ones() -> None:
+    with pytest.raises(ValueError, match="unknown backbone 'vgg16'.*resnet50.*efficientnet_b0"):
+        make("vgg16")
+    with pytest.raises(ValueError, match="model.head: unknown head 'mlp'.*affine, lstm"):
+        make("resnet18", "mlp")
+    with pytest.raises(ValueError, match=r"model: unknown setting\(s\) \['depth'\]"):
+        make("resnet18", depth=3)
+
+
+def test_imagenet_weights_from_a_local_file(tmp_path: Path) -> None:
+    reference = torchvision.models.resnet18(weights=None)
+    path = tmp_path / "resnet18.pth"
+    torch.save(reference.state_dict(), path)
+    backbone = build_backbone("resnet18", "imagenet", weights_path=path)
+    torch.testing.assert_close(backbone.segments[0][0].weight, reference.conv1.weight)
+    torch.testing.assert_close(backbone.segments[0][7][1].bn2.bias, reference.layer4[1].bn2.bias)
+
+
+def test_imagenet_weights_from_the_torch_hub_cache(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))
+    cached, url = hub_cache_path("googlenet")
+    assert cached == tmp_path / "hub" / "checkpoints" / Path(url).name
+    reference = torchvision.models.googlenet(weights=None, aux_logits=True, init_weights=True)
+    cached.parent.mkdir(parents=True)
+    torch.save(reference.state_dict(), cached)  # as torchvision ships it, with aux1/aux2
+    backbone = build_backbone("googlenet", "imagenet")
+    torch.testing.assert_close(backbone.segments[0][0].conv.weight, reference.conv1.conv.weight)
+
+
+def test_unreachable_weights_say_which_file_to_put_where(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))
+
+    def offline(*args, **kwargs):
+        raise urllib.error.URLError("no network")
+
+    # The download itself cannot be exercised offline; the network is what is replaced.
+    monkeypatch.setattr(torch.hub, "load_state_dict_from_url", offline)
+    cached, url = hub_cache_path("resnet50")
+    with pytest.raises(WeightsError) as info:
+        build_backbone("resnet50", "imagenet")
+    message = str(info.value)
+    assert str(cached) in message and url in message and "model.weights_path" in message
+
+
+def test_bad_weights_files_are_reported(tmp_path: Path) -> None:
+    garbage = tmp_path / "weights.pth"
+    garbage.write_bytes(b"not a checkpoint")
+    with pytest.raises(WeightsError, match=f"cannot read {garbage}"):
+        build_backbone("resnet18", "imagenet", weights_path=garbage)
+    with pytest.raises(WeightsError, match="not found"):
+        build_backbone("resnet18", "imagenet", weights_path=tmp_path / "missing.pth")
+    wrong = tmp_path / "resnet34.pth"
+    torch.save(torchvision.models.resnet34(weights=None).state_dict(), wrong)
+    with pytest.raises(WeightsError, match="do not fit this backbone"):
+        build_backbone("resnet18", "imagenet", weights_path=wrong)
+
+
+def test_zero_init_residual_starts_blocks_as_identity() -> None:
+    backbone = build_backbone("resnet50", zero_init_residual=True)
+    assert torch.count_nonzero(backbone.segments[0][4][0].bn3.weight) == 0
+    backbone = build_backbone("resnet50")
+    assert torch.all(backbone.segments[0][4][0].bn3.weight == 1)

@@ -1,0 +1,507 @@
+"""Training: the data module, the Hydra app, MLflow runs, checkpoints, learning and errors.
+
+The data is a learnable toy written through the real contract: a camera looking down
+at a smoothly coloured, textured floor, rendered by a plane homography, so the image
+depends smoothly on the pose. Train and val are different passes over the floor.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from lightning.pytorch import Callback
+from scipy.spatial.transform import Rotation
+
+from uwpose.config import config_dir, register_resolvers
+from uwpose.data import EpochShuffleSampler, PoseDataModule
+from uwpose.dataset import DatasetError, Manifest, base_metadata, write_dataset
+from uwpose.geometry import canonical_quat
+from uwpose.models import PoseRegressor, WeightsError
+from uwpose.normalise import load_normalised, normalise_dataset
+from uwpose.train import fit, prepare
+
+IMAGE = 48  # rendered size; normalised to 40, cropped to 32
+FLOOR_PX_PER_M = 250.0
+SUMMARY_KEYS = {
+    "mlflow_run_id",
+    "tracking_uri",
+    "experiment",
+    "model",
+    "dataset",
+    "backbone",
+    "head",
+    "beta",
+    "epochs",
+    "best_val_position_median_m",
+    "best_val_orientation_median_deg",
+    "val_mean_baseline_position_median_m",
+    "dataset_fingerprint",
+    "checkpoint",
+}
+
+
+def _floor_texture(rng: np.random.Generator) -> np.ndarray:
+    """1.6 x 1.0 m floor: a smooth colour field plus blobs, so every view is distinct."""
+    h, w = int(1.0 * FLOOR_PX_PER_M), int(1.6 * FLOOR_PX_PER_M)
+    field = rng.integers(30, 230, size=(5, 8, 3)).astype(np.uint8)
+    texture = cv2.resize(field, (w, h), interpolation=cv2.INTER_CUBIC)
+    for _ in range(120):
+        colour = tuple(int(c) for c in rng.integers(0, 255, 3))
+        centre = (int(rng.integers(0, w)), int(rng.integers(0, h)))
+        cv2.circle(texture, centre, int(rng.integers(4, 14)), colour, -1)
+    return cv2.GaussianBlur(texture, (3, 3), 0)
+
+
+def _render(texture: np.ndarray, position: np.ndarray, rotation: Rotation) -> np.ndarray:
+    s = FLOOR_PX_PER_M
+    floor_from_px = np.array([[1 / s, 0, -0.8], [0, -1 / s, 0.5], [0, 0, 1]])
+    r_cw = rotation.as_matrix().T
+    k = np.array([[0.9 * IMAGE, 0, IMAGE / 2], [0, 0.9 * IMAGE, IMAGE / 2], [0, 0, 1]])
+    h = k @ np.column_stack([r_cw[:, 0], r_cw[:, 1], -r_cw @ position]) @ floor_from_px
+    return cv2.warpPerspective(texture, h, (IMAGE, IMAGE), flags=cv2.INTER_AREA)
+
+
+def _pass(n: int, phase: float) -> tuple[np.ndarray, list[Rotation]]:
+    """A lawnmower pass over 0.4 x 0.6 x 0.1 m with a little yaw; phase shifts the lanes."""
+    t = np.linspace(0.0, 1.0, n)
+    positions = np.stack(
+        [
+            0.2 * np.sin(2 * np.pi * 4 * t + phase),
+            -0.3 + 0.6 * t,
+            0.45 + 0.05 * np.sin(2 * np.pi * t + phase),
+        ],
+        axis=1,
+    )
+    yaw = 5.0 * np.sin(2 * np.pi * 2 * t + phase)
+    return positions, [Rotation.from_euler("xyz", [170.0, 0.0, a], degrees=True) for a in yaw]
+
+
+def write_floor_dataset(root: Path, counts: dict[str, int], seed: int = 0) -> Path:
+    rng = np.random.default_rng(seed)
+    texture = _floor_texture(rng)
+    rows: dict[str, list] = {k: [] for k in ("ids", "images", "positions", "quats", "splits")}
+    for split, phase in (("train", 0.0), ("val", 0.8), ("test", 2.0)):
+        positions, rotations = _pass(counts.get(split, 0), phase)
+        for i, (position, rotation) in enumerate(zip(positions, rotations, strict=True)):
+            rel = f"images/left/{split}/{i:05d}.png"
+            (root / rel).parent.mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(root / rel), _render(texture, position, rotation))
+            rows["ids"].append(f"{split}_{i:05d}")
+            rows["images"].append(rel)
+            rows["positions"].append(position)
+            rows["quats"].append(rotation.as_quat(scalar_first=True))
+            rows["splits"].append(split)
+    n = len(rows["ids"])
+    manifest = Manifest(
+        ids=np.array(rows["ids"], dtype=object),
+        timestamps=np.arange(n) * 0.1,
+        cameras=np.full(n, "left", dtype=object),
+        images=np.array(rows["images"], dtype=object),
+        positions=np.array(rows["positions"]),
+        quaternions=canonical_quat(np.array(rows["quats"])),
+        splits=np.array(rows["splits"], dtype=object),
+        sequences=np.array(rows["splits"], dtype=object),
+    )
+    metadata = base_metadata(
+        root.name, world_frame="toy floor, z up", provenance={"source": "tests/test_train.py"}
+    )
+    write_dataset(root, manifest, metadata)
+    return root
+
+
+@pytest.fixture(scope="module")
+def floor(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Normalised toy floor: 192 train, 48 val, 32 test frames at 40 px."""
+    base = tmp_path_factory.mktemp("floor")
+    source = write_floor_dataset(base / "floor", {"train": 192, "val": 48, "test": 32})
+    normalise_dataset(source, base / "normalised" / "floor", size=40)
+    return base / "normalised" / "floor"
+
+
+def train_cfg(normalised: Path, run_dir: Path, *overrides: str, tracking: str | None = "sqlite"):
+    """The train app's config as Hydra composes it, on the toy data, quiet.
+
+    ``tracking``: "sqlite" (a store beside run_dir), a tracking URI, or None (logger=none).
+    """
+    if tracking is None:
+        tracking_overrides = ["logger=none"]
+    else:
+        uri = f"sqlite:///{run_dir.parent / 'mlflow.db'}" if tracking == "sqlite" else tracking
+        tracking_overrides = [f"logger.tracking_uri={uri}"]
+    register_resolvers()
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        return compose(
+            "train",
+            overrides=[
+                f"data.root={normalised}",
+                "data.name=floor",
+                "data.crop=32",
+                f"run_dir={run_dir}",
+                "+trainer.enable_progress_bar=false",
+                "callbacks.progress_bar=null",
+                *tracking_overrides,
+                *overrides,
+            ],
+        )
+
+
+def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
+    return subprocess.run(
+        [sys.executable, "-m", "uwpose.cli", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+
+
+def test_data_module_items_are_centre_crops_with_normalised_poses(floor: Path) -> None:
+    dm = PoseDataModule(floor, crop=32, batch_size=8)
+    data = load_normalised(floor)
+    train = data.split("train")
+    item = dm.split_dataset("train")[5]
+    assert item["image"].dtype == torch.uint8 and item["image"].shape == (3, 32, 32)
+    expected = np.asarray(train.images[5, 4:36, 4:36]).transpose(2, 0, 1)
+    np.testing.assert_array_equal(item["image"].numpy(), expected)
+    assert item["position"].dtype == torch.float32 and item["quaternion"].dtype == torch.float32
+    np.testing.assert_allclose(
+        item["position"].numpy(), data.scaler.transform(train.poses[5, :3]), atol=1e-6
+    )
+    np.testing.assert_allclose(item["quaternion"].numpy(), train.poses[5, 3:], atol=1e-7)
+    assert item["index"] == 5
+    batch = next(iter(dm.split_dataloader("val")))
+    assert batch["image"].shape == (8, 3, 32, 32) and batch["position"].shape == (8, 3)
+    assert dm.normalisation()["crop"] == 32 and dm.normalisation()["dataset"] == "floor"
+    assert "test" not in dm._datasets  # nothing opened the test split
+
+
+def test_shuffling_depends_only_on_seed_and_epoch() -> None:
+    sampler = EpochShuffleSampler(50, seed=3)
+    first = list(sampler)
+    assert list(EpochShuffleSampler(50, seed=3)) == first and sorted(first) == list(range(50))
+    sampler.set_epoch(1)
+    assert list(sampler) != first
+
+
+def test_mean_position_baseline(floor: Path) -> None:
+    dm = PoseDataModule(floor, crop=32)
+    data = load_normalised(floor)
+    mean = data.split("train").poses[:, :3].mean(axis=0)
+    val = data.split("val").poses[:, :3]
+    expected = np.median(np.linalg.norm(val - mean, axis=1))
+    assert dm.mean_position_baseline("val") == pytest.approx(expected)
+
+
+@pytest.fixture(scope="module")
+def trained(floor: Path, tmp_path_factory: pytest.TempPathFactory):
+    """posenet_googlenet, demo settings, trained briefly; the test split is deleted first."""
+    base = tmp_path_factory.mktemp("trained")
+    normalised = base / "floor"
+    shutil.copytree(floor, normalised)
+    shutil.rmtree(normalised / "test")  # anything that opened the test split would fail
+    cfg = train_cfg(normalised, base / "run", "experiment=demo", "trainer.max_epochs=14")
+    prep = prepare(cfg)
+    summary = fit(prep)
+    return prep, summary
+
+
+def test_posenet_googlenet_learns_below_a_third_of_the_mean_baseline(trained) -> None:
+    _, summary = trained
+    assert (
+        summary["best_val_position_median_m"] < summary["val_mean_baseline_position_median_m"] / 3
+    )
+
+
+def test_training_writes_the_contract_outputs(trained) -> None:
+    prep, summary = trained
+    run_dir = prep.run_dir
+    assert (run_dir / "best.ckpt").is_file() and (run_dir / "last.ckpt").is_file()
+    on_disk = json.loads((run_dir / "train_summary.json").read_text())
+    assert on_disk == summary
+    assert set(on_disk) >= SUMMARY_KEYS
+    assert on_disk["model"] == "posenet_googlenet" and on_disk["dataset"] == "floor"
+    assert on_disk["backbone"] == "googlenet" and on_disk["head"] == "affine"
+    assert on_disk["beta"] == 30.0 and on_disk["epochs"] == 14
+    assert on_disk["checkpoint"] == "best.ckpt"
+    assert (
+        on_disk["dataset_fingerprint"]
+        == load_normalised(prep.datamodule.root).stats["source_fingerprint"]
+    )
+
+
+def test_mlflow_run_has_tags_params_metrics_and_artifacts(trained) -> None:
+    from mlflow import MlflowClient
+
+    prep, summary = trained
+    client = MlflowClient(tracking_uri=summary["tracking_uri"])
+    run = client.get_run(summary["mlflow_run_id"])
+    tags = run.data.tags
+    assert run.info.run_name == "posenet_googlenet-floor"
+    assert tags["model"] == "posenet_googlenet" and tags["backbone"] == "googlenet"
+    assert tags["head"] == "affine" and tags["dataset"] == "floor" and tags["beta"] == "30.0"
+    assert tags["dataset_fingerprint"] == summary["dataset_fingerprint"] and tags["git_commit"]
+    assert run.data.params["model.backbone"] == "googlenet"
+    assert run.data.params["loss.beta"] == "30.0"
+    assert all(len(v) <= 250 for v in run.data.params.values())
+    history = client.get_metric_history(run.info.run_id, "val/position_median_m")
+    assert len(history) == 14
+    assert min(m.value for m in history) == pytest.approx(summary["best_val_position_median_m"])
+    assert run.data.metrics["val_mean_baseline_position_median_m"] == pytest.approx(
+        summary["val_mean_baseline_position_median_m"]
+    )
+    artifacts = {a.path for a in client.list_artifacts(run.info.run_id)}
+    assert {"config", "train_summary.json", "checkpoints"} <= artifacts
+    # Artifacts of a SQLite store live beside it, never in the project.
+    assert run.info.artifact_uri.startswith(str(prep.run_dir.parent / "mlartifacts"))
+
+
+def test_checkpoints_rebuild_the_model_with_no_other_input(trained) -> None:
+    prep, summary = trained
+    images = torch.stack([prep.datamodule.split_dataset("val")[i]["image"] for i in range(16)])
+    last = PoseRegressor.load_from_checkpoint(prep.run_dir / "last.ckpt", map_location="cpu")
+    model = prep.model.eval()
+    with torch.no_grad():
+        for a, b in zip(last.eval()(images), model(images), strict=True):
+            torch.testing.assert_close(a, b, rtol=0, atol=0)
+    best = PoseRegressor.load_from_checkpoint(prep.run_dir / "best.ckpt", map_location="cpu")
+    assert best.hparams.normalisation == prep.datamodule.normalisation()
+    # best.ckpt is the best epoch: its validation error reproduces the summary's.
+    errors = []
+    loader = prep.datamodule.split_dataloader("val")
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        for batch in loader:
+            position_m, _ = best.eval().predict_metric(batch["image"])
+            truth = best.denormalise(batch["position"])
+            errors.append((position_m - truth).norm(dim=1))
+    # numpy median (mean of the two middle values), as the training metric computes it
+    median = float(np.median(torch.cat(errors).float().numpy()))
+    assert median == pytest.approx(summary["best_val_position_median_m"], rel=2e-2)
+
+
+def test_errors_stop_before_training(floor: Path, tmp_path: Path, toy_dataset) -> None:
+    run_dir = tmp_path / "run"
+    with pytest.raises(DatasetError, match=r"stats.json.*uwpose normalise"):
+        prepare(train_cfg(tmp_path / "missing", run_dir))
+    no_val = normalise_dataset(
+        toy_dataset("noval", counts={"train": 6, "test": 2}), tmp_path / "noval", size=40
+    ).root
+    with pytest.raises(DatasetError, match=r"field 'counts': the 'val' split is empty"):
+        prepare(train_cfg(no_val, run_dir))
+    with pytest.raises(ValueError, match="unknown backbone 'resnet5'; known backbones: googlenet"):
+        prepare(train_cfg(floor, run_dir, "model.backbone=resnet5"))
+    garbage = tmp_path / "weights.pth"
+    garbage.write_bytes(b"\x00" * 64)
+    with pytest.raises(WeightsError, match=f"cannot read {garbage}"):
+        prepare(
+            train_cfg(floor, run_dir, "model.pretrained=imagenet", f"model.weights_path={garbage}")
+        )
+    with pytest.raises(ValueError, match="data.crop: expected 1 to the stored image size 40"):
+        prepare(train_cfg(floor, run_dir, "data.crop=64"))
+    with pytest.raises(ConfigCompositionException, match="model.bakbone"):
+        train_cfg(floor, run_dir, "model.bakbone=resnet50")
+    assert not run_dir.exists()  # nothing trained, nothing written
+
+
+class Crash(Callback):
+    """Kills training (an exception out of fit) once ``step`` optimiser steps are done."""
+
+    def __init__(self, step: int):
+        self.step = step
+
+    def on_train_batch_end(self, trainer, *args) -> None:
+        if trainer.global_step >= self.step:
+            raise RuntimeError("killed")
+
+
+def test_a_run_killed_mid_epoch_resumes_to_the_same_weights(floor: Path, tmp_path: Path) -> None:
+    common = (
+        "model=poselstm_googlenet",  # dropout in three heads and an LSTM: RNG matters
+        "experiment=demo",
+        "trainer.max_epochs=3",
+        "trainer.deterministic=true",
+    )
+    whole = prepare(train_cfg(floor, tmp_path / "whole", *common, tracking=None))
+    whole_summary = fit(whole)
+    crashed = prepare(train_cfg(floor, tmp_path / "crashed", *common, tracking=None))
+    steps_per_epoch = len(crashed.datamodule.train_dataloader())
+    crashed.trainer.callbacks.append(Crash(steps_per_epoch + 3))  # inside the second epoch
+    with pytest.raises(RuntimeError, match="killed"):
+        fit(crashed)
+    assert not (tmp_path / "crashed" / "train_summary.json").exists()
+    resumed = prepare(train_cfg(floor, tmp_path / "crashed", *common, "resume=auto", tracking=None))
+    assert resumed.ckpt_path == str(tmp_path / "crashed" / "last.ckpt")
+    summary = fit(resumed)
+    for (name, a), (_, b) in zip(
+        whole.model.state_dict().items(), resumed.model.state_dict().items(), strict=True
+    ):
+        assert torch.equal(a, b), name
+    for key in ("best_val_position_median_m", "best_val_orientation_median_deg", "best_epoch"):
+        assert summary[key] == whole_summary[key]
+
+
+def test_cli_reports_config_typos_and_input_errors(tmp_path: Path) -> None:
+    typo = run_cli("train", "model.bakbone=resnet50", cwd=tmp_path)
+    assert typo.returncode == 1
+    assert "Could not override 'model.bakbone'" in typo.stderr
+    missing = run_cli(
+        "train",
+        f"data.root={tmp_path / 'nowhere'}",
+        f"hydra.run.dir={tmp_path / 'hydra'}",
+        f"logger.tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}",
+        cwd=tmp_path,
+    )
+    assert missing.returncode == 2
+    assert f"uwpose train: error: {tmp_path / 'nowhere' / 'stats.json'}" in missing.stderr
+    assert not (tmp_path / "hydra" / "best.ckpt").exists()
+
+
+def test_multirun_nests_each_trial_under_a_parent_run(floor: Path, tmp_path: Path) -> None:
+    from mlflow import MlflowClient
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    sweep = tmp_path / "sweep"
+    result = run_cli(
+        "train",
+        "-m",
+        "loss.beta=10,30",
+        f"data.root={floor}",
+        "data.name=floor",
+        "data.crop=32",
+        "trainer.max_epochs=1",
+        "logger.log_checkpoint=false",
+        f"logger.tracking_uri={uri}",
+        f"hydra.sweep.dir={sweep}",
+        "callbacks.progress_bar=null",
+        "+trainer.enable_progress_bar=false",
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    parent_id = json.loads((sweep / "mlflow_parent_run.json").read_text())["run_id"]
+    client = MlflowClient(tracking_uri=uri)
+    parent = client.get_run(parent_id)
+    assert parent.info.status == "FINISHED"
+    assert parent.data.tags["uwpose.sweep_dir"] == str(sweep)
+    children = client.search_runs(
+        [parent.info.experiment_id], filter_string=f"tags.mlflow.parentRunId = '{parent_id}'"
+    )
+    assert sorted(run.data.tags["beta"] for run in children) == ["10.0", "30.0"]
+    for run in children:
+        assert "val/position_median_m" in run.data.metrics
+    for trial in ("0", "1"):
+        summary = json.loads((sweep / trial / "train_summary.json").read_text())
+        assert summary["mlflow_run_id"] in {run.info.run_id for run in children}
+        assert (sweep / trial / "best.ckpt").is_file()
+
+
+@pytest.mark.slow
+def test_ddp_on_two_cpu_processes(floor: Path, tmp_path: Path) -> None:
+    cfg = train_cfg(
+        floor,
+        tmp_path / "ddp",
+        "trainer.devices=2",
+        "trainer.strategy=ddp_spawn",
+        "trainer.max_epochs=2",
+        tracking=None,
+    )
+    summary = fit(prepare(cfg))
+    assert summary["epochs"] == 2
+    assert np.isfinite(summary["best_val_position_median_m"])
+    model = PoseRegressor.load_from_checkpoint(tmp_path / "ddp" / "best.ckpt")
+    assert model.hparams.normalisation["dataset"] == "floor"
+
+
+@pytest.mark.slow
+def test_sweep_through_the_submitit_local_launcher(floor: Path, tmp_path: Path) -> None:
+    sweep = tmp_path / "sweep"
+    result = run_cli(
+        "train",
+        "-m",
+        "hydra/launcher=local_jobs",
+        "model.backbone=googlenet,resnet18",
+        f"data.root={floor}",
+        "data.name=floor",
+        "data.crop=32",
+        "trainer.max_epochs=1",
+        "logger=none",
+        f"hydra.sweep.dir={sweep}",
+        "callbacks.progress_bar=null",
+        "+trainer.enable_progress_bar=false",
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    backbones = {
+        json.loads((sweep / t / "train_summary.json").read_text())["backbone"] for t in "01"
+    }
+    assert backbones == {"googlenet", "resnet18"}
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.server
+def test_training_logs_to_a_real_mlflow_server(floor: Path, tmp_path: Path) -> None:
+    import time
+    import urllib.request
+
+    from mlflow import MlflowClient
+
+    port = _free_port()
+    server = subprocess.Popen(
+        [
+            str(Path(sys.executable).parent / "mlflow"),
+            "server",
+            "--backend-store-uri",
+            f"sqlite:///{tmp_path / 'server.db'}",
+            "--artifacts-destination",
+            str(tmp_path / "server-artifacts"),
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--workers",
+            "1",
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    uri = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 90
+        while True:
+            try:
+                urllib.request.urlopen(f"{uri}/health", timeout=2)
+                break
+            except OSError:
+                if time.monotonic() > deadline or server.poll() is not None:
+                    pytest.fail("mlflow server did not start")
+                time.sleep(0.5)
+        cfg = train_cfg(
+            floor, tmp_path / "run", "trainer.max_epochs=1", f"logger.tracking_uri={uri}"
+        )
+        summary = fit(prepare(cfg))
+        run = MlflowClient(tracking_uri=uri).get_run(summary["mlflow_run_id"])
+        assert run.data.tags["model"] == "posenet_googlenet"
+        assert "val/position_median_m" in run.data.metrics
+        assert (tmp_path / "server-artifacts").is_dir()  # artifacts went through the server
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
