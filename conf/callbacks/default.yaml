@@ -12,11 +12,13 @@ best_checkpoint:
   save_weights_only: true
   auto_insert_metric_name: false
   enable_version_counter: false
-last_checkpoint:
+last_checkpoint:            # monitor null + top 1: the latest epoch, overwritten each epoch
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${run_dir}
-  save_top_k: 0
-  save_last: true
+  filename: last
+  monitor: null
+  save_top_k: 1
+  save_last: false
   enable_version_counter: false
 lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor

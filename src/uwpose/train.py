@@ -104,7 +104,8 @@ def run_tags(cfg: DictConfig, model: Any, datamodule: Any) -> dict[str, str]:
         "head": model.config.head,
         "dataset": datamodule.name,
         "loss": str(cfg.loss.get("kind", "fixed")),
-        "beta": str(cfg.loss.get("beta", "learned")),
+        # float() so that loss.beta=10 and loss.beta=10.0 tag (and compare) alike
+        "beta": "learned" if cfg.loss.get("beta") is None else str(float(cfg.loss.beta)),
         "git_commit": tracking.git_commit(),
         "dataset_fingerprint": str(datamodule.normalised.stats.get("source_fingerprint")),
         "uwpose.run_dir": str(cfg.run_dir),
