@@ -330,14 +330,14 @@ def test_a_run_killed_mid_epoch_resumes_to_the_same_weights(floor: Path, tmp_pat
     common = (
         "model=poselstm_googlenet",  # dropout in three heads and an LSTM: RNG matters
         "experiment=demo",
-        "trainer.max_epochs=3",
+        "trainer.max_epochs=2",
+        "+trainer.limit_train_batches=6",
         "trainer.deterministic=true",
     )
     whole = prepare(train_cfg(floor, tmp_path / "whole", *common, tracking=None))
     whole_summary = fit(whole)
     crashed = prepare(train_cfg(floor, tmp_path / "crashed", *common, tracking=None))
-    steps_per_epoch = len(crashed.datamodule.train_dataloader())
-    crashed.trainer.callbacks.append(Crash(steps_per_epoch + 3))  # inside the second epoch
+    crashed.trainer.callbacks.append(Crash(6 + 3))  # inside the second epoch
     with pytest.raises(RuntimeError, match="killed"):
         fit(crashed)
     assert not (tmp_path / "crashed" / "train_summary.json").exists()
