@@ -10,7 +10,8 @@ all measured in the same process after warm-up steps, so the ratios hold on a no
 shared machine. Reference figures: shared/notes/machine.md.
 
     .venv/bin/python benchmarks/bench_train.py --crop 64 --steps 30
-    .venv/bin/python benchmarks/bench_train.py --data data/normalised/tank1 --presets posenet_googlenet
+    .venv/bin/python benchmarks/bench_train.py --data data/normalised/tank1 \
+        --presets posenet_googlenet
 """
 
 from __future__ import annotations
@@ -89,7 +90,14 @@ class StepTimer:
 
 
 def trainer_rate(
-    preset: str, data: Path, crop: int, batch: int, steps: int, warmup: int, scratch: Path
+    preset: str,
+    data: Path,
+    crop: int,
+    batch: int,
+    steps: int,
+    warmup: int,
+    scratch: Path,
+    extra: list[str],
 ) -> float:
     from hydra import compose, initialize_config_dir
 
@@ -110,6 +118,7 @@ def trainer_rate(
         "+trainer.limit_val_batches=0",
         "+trainer.enable_progress_bar=false",
         "callbacks.progress_bar=null",
+        *extra,
     ]
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         cfg = compose("train", overrides=overrides)
@@ -169,6 +178,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20, help="timed steps per measurement")
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--no-fp32", action="store_true", help="skip the fp32 bare loop")
+    parser.add_argument(
+        "--override", nargs="*", default=[], help="extra Hydra overrides for the trainer run"
+    )
     args = parser.parse_args()
     torch.manual_seed(0)
     with tempfile.TemporaryDirectory(prefix="uwpose-bench-") as tmp:
@@ -178,17 +190,15 @@ def main() -> None:
             f"threads {torch.get_num_threads()}, crop {args.crop}, batch {args.batch}, "
             f"{args.steps} timed steps after {args.warmup} warm-up, data {data}"
         )
-        header = f"{'preset':22s} {'trainer':>9s} {'bare':>9s} {'ratio':>6s} {'bare fp32':>10s} {'bf16/fp32':>9s}"
-        print(header + "   (images/s)")
+        columns = ("trainer", "bare", "ratio", "bare fp32", "bf16/fp32")
+        print(f"{'preset':22s} " + " ".join(f"{c:>10s}" for c in columns) + "   (images/s)")
         for preset in args.presets:
             common = (preset, data, args.crop, args.batch, args.steps, args.warmup)
-            real = trainer_rate(*common, scratch)
+            real = trainer_rate(*common, scratch, args.override)
             bare = bare_rate(*common, bf16=True)
             fp32 = float("nan") if args.no_fp32 else bare_rate(*common, bf16=False)
-            print(
-                f"{preset:22s} {real:9.1f} {bare:9.1f} {real / bare:6.2f} {fp32:10.1f} {bare / fp32:9.2f}",
-                flush=True,
-            )
+            row = (real, bare, real / bare, fp32, bare / fp32)
+            print(f"{preset:22s} " + " ".join(f"{v:10.2f}" for v in row), flush=True)
 
 
 if __name__ == "__main__":
