@@ -22,6 +22,9 @@ seed: 42
 run_dir: ${hydra:runtime.output_dir}
 # null: start fresh; auto: continue from run_dir/last.ckpt if present; or a checkpoint path.
 resume: null
+# false: delete run_dir/last.ckpt once training has completed (the DVC pipeline does:
+# only an interrupted run needs it, and it is 3x the size of best.ckpt).
+keep_last_checkpoint: true
 # torch CPU threads (null: torch's default, one per core).
 threads: null
 
@@ -36,3 +39,5 @@ hydra:
   callbacks:
     mlflow_parent_run:
       _target_: uwpose.tracking.ParentRunCallback
+    sweep_summary:          # after the parent run: ends first, logs the table into it
+      _target_: uwpose.tracking.SweepSummaryCallback

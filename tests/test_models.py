@@ -83,6 +83,11 @@ def images(batch: int, size: int = 32, seed: int = 0) -> torch.Tensor:
     return torch.randint(0, 256, (batch, 3, size, size), dtype=torch.uint8, generator=generator)
 
 
+def test_registry_holds_the_issue_backbones_and_both_heads() -> None:
+    # The shape and size test below runs over the registry: it must not shrink silently.
+    assert set(BACKBONES) >= set(FEATURE_DIM) and set(HEADS) == {"affine", "lstm"}
+
+
 @pytest.mark.parametrize("head", HEADS)
 @pytest.mark.parametrize("backbone", list(BACKBONES))
 def test_backbone_head_shapes_and_parameter_counts(backbone: str, head: str) -> None:

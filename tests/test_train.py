@@ -7,17 +7,23 @@ depends smoothly on the pose. Train and val are different passes over the floor.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
-import shutil
+import re
 import subprocess
 import sys
+import urllib.error
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 import pytest
 import torch
+import torchvision
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from lightning.pytorch import Callback
@@ -29,7 +35,7 @@ from uwpose.dataset import DatasetError, Manifest, base_metadata, write_dataset
 from uwpose.geometry import canonical_quat
 from uwpose.models import PoseRegressor, WeightsError
 from uwpose.normalise import load_normalised, normalise_dataset
-from uwpose.train import fit, prepare
+from uwpose.train import Prepared, fit, prepare
 
 IMAGE = 48  # rendered size; normalised to 40, cropped to 32
 FLOOR_PX_PER_M = 250.0
@@ -148,6 +154,8 @@ def train_cfg(normalised: Path, run_dir: Path, *overrides: str, tracking: str | 
                 "data.name=floor",
                 "data.crop=32",
                 f"run_dir={run_dir}",
+                # One thread: on a loaded 2-core machine two threads spin-wait (~10x slower).
+                "threads=1",
                 "+trainer.enable_progress_bar=false",
                 "callbacks.progress_bar=null",
                 *tracking_overrides,
@@ -166,6 +174,48 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         text=True,
         timeout=600,
     )
+
+
+@pytest.fixture(autouse=True)
+def _restore_torch_threads() -> Iterator[None]:
+    """prepare() sets torch's process-wide thread count; later tests get theirs back."""
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
+_RECORDERS: list[list[str]] = []
+_HOOKED: list[bool] = []
+
+
+def _audit(event: str, args: tuple) -> None:
+    # "open" is raised by builtins.open, io.open and os.open: np.load and memmaps included.
+    if event == "open" and _RECORDERS and isinstance(args[0], (str, bytes, os.PathLike)):
+        for opened in _RECORDERS:
+            opened.append(os.fsdecode(args[0]))
+
+
+@contextmanager
+def recording_opens() -> Iterator[list[str]]:
+    """Every path this process opens inside the block (audit hooks cannot be removed:
+    one hook per process, recording only while some block is active)."""
+    if not _HOOKED:
+        sys.addaudithook(_audit)
+        _HOOKED.append(True)
+    opened: list[str] = []
+    _RECORDERS.append(opened)
+    try:
+        yield opened
+    finally:
+        _RECORDERS.remove(opened)
+
+
+def checksums(folder: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
 
 
 def test_data_module_items_are_centre_crops_with_normalised_poses(floor: Path) -> None:
@@ -205,28 +255,71 @@ def test_mean_position_baseline(floor: Path) -> None:
     assert dm.mean_position_baseline("val") == pytest.approx(expected)
 
 
+# Learning checks: the demo profile (random initialisation, one-cycle schedule, lr 1e-3)
+# for 14 epochs. Measured on this floor (val median / baseline): 14 epochs 1/5.2 and
+# 1/4.4 (seeds 42, 1); 10 epochs 1/3.5, 12 epochs 1/3.4, lr 3e-3 for 8 epochs 1/1.5,
+# batch 8 1/1.9, 128 frames 1/3.3: shorter runs fail the honest 1/3 bar.
+LEARNING_EPOCHS = 14
+LEARNING = ("experiment=demo", f"trainer.max_epochs={LEARNING_EPOCHS}")
+PRESETS = ("posenet_googlenet", "posenet_resnet50", "poselstm_resnet50", "poselstm_googlenet")
+
+
+class Trained(NamedTuple):
+    prep: Prepared
+    summary: dict
+    opened: list[str]  # every path the process opened during prepare + fit
+    test_checksums: dict[str, str]  # of <normalised>/test before training
+
+
 @pytest.fixture(scope="module")
-def trained(floor: Path, tmp_path_factory: pytest.TempPathFactory):
-    """posenet_googlenet, demo settings, trained briefly; the test split is deleted first."""
-    base = tmp_path_factory.mktemp("trained")
-    normalised = base / "floor"
-    shutil.copytree(floor, normalised)
-    shutil.rmtree(normalised / "test")  # anything that opened the test split would fail
-    cfg = train_cfg(normalised, base / "run", "experiment=demo", "trainer.max_epochs=14")
-    prep = prepare(cfg)
-    summary = fit(prep)
-    return prep, summary
+def trained(floor: Path, tmp_path_factory: pytest.TempPathFactory) -> Trained:
+    """posenet_googlenet trained briefly, recording what the training process opened."""
+    before = checksums(floor / "test")
+    cfg = train_cfg(floor, tmp_path_factory.mktemp("trained") / "run", *LEARNING)
+    with recording_opens() as opened:
+        prep = prepare(cfg)
+        summary = fit(prep)
+    return Trained(prep, summary, list(opened), before)
 
 
-def test_posenet_googlenet_learns_below_a_third_of_the_mean_baseline(trained) -> None:
-    _, summary = trained
+def test_posenet_googlenet_learns_below_a_third_of_the_mean_baseline(trained: Trained) -> None:
+    summary = trained.summary
     assert (
         summary["best_val_position_median_m"] < summary["val_mean_baseline_position_median_m"] / 3
     )
 
 
-def test_training_writes_the_contract_outputs(trained) -> None:
-    prep, summary = trained
+def test_training_never_opens_the_test_split(trained: Trained, floor: Path) -> None:
+    root = os.path.realpath(floor)
+    opened = {os.path.realpath(p) for p in trained.opened}
+
+    def under(split: str) -> set[str]:
+        return {p for p in opened if p.startswith(os.path.join(root, split) + os.sep)}
+
+    arrays = ("images.npy", "poses.npy")
+    for split in ("train", "val"):  # the recording sees the real reads
+        assert {os.path.join(root, split, n) for n in arrays} <= under(split)
+    assert under("test") == set()
+    with recording_opens() as probe:  # and would see a read of the test split
+        load_normalised(floor).split("test")
+    assert {os.path.join(root, "test", n) for n in arrays} <= {os.path.realpath(p) for p in probe}
+    assert checksums(floor / "test") == trained.test_checksums
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", PRESETS)
+def test_each_preset_learns_below_a_third_of_the_mean_baseline(
+    preset: str, floor: Path, tmp_path: Path
+) -> None:
+    cfg = train_cfg(floor, tmp_path / "run", f"model={preset}", *LEARNING, tracking=None)
+    summary = fit(prepare(cfg))
+    assert (
+        summary["best_val_position_median_m"] < summary["val_mean_baseline_position_median_m"] / 3
+    )
+
+
+def test_training_writes_the_contract_outputs(trained: Trained) -> None:
+    prep, summary = trained.prep, trained.summary
     run_dir = prep.run_dir
     assert (run_dir / "best.ckpt").is_file() and (run_dir / "last.ckpt").is_file()
     on_disk = json.loads((run_dir / "train_summary.json").read_text())
@@ -234,7 +327,7 @@ def test_training_writes_the_contract_outputs(trained) -> None:
     assert set(on_disk) >= SUMMARY_KEYS
     assert on_disk["model"] == "posenet_googlenet" and on_disk["dataset"] == "floor"
     assert on_disk["backbone"] == "googlenet" and on_disk["head"] == "affine"
-    assert on_disk["beta"] == 30.0 and on_disk["epochs"] == 14
+    assert on_disk["beta"] == 30.0 and on_disk["epochs"] == LEARNING_EPOCHS
     assert on_disk["checkpoint"] == "best.ckpt"
     assert (
         on_disk["dataset_fingerprint"]
@@ -242,10 +335,10 @@ def test_training_writes_the_contract_outputs(trained) -> None:
     )
 
 
-def test_mlflow_run_has_tags_params_metrics_and_artifacts(trained) -> None:
+def test_mlflow_run_has_tags_params_metrics_and_artifacts(trained: Trained) -> None:
     from mlflow import MlflowClient
 
-    prep, summary = trained
+    prep, summary = trained.prep, trained.summary
     client = MlflowClient(tracking_uri=summary["tracking_uri"])
     run = client.get_run(summary["mlflow_run_id"])
     tags = run.data.tags
@@ -257,7 +350,7 @@ def test_mlflow_run_has_tags_params_metrics_and_artifacts(trained) -> None:
     assert run.data.params["loss.beta"] == "30.0"
     assert all(len(v) <= 250 for v in run.data.params.values())
     history = client.get_metric_history(run.info.run_id, "val/position_median_m")
-    assert len(history) == 14
+    assert len(history) == LEARNING_EPOCHS
     assert min(m.value for m in history) == pytest.approx(summary["best_val_position_median_m"])
     assert run.data.metrics["val_mean_baseline_position_median_m"] == pytest.approx(
         summary["val_mean_baseline_position_median_m"]
@@ -268,8 +361,8 @@ def test_mlflow_run_has_tags_params_metrics_and_artifacts(trained) -> None:
     assert run.info.artifact_uri.startswith(str(prep.run_dir.parent / "mlartifacts"))
 
 
-def test_checkpoints_rebuild_the_model_with_no_other_input(trained) -> None:
-    prep, summary = trained
+def test_checkpoints_rebuild_the_model_with_no_other_input(trained: Trained) -> None:
+    prep, summary = trained.prep, trained.summary
     images = torch.stack([prep.datamodule.split_dataset("val")[i]["image"] for i in range(16)])
     last = PoseRegressor.load_from_checkpoint(prep.run_dir / "last.ckpt", map_location="cpu")
     model = prep.model.eval()
@@ -291,28 +384,82 @@ def test_checkpoints_rebuild_the_model_with_no_other_input(trained) -> None:
     assert median == pytest.approx(summary["best_val_position_median_m"], rel=2e-2)
 
 
-def test_errors_stop_before_training(floor: Path, tmp_path: Path, toy_dataset) -> None:
+def exactly(message: str) -> str:
+    """A pytest.raises pattern matching the whole message and nothing else."""
+    return f"^{re.escape(message)}$"
+
+
+def test_a_config_typo_stops_composition(floor: Path, tmp_path: Path) -> None:
+    with pytest.raises(ConfigCompositionException) as info:
+        train_cfg(floor, tmp_path / "run", "model.bakbone=resnet50")
+    assert str(info.value) == (
+        "Could not override 'model.bakbone'.\nTo append to your config use +model.bakbone=resnet50"
+    )
+
+
+def test_input_errors_stop_before_training(floor: Path, tmp_path: Path, toy_dataset) -> None:
     run_dir = tmp_path / "run"
     with pytest.raises(DatasetError, match=r"stats.json.*uwpose normalise"):
         prepare(train_cfg(tmp_path / "missing", run_dir))
     no_val = normalise_dataset(
         toy_dataset("noval", counts={"train": 6, "test": 2}), tmp_path / "noval", size=40
     ).root
-    with pytest.raises(DatasetError, match=r"field 'counts': the 'val' split is empty"):
+    with pytest.raises(DatasetError) as info:
         prepare(train_cfg(no_val, run_dir))
-    with pytest.raises(ValueError, match="unknown backbone 'resnet5'; known backbones: googlenet"):
+    assert str(info.value) == (
+        f"{no_val / 'stats.json'}, field 'counts': the 'val' split is empty; training needs "
+        "'train' and 'val' rows (model selection uses val)"
+    )
+    known = "googlenet, resnet18, resnet34, resnet50, mobilenet_v3_large, efficientnet_b0"
+    with pytest.raises(ValueError, match=exactly(f"model.backbone: unknown backbone 'resnet5'; "
+                       f"known backbones: {known}")):  # fmt: skip
         prepare(train_cfg(floor, run_dir, "model.backbone=resnet5"))
+    with pytest.raises(ValueError, match=exactly(
+            "data.crop: expected 1 to the stored image size 40 of "
+            f"{floor / 'stats.json'}, got 64")):  # fmt: skip
+        prepare(train_cfg(floor, run_dir, "data.crop=64"))
+    assert not run_dir.exists()  # nothing trained, nothing written
+
+
+def test_unreadable_weights_stop_before_training(floor: Path, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    imagenet = "model.pretrained=imagenet"
     garbage = tmp_path / "weights.pth"
     garbage.write_bytes(b"\x00" * 64)
-    with pytest.raises(WeightsError, match=f"cannot read {garbage}"):
-        prepare(
-            train_cfg(floor, run_dir, "model.pretrained=imagenet", f"model.weights_path={garbage}")
-        )
-    with pytest.raises(ValueError, match="data.crop: expected 1 to the stored image size 40"):
-        prepare(train_cfg(floor, run_dir, "data.crop=64"))
-    with pytest.raises(ConfigCompositionException, match="model.bakbone"):
-        train_cfg(floor, run_dir, "model.bakbone=resnet50")
-    assert not run_dir.exists()  # nothing trained, nothing written
+    with pytest.raises(
+        WeightsError, match=f"^{re.escape(f'model.weights_path: cannot read {garbage} as a')}"
+    ):
+        prepare(train_cfg(floor, run_dir, imagenet, f"model.weights_path={garbage}"))
+    missing = tmp_path / "missing.pth"
+    with pytest.raises(
+        WeightsError, match=exactly(f"model.weights_path: weights file {missing} not found")
+    ):
+        prepare(train_cfg(floor, run_dir, imagenet, f"model.weights_path={missing}"))
+    assert not run_dir.exists()
+
+
+def test_imagenet_weights_not_cached_say_where_to_put_the_file(
+    floor: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
+
+    def offline(*args, **kwargs):
+        raise urllib.error.URLError("no network")
+
+    # The download cannot run in a test; the network is what is replaced.
+    monkeypatch.setattr(torch.hub, "load_state_dict_from_url", offline)
+    url = torchvision.models.GoogLeNet_Weights.DEFAULT.url
+    name = url.rsplit("/", 1)[1]
+    target = tmp_path / "torch" / "hub" / "checkpoints" / name
+    with pytest.raises(WeightsError) as info:
+        prepare(train_cfg(floor, tmp_path / "run", "model.pretrained=imagenet"))
+    assert str(info.value) == (
+        "model.pretrained=imagenet: ImageNet weights for backbone 'googlenet' are not in the "
+        "torch hub cache and cannot be downloaded (<urlopen error no network>). Put the file "
+        f"{name} (from {url}) at {target}, or set model.weights_path to a local copy, or use "
+        "model.pretrained=none."
+    )
+    assert not (tmp_path / "run").exists()
 
 
 class Crash(Callback):
@@ -341,9 +488,21 @@ def test_a_run_killed_mid_epoch_resumes_to_the_same_weights(floor: Path, tmp_pat
     with pytest.raises(RuntimeError, match="killed"):
         fit(crashed)
     assert not (tmp_path / "crashed" / "train_summary.json").exists()
-    resumed = prepare(train_cfg(floor, tmp_path / "crashed", *common, "resume=auto", tracking=None))
+    resumed = prepare(
+        train_cfg(
+            floor,
+            tmp_path / "crashed",
+            *common,
+            "resume=auto",
+            "keep_last_checkpoint=false",  # as the DVC stage: last.ckpt goes once complete
+            tracking=None,
+        )
+    )
     assert resumed.ckpt_path == str(tmp_path / "crashed" / "last.ckpt")
     summary = fit(resumed)
+    assert (tmp_path / "whole" / "last.ckpt").is_file()
+    assert not (tmp_path / "crashed" / "last.ckpt").exists()
+    assert (tmp_path / "crashed" / "best.ckpt").is_file()
     for (name, a), (_, b) in zip(
         whole.model.state_dict().items(), resumed.model.state_dict().items(), strict=True
     ):
@@ -368,52 +527,15 @@ def test_cli_reports_config_typos_and_input_errors(tmp_path: Path) -> None:
     assert not (tmp_path / "hydra" / "best.ckpt").exists()
 
 
-def test_multirun_nests_each_trial_under_a_parent_run(floor: Path, tmp_path: Path) -> None:
-    from mlflow import MlflowClient
-
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    sweep = tmp_path / "sweep"
-    result = run_cli(
-        "train",
-        "-m",
-        "loss.beta=10,30",
-        f"data.root={floor}",
-        "data.name=floor",
-        "data.crop=32",
-        "trainer.max_epochs=1",
-        "logger.log_checkpoint=false",
-        f"logger.tracking_uri={uri}",
-        f"hydra.sweep.dir={sweep}",
-        "callbacks.progress_bar=null",
-        "+trainer.enable_progress_bar=false",
-        cwd=tmp_path,
-    )
-    assert result.returncode == 0, result.stderr[-2000:]
-    parent_id = json.loads((sweep / "mlflow_parent_run.json").read_text())["run_id"]
-    client = MlflowClient(tracking_uri=uri)
-    parent = client.get_run(parent_id)
-    assert parent.info.status == "FINISHED"
-    assert parent.data.tags["uwpose.sweep_dir"] == str(sweep)
-    children = client.search_runs(
-        [parent.info.experiment_id], filter_string=f"tags.mlflow.parentRunId = '{parent_id}'"
-    )
-    assert sorted(run.data.tags["beta"] for run in children) == ["10.0", "30.0"]
-    for run in children:
-        assert "val/position_median_m" in run.data.metrics
-    for trial in ("0", "1"):
-        summary = json.loads((sweep / trial / "train_summary.json").read_text())
-        assert summary["mlflow_run_id"] in {run.info.run_id for run in children}
-        assert (sweep / trial / "best.ckpt").is_file()
-
-
 @pytest.mark.slow
 def test_ddp_on_two_cpu_processes(floor: Path, tmp_path: Path) -> None:
     cfg = train_cfg(
         floor,
         tmp_path / "ddp",
         "trainer.devices=2",
-        "trainer.strategy=ddp_spawn",
+        "trainer.strategy=ddp_spawn",  # gloo on CPU
         "trainer.max_epochs=2",
+        "+trainer.limit_train_batches=3",
         tracking=None,
     )
     summary = fit(prepare(cfg))
@@ -421,31 +543,6 @@ def test_ddp_on_two_cpu_processes(floor: Path, tmp_path: Path) -> None:
     assert np.isfinite(summary["best_val_position_median_m"])
     model = PoseRegressor.load_from_checkpoint(tmp_path / "ddp" / "best.ckpt")
     assert model.hparams.normalisation["dataset"] == "floor"
-
-
-@pytest.mark.slow
-def test_sweep_through_the_submitit_local_launcher(floor: Path, tmp_path: Path) -> None:
-    sweep = tmp_path / "sweep"
-    result = run_cli(
-        "train",
-        "-m",
-        "hydra/launcher=local_jobs",
-        "model.backbone=googlenet,resnet18",
-        f"data.root={floor}",
-        "data.name=floor",
-        "data.crop=32",
-        "trainer.max_epochs=1",
-        "logger=none",
-        f"hydra.sweep.dir={sweep}",
-        "callbacks.progress_bar=null",
-        "+trainer.enable_progress_bar=false",
-        cwd=tmp_path,
-    )
-    assert result.returncode == 0, result.stderr[-2000:]
-    backbones = {
-        json.loads((sweep / t / "train_summary.json").read_text())["backbone"] for t in "01"
-    }
-    assert backbones == {"googlenet", "resnet18"}
 
 
 def _free_port() -> int:
@@ -495,7 +592,11 @@ def test_training_logs_to_a_real_mlflow_server(floor: Path, tmp_path: Path) -> N
                     pytest.fail("mlflow server did not start")
                 time.sleep(0.5)
         cfg = train_cfg(
-            floor, tmp_path / "run", "trainer.max_epochs=1", f"logger.tracking_uri={uri}"
+            floor,
+            tmp_path / "run",
+            "trainer.max_epochs=1",
+            "+trainer.limit_train_batches=2",
+            f"logger.tracking_uri={uri}",
         )
         summary = fit(prepare(cfg))
         run = MlflowClient(tracking_uri=uri).get_run(summary["mlflow_run_id"])

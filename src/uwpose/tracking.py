@@ -153,3 +153,80 @@ class ParentRunCallback(Callback):
         if self.client is None or self.run_id is None:
             return
         self.client.set_terminated(self.run_id, "FINISHED")
+
+
+# -- sweep summary ------------------------------------------------------------------
+SWEEP_SUMMARY_NAME = "sweep_summary.md"
+TRIAL_SUMMARY_NAME = "train_summary.json"  # train.SUMMARY_NAME; train imports this module
+# (train_summary.json key, column heading, format)
+SWEEP_COLUMNS = (
+    ("best_val_position_median_m", "val position median (m)", ".4f"),
+    ("best_val_orientation_median_deg", "val orientation median (deg)", ".2f"),
+    ("val_mean_baseline_position_median_m", "mean-position baseline (m)", ".4f"),
+    ("best_epoch", "best epoch", "d"),
+)
+
+
+def _trial_key(directory: Path) -> tuple[int, str]:
+    name = directory.name
+    return (int(name), name) if name.isdigit() else (1 << 30, name)
+
+
+def sweep_trials(sweep_dir: Path) -> list[dict[str, Any]]:
+    """One entry per trial folder of a multirun: its overrides and its train_summary.json.
+
+    A trial without a summary (failed or still running) keeps an empty ``summary``.
+    """
+    from omegaconf import OmegaConf
+
+    trials = []
+    folders = {p.parent.parent for p in sweep_dir.glob("*/.hydra/overrides.yaml")}
+    for folder in sorted(folders, key=_trial_key):
+        summary_path = folder / TRIAL_SUMMARY_NAME
+        summary = json.loads(summary_path.read_text("utf-8")) if summary_path.is_file() else {}
+        overrides = [str(o) for o in OmegaConf.load(folder / ".hydra" / "overrides.yaml")]
+        trials.append({"trial": folder.name, "overrides": overrides, "summary": summary})
+    return trials
+
+
+def _cell(value: Any, fmt: str) -> str:
+    return "-" if value is None else format(value, fmt)
+
+
+def sweep_table(trials: list[dict[str, Any]]) -> str:
+    """A Markdown table: trial, the overrides that differ between trials, best val errors."""
+    if not trials:
+        return "(no trials)\n"
+    shared = set.intersection(*(set(t["overrides"]) for t in trials)) if len(trials) > 1 else set()
+    header = ["trial", "overrides", *(title for _, title, _ in SWEEP_COLUMNS)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for trial in trials:
+        varying = " ".join(o for o in trial["overrides"] if o not in shared) or "-"
+        cells = [_cell(trial["summary"].get(key), fmt) for key, _, fmt in SWEEP_COLUMNS]
+        lines.append("| " + " | ".join([trial["trial"], varying, *cells]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+class SweepSummaryCallback(Callback):
+    """Hydra callback: at the end of a multirun, print a table of trials x best val errors,
+    write it to ``<sweep dir>/sweep_summary.md`` and log it to the sweep's parent run.
+
+    Hydra ends callbacks in reverse order: listed after ``ParentRunCallback``, this runs
+    while the parent run is still open.
+    """
+
+    def on_multirun_end(self, config: Any, **kwargs: Any) -> None:
+        from uwpose.atomic import atomic_file
+
+        sweep_dir = Path(str(config.hydra.sweep.dir))
+        table = sweep_table(sweep_trials(sweep_dir))
+        print(f"sweep {sweep_dir}:\n{table}", end="")
+        with atomic_file(sweep_dir / SWEEP_SUMMARY_NAME) as handle:
+            handle.write(table)
+        marker = sweep_dir / PARENT_RUN_FILE
+        if marker.is_file():
+            from mlflow import MlflowClient
+
+            parent = json.loads(marker.read_text(encoding="utf-8"))
+            client = MlflowClient(tracking_uri=parent["tracking_uri"])
+            client.log_artifact(parent["run_id"], str(sweep_dir / SWEEP_SUMMARY_NAME))

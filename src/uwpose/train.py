@@ -270,6 +270,10 @@ def fit(prep: Prepared) -> dict[str, Any]:
     if prep.trainer.is_global_zero:
         write_json(prep.run_dir / SUMMARY_NAME, summary)
         log_results(prep, summary)
+        if not prep.cfg.get("keep_last_checkpoint", True):
+            # last.ckpt only serves to resume an interrupted run; it is about three times
+            # the size of best.ckpt (optimiser state) and would fill the DVC cache.
+            (prep.run_dir / LAST_NAME).unlink(missing_ok=True)
     return summary
 
 
