@@ -1,5 +1,7 @@
 # The uwpose pipeline. `dvc repro` rebuilds reports/results.md from nothing; values in
-# ${...} come from params.yaml and are tracked as parameters.
+# ${...} come from params.yaml and are tracked as parameters. Stages read and write paths
+# relative to the working directory (data.root, run_dir, out_dir), so `dvc exp run --temp`
+# and `dvc queue start` (which run in a copy under .dvc/tmp/exps) never read the workspace.
 stages:
   generate:
     foreach: ${generate.scenarios}
@@ -24,6 +26,21 @@ stages:
         - src/uwpose/ingest
         - src/uwpose/dataset.py
         - conf/ingest
+      outs:
+        - data/datasets/${key}
+
+  # Your own recordings (params.yaml `recordings`, README "Your own data").
+  ingest_recording:
+    foreach: ${recordings}
+    do:
+      cmd: >-
+        uwpose ingest ${item.path} --out data/datasets/${key}
+        --config ${item.config} --set format=${item.format}
+      deps:
+        - ${item.path}
+        - ${item.config}
+        - src/uwpose/ingest
+        - src/uwpose/dataset.py
       outs:
         - data/datasets/${key}
 
@@ -52,9 +69,10 @@ stages:
       dataset: ${datasets}
     cmd: >-
       uwpose train model=${item.model} data.name=${item.dataset}
-      experiment=${train.experiment} data.crop=${train.crop} data.batch_size=${train.batch_size}
+      data.root=data/normalised/${item.dataset} experiment=${train.experiment}
+      data.crop=${train.crop} data.batch_size=${train.batch_size}
       trainer.max_epochs=${train.max_epochs} loss.beta=${train.beta} seed=${train.seed}
-      run_dir=models/${item.model}-${item.dataset}
+      run_dir=models/${item.model}-${item.dataset} keep_last_checkpoint=false
     deps:
       - data/normalised/${item.dataset}
       - src/uwpose/train.py
@@ -71,8 +89,8 @@ stages:
       dataset: ${datasets}
     cmd: >-
       uwpose evaluate checkpoint=models/${item.model}-${item.dataset}/best.ckpt
-      data.name=${item.dataset} data.batch_size=${evaluate.batch_size}
-      out_dir=reports/eval/${item.model}-${item.dataset}
+      data.name=${item.dataset} data.root=data/normalised/${item.dataset}
+      data.batch_size=${evaluate.batch_size} out_dir=reports/eval/${item.model}-${item.dataset}
     deps:
       - models/${item.model}-${item.dataset}
       - data/normalised/${item.dataset}
@@ -83,16 +101,34 @@ stages:
       - src/uwpose/models
       - src/uwpose/data
       - conf/evaluate.yaml
+    # File by file (not the folder) so that the figures and the CDF table are DVC plots.
     outs:
-      - reports/eval/${item.model}-${item.dataset}
+      - reports/eval/${item.model}-${item.dataset}/metrics.json
+      - reports/eval/${item.model}-${item.dataset}/predictions.csv
+      - reports/eval/${item.model}-${item.dataset}/true.tum
+      - reports/eval/${item.model}-${item.dataset}/pred.tum
+    plots:
+      - reports/eval/${item.model}-${item.dataset}/error_cdf.csv:
+          template: error_cdf    # .dvc/plots/error_cdf.json: one line per predictor
+          x: position_error_m
+          y: fraction
+          x_label: position error (m)
+          y_label: fraction of test images
+      - reports/eval/${item.model}-${item.dataset}/trajectory.png
+      - reports/eval/${item.model}-${item.dataset}/error_cdf.png
+      - reports/eval/${item.model}-${item.dataset}/error_time.png
 
   report:
     cmd: >-
       uwpose report --eval-dir reports/eval --normalised-dir data/normalised
-      --out reports/results.md --metrics-out reports/metrics.json
+      --params params.yaml --out reports/results.md --metrics-out reports/metrics.json
     deps:
       - reports/eval
       - src/uwpose/report.py
+    params:
+      - datasets
+      - models
+      - recordings
     outs:
       - reports/results.md:
           cache: false

@@ -2,7 +2,7 @@
 # changes one). This is the `demo` profile: the whole results table on a 2-core CPU in
 # under 30 minutes, on reduced frame counts, image sizes and epochs, from random
 # initialisation. The paper profile (full sizes, 256 -> 224, ImageNet weights, GPU) is
-# params-paper.yaml: `dvc exp run --set-param ... ` or copy it over this file.
+# one `dvc exp run -S ...` command: README, "Profiles".
 profile: demo
 
 generate:
@@ -11,11 +11,11 @@ generate:
   size: 160x120            # W x H of the rendered stereo images
   scenarios:               # frames = all passes (train / val / test) together
     simulator:
-      frames: 1200
+      frames: 1000
     tank1:
       frames: 900
     tank2:
-      frames: 1000
+      frames: 900
 
 normalise:
   size: 64                 # resize to size x size (paper: 256)
@@ -23,7 +23,7 @@ normalise:
 train:
   crop: 56                 # centre crop (paper: 224)
   batch_size: 32
-  max_epochs: 12
+  max_epochs: 10
   beta: 30
   seed: 42
   experiment: demo         # conf/experiment/<name>.yaml: optimiser, schedule, precision
@@ -36,6 +36,16 @@ models:
   - posenet_resnet50
   - poselstm_resnet50
 
+# Your own recordings (README, "Your own data"), each ingested into data/datasets/<name>;
+# add <name> to `datasets` below to normalise, train, evaluate and report on it.
+#   my_dive:
+#     path: data/raw/my_dive           # bag file, folder of bags, mav0 folder, CSV folder...
+#     format: auto                     # auto, rosbag, euroc, tum, cambridge, sevenscenes, csv
+#     config: data/raw/my_dive/ingest.yaml  # keys of conf/ingest/default.yaml
+#     label: My dive                   # its row in reports/results.md
+recordings: {}
+
+# What is normalised, trained and evaluated (every model on every dataset).
 datasets:
   - simulator
   - tank1

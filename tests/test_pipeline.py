@@ -1,9 +1,16 @@
-"""The real DVC pipeline, end to end, on tiny built-in data in a scratch copy of the project."""
+"""The real DVC pipeline, end to end, on tiny data in a scratch git + DVC copy of the project.
+
+One module fixture runs the tiny `dvc repro` once (built-in tank1, its augmented copy and an
+own recording: a small MCAP bag written by the generator and added as the README says), then
+commits it; the tests reuse it for the second repro, plots, a remote round trip and an
+experiment.
+"""
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -14,7 +21,16 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
+DVC = str(BIN / "dvc")
+# What a clone of the project holds that the pipeline needs (data and outputs come from DVC).
+PROJECT_FILES = ("dvc.yaml", ".gitignore", ".dvcignore", "conf", "src")
 
+OWN_RECORDING = {
+    "path": "data/raw/my_dive",
+    "format": "rosbag",
+    "config": "data/raw/my_dive/ingest.yaml",
+    "label": "My dive",
+}
 TINY_PARAMS = {
     "profile": "tiny",
     "generate": {
@@ -34,8 +50,10 @@ TINY_PARAMS = {
     },
     "evaluate": {"batch_size": 32},
     "models": ["posenet_googlenet"],
-    "datasets": ["tank1", "tank1_aug"],
+    "recordings": {"my_dive": OWN_RECORDING},
+    "datasets": ["tank1", "tank1_aug", "my_dive"],
 }
+CELLS = [f"posenet_googlenet-{d}" for d in TINY_PARAMS["datasets"]]
 
 
 def run(cmd: list[str], cwd: Path, env: dict[str, str]) -> subprocess.CompletedProcess:
@@ -44,17 +62,7 @@ def run(cmd: list[str], cwd: Path, env: dict[str, str]) -> subprocess.CompletedP
     return result
 
 
-@pytest.fixture(scope="module")
-def project(tmp_path_factory) -> tuple[Path, dict[str, str]]:
-    """A scratch git + DVC project holding this repository's pipeline and configs."""
-    work = tmp_path_factory.mktemp("project")
-    for name in ("dvc.yaml", "conf", "src"):
-        source = ROOT / name
-        if source.is_dir():
-            shutil.copytree(source, work / name, ignore=shutil.ignore_patterns("__pycache__"))
-        else:
-            shutil.copy2(source, work / name)
-    (work / "params.yaml").write_text(yaml.safe_dump(TINY_PARAMS))
+def project_env(work: Path) -> dict[str, str]:
     env = {
         **os.environ,
         "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}",
@@ -65,9 +73,64 @@ def project(tmp_path_factory) -> tuple[Path, dict[str, str]]:
         "GIT_COMMITTER_EMAIL": "t@example.org",
     }
     env.pop("MLFLOW_TRACKING_URI", None)
+    return env
+
+
+def scratch_project(work: Path, params: dict) -> dict[str, str]:
+    """A git + DVC project at ``work`` holding this repository's pipeline and ``params``."""
+    for name in PROJECT_FILES:
+        source = ROOT / name
+        if source.is_dir():
+            shutil.copytree(source, work / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy2(source, work / name)
+    (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    env = project_env(work)
     run(["git", "init", "-q"], work, env)
-    run([str(BIN / "dvc"), "init", "-q"], work, env)
-    run([str(BIN / "dvc"), "repro"], work, env)
+    run([DVC, "init", "-q"], work, env)
+    shutil.copytree(ROOT / ".dvc" / "plots", work / ".dvc" / "plots")  # plot templates
+    return env
+
+
+def commit(work: Path, env: dict[str, str], message: str) -> None:
+    run(["git", "add", "-A"], work, env)
+    run(["git", "commit", "-q", "-m", message], work, env)
+
+
+def add_own_recording(work: Path, env: dict[str, str]) -> None:
+    """A small ROS 2 MCAP bag per pass in data/raw/my_dive, its ingest config, `dvc add`."""
+    made = work / ".scratch" / "dive"
+    run(
+        [str(BIN / "uwpose"), "generate", "tank2", "--out", str(made), "--frames", "60"]
+        + ["--size", "64x48", "--seed", "5", "--no-preview", "--quiet"],
+        work,
+        env,
+    )
+    recording = work / OWN_RECORDING["path"]
+    recording.parent.mkdir(parents=True)
+    shutil.copytree(made / "bags", recording / "bags")  # only the bags, as a ROV records them
+    shutil.rmtree(work / ".scratch")
+    config = {
+        "format": "rosbag",
+        "world_frame": {"description": "test tank, origin at the floor centre, z up"},
+        "stereo": {"require": True},
+    }
+    (work / OWN_RECORDING["config"]).write_text(yaml.safe_dump(config))
+    run([DVC, "add", OWN_RECORDING["path"]], work, env)
+
+
+def ran_stages(output: str) -> set[str]:
+    return set(re.findall(r"Running stage '([^']+)'", output))
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory) -> tuple[Path, dict[str, str]]:
+    """The tiny pipeline reproduced once and committed."""
+    work = tmp_path_factory.mktemp("project")
+    env = scratch_project(work, TINY_PARAMS)
+    add_own_recording(work, env)
+    run([DVC, "repro"], work, env)
+    commit(work, env, "tiny repro")
     return work, env
 
 
@@ -75,18 +138,28 @@ def test_repro_writes_results_table_metrics_and_plots(project):
     work, _ = project
     results = (work / "reports" / "results.md").read_text()
     assert "Tank 1" in results and "Tank 1 (Augmented)" in results
-    for dataset in ("tank1", "tank1_aug"):
-        metrics = json.loads(
-            (
-                work / "reports" / "eval" / f"posenet_googlenet-{dataset}" / "metrics.json"
-            ).read_text()
-        )
+    for cell in CELLS:
+        metrics = json.loads((work / "reports" / "eval" / cell / "metrics.json").read_text())
         assert metrics["n"] > 0
         for key in ("mean", "median"):
             assert metrics["position_error_m"][key] >= 0
             assert 0 <= metrics["orientation_error_deg"][key] <= 180
-        png = work / "reports" / "eval" / f"posenet_googlenet-{dataset}" / "trajectory.png"
+        png = work / "reports" / "eval" / cell / "trajectory.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_own_recording_from_params_to_a_row_of_the_results(project):
+    work, _ = project
+    metadata = json.loads((work / "data" / "datasets" / "my_dive" / "metadata.json").read_text())
+    assert metadata["world_frame"]["description"].startswith("test tank")
+    results = (work / "reports" / "results.md").read_text()
+    row = next(line for line in results.splitlines() if line.startswith("| My dive |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert len(cells) == 4  # dataset, the one model, two baselines
+    assert all(re.match(r"\d[\d.e-]* m, \d[\d.e-]*° \(median ", c) for c in cells[1:]), row
+    summary = json.loads((work / "reports" / "metrics.json").read_text())
+    assert set(summary) == {"tank1", "tank1_aug", "my_dive"}
+    assert summary["my_dive"]["posenet_googlenet"]["position_median_m"] >= 0
 
 
 def test_mlflow_store_holds_one_run_per_model_and_dataset(project):
@@ -95,14 +168,68 @@ def test_mlflow_store_holds_one_run_per_model_and_dataset(project):
 
     client = mlflow.tracking.MlflowClient(tracking_uri=f"sqlite:///{work / 'mlflow.db'}")
     runs = [r for e in client.search_experiments() for r in client.search_runs([e.experiment_id])]
-    names = sorted(r.info.run_name for r in runs)
-    assert names == ["posenet_googlenet-tank1", "posenet_googlenet-tank1_aug"]
+    # Only the runs of the fixture's repro: an experiment test may add its own later.
+    names = sorted(r.info.run_name for r in runs if r.data.tags.get("beta") == "30.0")
+    assert names == sorted(CELLS)
     assert all("test_position_error_m_median" in r.data.metrics for r in runs)
 
 
 def test_second_repro_runs_nothing(project):
     work, env = project
-    status = run([str(BIN / "dvc"), "status"], work, env).stdout
+    status = run([DVC, "status"], work, env).stdout
     assert "Data and pipelines are up to date" in status
-    out = run([str(BIN / "dvc"), "repro"], work, env).stdout
+    out = run([DVC, "repro"], work, env).stdout
     assert "Running stage" not in out
+
+
+def test_plots_show_renders_vega_and_png_files(project, tmp_path):
+    work, env = project
+    out = tmp_path / "plots"
+    run([DVC, "plots", "show", "--out", str(out)], work, env)
+    html = (out / "index.html").read_text()
+    images = re.findall(r'<img src="([^"]+\.png)"', html)
+    for cell in CELLS:
+        for figure in ("trajectory", "error_cdf", "error_time"):
+            assert any(cell in src and figure in src for src in images), (cell, figure)
+    # The images are local copies beside the HTML, readable without a network.
+    for src in images:
+        assert (out / src).read_bytes()[:4] == b"\x89PNG"
+    shown = run([DVC, "plots", "show", "--json", "--out", str(tmp_path / "json")], work, env)
+    cdf = json.loads(shown.stdout)["data"][f"reports/eval/{CELLS[0]}/error_cdf.csv"][0]
+    assert cdf["content"]["encoding"]["color"]["field"] == "predictor"
+    predictors = {row["predictor"] for row in cdf["content"]["data"]["values"]}
+    assert predictors == {"posenet_googlenet", "mean pose", "nearest neighbour"}
+
+
+@pytest.mark.slow
+def test_remote_push_then_fresh_clone_pulls_and_reproduces_nothing(project, tmp_path):
+    work, env = project
+    run([DVC, "remote", "add", "-d", "-f", "shared", str(tmp_path / "remote")], work, env)
+    commit(work, env, "remote")
+    assert re.search(r"\d+ files pushed", run([DVC, "push"], work, env).stdout)
+    clone = tmp_path / "clone"
+    run(["git", "clone", "-q", str(work), str(clone)], tmp_path, env)
+    clone_env = project_env(clone)
+    run([DVC, "pull"], clone, clone_env)
+    for cell in CELLS:
+        assert (clone / "models" / cell / "best.ckpt").is_file()
+    assert (clone / "data" / "raw" / "my_dive" / "bags").is_dir()
+    status = run([DVC, "status"], clone, clone_env).stdout
+    assert "Data and pipelines are up to date" in status
+    assert "Running stage" not in run([DVC, "repro"], clone, clone_env).stdout
+
+
+@pytest.mark.slow
+def test_exp_run_with_new_beta_reruns_only_train_evaluate_report(project):
+    work, env = project
+    out = run([DVC, "exp", "run", "--temp", "-n", "beta10", "-S", "train.beta=10"], work, env)
+    expected = {f"train@{c}" for c in CELLS} | {f"evaluate@{c}" for c in CELLS} | {"report"}
+    assert ran_stages(out.stdout) == expected
+    rows = json.loads(run([DVC, "exp", "show", "--json"], work, env).stdout)
+    exps = [e for row in rows for e in row.get("experiments") or []]
+    beta10 = next(e for e in exps if e["name"] == "beta10")["revs"][0]["data"]
+    assert beta10["params"]["params.yaml"]["data"]["train"]["beta"] == 10
+    metrics = beta10["metrics"]["reports/metrics.json"]["data"]
+    assert metrics["my_dive"]["posenet_googlenet"]["position_median_m"] >= 0
+    table = run([DVC, "exp", "show", "--csv"], work, env).stdout
+    assert "beta10" in table and "tank1.posenet_googlenet.position_median_m" in table

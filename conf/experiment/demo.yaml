@@ -18,5 +18,5 @@ optimizer:
   lr: 1.0e-3             # one-cycle peak (3e-3 let BN statistics blow up on small sets)
   weight_decay: 0.0
 trainer:
-  max_epochs: 12
+  max_epochs: 10
   gradient_clip_val: 5.0

@@ -73,6 +73,10 @@ class Results:
     models: list[str]
     metrics: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
+    labels: dict[str, str] = field(default_factory=lambda: dict(DATASETS))
+
+    def label(self, dataset: str) -> str:
+        return self.labels.get(dataset, dataset)
 
     def get(self, model: str, dataset: str) -> dict[str, Any] | None:
         return self.metrics.get((model, dataset))
@@ -96,8 +100,14 @@ def _valid_metrics(data: Any) -> bool:
         return False
 
 
-def load_results(eval_dir: Path, datasets: Sequence[str], models: Sequence[str]) -> Results:
+def load_results(
+    eval_dir: Path,
+    datasets: Sequence[str],
+    models: Sequence[str],
+    labels: dict[str, str] | None = None,
+) -> Results:
     results = Results(Path(eval_dir), list(datasets), list(models))
+    results.labels.update(labels or {})
     for dataset in datasets:
         for model in models:
             path = results.eval_dir / f"{model}-{dataset}" / "metrics.json"
@@ -149,7 +159,7 @@ def main_table(results: Results) -> list[str]:
     rows = []
     for dataset in results.datasets:
         base = results.baselines(dataset)
-        row = [_label(dataset, DATASETS)]
+        row = [results.label(dataset)]
         row += [cell(results.get(m, dataset)) for m in results.models]
         row += [cell(base.get(b)) for b in BASELINES]
         rows.append(row)
@@ -161,7 +171,7 @@ def learning_lines(results: Results) -> list[str]:
     lines = []
     for dataset in results.datasets:
         base = results.baselines(dataset).get("mean_pose")
-        label = _label(dataset, DATASETS)
+        label = results.label(dataset)
         if not base:
             lines.append(f"- **{label}**: mean-position baseline {NOT_RUN}.")
             continue
@@ -209,7 +219,7 @@ def details_table(results: Results) -> list[str]:
             accuracy = block.get("accuracy", {})
             ms = block.get("inference_ms_per_image")
             rows.append(
-                [_label(dataset, DATASETS), _label(name, MODELS), str(block.get("n", "?"))]
+                [results.label(dataset), _label(name, MODELS), str(block.get("n", "?"))]
                 + [fmt(block["position_error_m"].get("p90"), "m")]
                 + [fmt(block["orientation_error_deg"].get("p90"), "deg")]
                 + [f"{accuracy[t]['fraction']:.1%}" if t in accuracy else "-" for t in thresholds]
@@ -228,7 +238,7 @@ def figure_lines(results: Results, out: Path) -> list[str]:
         models = [m for m in results.models if results.get(m, dataset) is not None]
         if not models:
             continue
-        lines += [f"### {_label(dataset, DATASETS)}", ""]
+        lines += [f"### {results.label(dataset)}", ""]
         rows = []
         for figure in FIGURES:
             row = [figure.removesuffix(".png").replace("_", " ")]
@@ -357,15 +367,44 @@ def write_report(
     datasets: Sequence[str] = tuple(DATASETS),
     models: Sequence[str] = tuple(MODELS),
     metrics_out: Path | None = None,
+    labels: dict[str, str] | None = None,
 ) -> Results:
     """Write results.md (and, if asked, the headline numbers as JSON for `dvc metrics`)."""
-    results = load_results(eval_dir, datasets, models)
+    results = load_results(eval_dir, datasets, models, labels)
     text = render(results, out, normalised_dir, git_commit(project_root()))
     if metrics_out is not None:
         write_json(metrics_out, summary_metrics(results))
     with atomic_file(out) as handle:
         handle.write(text)
     return results
+
+
+def _names(value: Any, path: Path, key: str) -> list[str]:
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise ValueError(f"{path}, field '{key}': expected a list of names, got {value!r}")
+    return value
+
+
+def read_params(path: Path) -> tuple[list[str], list[str], dict[str, str]]:
+    """Datasets, models and own-recording labels (``recordings.<name>.label``) of params.yaml."""
+    import yaml
+
+    params = yaml.safe_load(Path(path).read_text()) or {}
+    if not isinstance(params, dict):
+        raise ValueError(f"{path}: expected a mapping of parameters, got {params!r}")
+    recordings = params.get("recordings") or {}
+    if not isinstance(recordings, dict):
+        raise ValueError(f"{path}, field 'recordings': expected a mapping, got {recordings!r}")
+    labels = {}
+    for name, entry in recordings.items():
+        label = entry.get("label") if isinstance(entry, dict) else None
+        if label is not None and not isinstance(label, str):
+            raise ValueError(
+                f"{path}, field 'recordings.{name}.label': expected text, got {label!r}"
+            )
+        labels[str(name)] = label or str(name)
+    datasets = _names(params.get("datasets"), path, "datasets")
+    return datasets, _names(params.get("models"), path, "models"), labels
 
 
 def register(subparsers: Any) -> None:
@@ -384,6 +423,13 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--datasets", nargs="+", default=list(DATASETS), metavar="DATASET")
     parser.add_argument("--models", nargs="+", default=list(MODELS), metavar="MODEL")
     parser.add_argument(
+        "--params",
+        type=Path,
+        default=None,
+        help="take the datasets, models and own recordings' labels (recordings.<name>.label) "
+        "from this DVC params file instead of --datasets / --models",
+    )
+    parser.add_argument(
         "--metrics-out",
         type=Path,
         default=None,
@@ -393,8 +439,17 @@ def register(subparsers: Any) -> None:
 
 
 def _run(args: Any) -> int:
+    labels: dict[str, str] = {}
+    if args.params is not None:
+        args.datasets, args.models, labels = read_params(args.params)
     results = write_report(
-        args.eval_dir, args.out, args.normalised_dir, args.datasets, args.models, args.metrics_out
+        args.eval_dir,
+        args.out,
+        args.normalised_dir,
+        args.datasets,
+        args.models,
+        args.metrics_out,
+        labels,
     )
     cells = len(results.datasets) * len(results.models)
     print(f"wrote {args.out}: {len(results.metrics)} of {cells} cells")

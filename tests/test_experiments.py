@@ -1,0 +1,112 @@
+"""Experiment set-up without a pipeline run: profiles, own-recording labels in the report.
+
+The runs themselves (own recording, `dvc exp run`, remote round trip, plots) are in
+tests/test_pipeline.py, on one shared tiny repro.
+"""
+
+from __future__ import annotations
+
+import re
+import shlex
+import shutil
+from pathlib import Path
+
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+
+from uwpose import cli
+from uwpose.atomic import write_json
+from uwpose.config import config_dir, register_resolvers
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def paper_command() -> list[str]:
+    """The README's `dvc exp run` command of the paper profile, as a shell would split it."""
+    readme = (ROOT / "README.md").read_text()
+    found = re.search(r"^dvc exp run -n paper(?:.*\\\n)*.*$", readme, flags=re.MULTILINE)
+    assert found, "README: no `dvc exp run -n paper ...` command"
+    return shlex.split(found.group(0).replace("\\\n", " "))
+
+
+def resolved_commands(work: Path) -> dict[str, str]:
+    """Stage name -> command of the pipeline in ``work``, as DVC resolves dvc.yaml."""
+    from dvc.repo import Repo
+
+    repo = Repo.init(str(work), no_scm=True)
+    try:
+        return {stage.name: stage.cmd for stage in repo.index.stages}
+    finally:
+        repo.close()
+
+
+def test_paper_profile_from_the_readme_sets_paper_sizes_on_every_stage(tmp_path: Path):
+    from dvc.utils.hydra import apply_overrides
+
+    command = paper_command()
+    assert command[:5] == ["dvc", "exp", "run", "-n", "paper"]
+    overrides = [command[i + 1] for i, arg in enumerate(command) if arg == "-S"]
+    for name in ("dvc.yaml", "params.yaml"):
+        shutil.copy2(ROOT / name, tmp_path / name)
+    apply_overrides(tmp_path / "params.yaml", overrides)  # what `dvc exp run -S` does
+    commands = resolved_commands(tmp_path)
+    frames = {"simulator": 14400, "tank1": 3437, "tank2": 4977}
+    for scenario, n in frames.items():
+        assert f"--frames {n} --size 640x480" in commands[f"generate@{scenario}"]
+    assert "--size 256" in commands["normalise@tank1"]
+    train = shlex.split(commands["train@poselstm_resnet50-tank1_aug"])
+    assert train[:2] == ["uwpose", "train"]
+    register_resolvers()
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=train[2:])
+    assert cfg.data.crop == 224 and cfg.data.batch_size == 64
+    assert cfg.model.pretrained == "imagenet" and cfg.loss.beta == 30
+    assert cfg.trainer.accelerator == "gpu" and cfg.trainer.max_epochs == 300
+
+
+def _metrics(position_m: float) -> dict:
+    block = {"mean": position_m, "median": position_m}
+    return {"position_error_m": block, "orientation_error_deg": {"mean": 2.0, "median": 1.5}}
+
+
+def test_report_takes_datasets_models_and_labels_from_params(tmp_path: Path):
+    params = {
+        "models": ["posenet_googlenet"],
+        "recordings": {"my_dive": {"path": "data/raw/my_dive", "label": "Harbour wall dive"}},
+        "datasets": ["tank1", "my_dive"],
+    }
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    for dataset, error in (("tank1", 0.05), ("my_dive", 0.125)):
+        write_json(
+            tmp_path / "eval" / f"posenet_googlenet-{dataset}" / "metrics.json", _metrics(error)
+        )
+    out = tmp_path / "results.md"
+    argv = ["report", "--eval-dir", str(tmp_path / "eval"), "--out", str(out)]
+    assert cli.main([*argv, "--params", str(tmp_path / "params.yaml")]) == 0
+    rows = [line for line in out.read_text().splitlines() if line.startswith("| ")]
+    assert rows[0].startswith("| Dataset | Baseline model (GoogLeNet) |")
+    assert "with ResNet-50" not in rows[0]
+    assert rows[1].startswith("| Tank 1 | 0.05 m, 2° (median 0.05 m, 1.5°) |")
+    assert rows[2].startswith("| Harbour wall dive | 0.125 m, 2° (median 0.125 m, 1.5°) |")
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        ({"datasets": "tank1", "models": ["m"]}, "field 'datasets': expected a list of names, "
+         "got 'tank1'"),
+        ({"datasets": ["d"], "models": ["m"], "recordings": {"d": {"label": 3}}},
+         "field 'recordings.d.label': expected text, got 3"),
+        ({"datasets": ["d"], "models": ["m"], "recordings": ["d"]},
+         "field 'recordings': expected a mapping, got ['d']"),
+    ],
+)  # fmt: skip
+def test_report_names_the_params_field_that_is_wrong(tmp_path: Path, capsys, params, message):
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    out = tmp_path / "results.md"
+    argv = ["report", "--eval-dir", str(tmp_path), "--out", str(out), "--params", str(path)]
+    assert cli.main(argv) == 2
+    assert capsys.readouterr().err.strip() == f"uwpose report: error: {path}, {message}"
+    assert not out.exists()
