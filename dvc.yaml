@@ -79,7 +79,20 @@ stages:
       - src/uwpose/models
       - src/uwpose/data
       - src/uwpose/tracking.py
-      - conf
+      # The config groups the train app composes (not conf/ingest, conf/scenes...: a
+      # change there must not retrain every model).
+      - conf/train.yaml
+      - conf/data
+      - conf/model
+      - conf/loss
+      - conf/optimizer
+      - conf/scheduler
+      - conf/trainer
+      - conf/callbacks
+      - conf/logger
+      - conf/experiment
+      - conf/paths
+      - conf/hydra
     outs:
       - models/${item.model}-${item.dataset}
 
