@@ -27,6 +27,8 @@ VERBS = {
     "evaluate": "uwpose.evaluate",
     "report": "uwpose.report",
     "compare": "uwpose.compare",
+    "predict": "uwpose.predict",
+    "export": "uwpose.export",
 }
 HYDRA_VERBS = ("train", "evaluate")
 

@@ -1,0 +1,143 @@
+"""Batch-1 latency of the four presets: eager fp32, eager bf16, TorchScript, ONNX Runtime.
+
+    nice -n 19 .venv/bin/python benchmarks/bench_latency.py [--resolution 224] [--int8]
+
+Random-initialised weights (latency does not depend on them). Eager paths time
+``predict_metric`` on a uint8 (1, 3, R, R) crop; exported paths time the whole export
+graph on a raw uint8 S x S RGB image (S = R * 256 / 224: the resize, crop,
+normalisation and de-normalisation included). Printed beside the bare torchvision
+ResNet-50 at the same resolution, eager fp32 and bf16, measured in the same run
+(shared/notes/machine.md: 37 ms fp32, 23 ms bf16 p50 at 224 on this 2-core CPU).
+``--int8`` adds ONNX Runtime with static int8 quantisation (uwpose export --quantize).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from uwpose.config import config_dir
+
+PRESETS = ("posenet_googlenet", "posenet_resnet50", "poselstm_resnet50", "poselstm_googlenet")
+
+
+def percentiles(times: list[float]) -> tuple[float, float]:
+    return float(np.percentile(times, 50)), float(np.percentile(times, 95))
+
+
+def interleaved(paths: dict[str, Callable[[], object]], n: int, rounds: int) -> dict:
+    """ms per call of every path, timed in turns: a shared machine's load hits all alike."""
+    times: dict[str, list[float]] = {name: [] for name in paths}
+    for _ in range(rounds):
+        for name, fn in paths.items():
+            fn()  # warm-up after the others ran (caches, thread pools)
+            for _ in range(max(1, n // rounds)):
+                start = time.perf_counter()
+                fn()
+                times[name].append(1000.0 * (time.perf_counter() - start))
+    return {name: percentiles(t) for name, t in times.items()}
+
+
+def build_model(preset: str, resolution: int):
+    from uwpose.models import PoseRegressor
+
+    config = yaml.safe_load((config_dir() / "model" / f"{preset}.yaml").read_text())
+    normalisation = {
+        "position_min": [-0.2, -0.3, 0.3], "position_max": [0.2, 0.3, 0.5],
+        "image_mean": [0.3, 0.4, 0.5], "image_std": [0.2, 0.2, 0.25], "crop": resolution,
+        "image_size": round(resolution * 256 / 224), "dataset": "bench",
+        "source_fingerprint": "bench",
+    }  # fmt: skip
+    torch.manual_seed(0)
+    return PoseRegressor(model=config, normalisation=normalisation, load_pretrained=False).eval()
+
+
+def reference(resolution: int) -> dict[tuple[str, str], Callable[[], object]]:
+    import torchvision
+
+    net = torchvision.models.resnet50().eval().to(memory_format=torch.channels_last)
+    x = torch.randn(1, 3, resolution, resolution).contiguous(memory_format=torch.channels_last)
+
+    def bf16() -> object:
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return net(x)
+
+    return {("reference", "resnet50 eager fp32"): lambda: net(x),
+            ("reference", "resnet50 eager bf16"): bf16}  # fmt: skip
+
+
+def ort_session(path: Path, threads: int):
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+def preset_paths(preset: str, args: argparse.Namespace, work: Path) -> dict:
+    """(preset, path) -> a batch-1 call, for every path of one preset."""
+    from uwpose.export import example_image, export_metadata, export_onnx, export_torchscript
+
+    model = build_model(preset, args.resolution)
+    crop = torch.randint(0, 256, (1, 3, args.resolution, args.resolution), dtype=torch.uint8)
+    image = example_image(model)
+
+    def bf16() -> object:
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return model.predict_metric(crop)
+
+    paths = {"eager fp32": lambda: model.predict_metric(crop), "eager bf16": bf16}
+    ts_path, onnx_path = work / f"{preset}.pt", work / f"{preset}.onnx"
+    export_torchscript(model, ts_path, export_metadata(model, "torchscript"))
+    scripted = torch.jit.load(str(ts_path))
+    paths["torchscript"] = lambda: scripted(image)
+    export_onnx(model, onnx_path, export_metadata(model, "onnx"))
+    feed = {"image": image.numpy()}
+    fp32 = ort_session(onnx_path, args.threads)
+    paths["onnxruntime"] = lambda: fp32.run(None, feed)
+    if args.int8:
+        from uwpose.export import quantize_onnx
+
+        int8_path = work / f"{preset}.int8.onnx"
+        rng = np.random.default_rng(0)
+        quantize_onnx(onnx_path, int8_path, rng.integers(0, 256, (8, *image.shape), np.uint8))
+        int8 = ort_session(int8_path, args.threads)
+        paths["onnxruntime int8"] = lambda: int8.run(None, feed)
+    return {(preset, name): fn for name, fn in paths.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--resolution", type=int, default=224, help="crop side R (demo: 56)")
+    parser.add_argument("--presets", nargs="+", default=list(PRESETS))
+    parser.add_argument("-n", type=int, default=50, help="timed runs per path")
+    parser.add_argument("--rounds", type=int, default=5, help="turns the paths are timed in")
+    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    parser.add_argument("--int8", action="store_true", help="also ONNX Runtime int8 (static)")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    size = round(args.resolution * 256 / 224)
+    print(f"batch 1, crop {args.resolution} px (exported paths: raw {size}x{size} input), "
+          f"{args.threads} threads, torch {torch.__version__}")  # fmt: skip
+    paths = reference(args.resolution)
+    with tempfile.TemporaryDirectory() as tmp:
+        for preset in args.presets:
+            paths.update(preset_paths(preset, args, Path(tmp)))
+        with torch.inference_mode():
+            results = interleaved(paths, args.n, args.rounds)
+    base = results[("reference", "resnet50 eager fp32")][0]
+    print(f"{'model':<20} {'path':<20} {'p50 ms':>8} {'p95 ms':>8} {'p50/ref fp32':>13}")
+    for (model, path), (p50, p95) in results.items():
+        print(f"{model:<20} {path:<20} {p50:8.2f} {p95:8.2f} {p50 / base:13.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,243 @@
+"""The predict verb: one pose per frame of an image, a folder, a video or a bag.
+
+``uwpose predict --checkpoint MODEL INPUT [--out FILE]`` runs a checkpoint or an
+export (uwpose.load) on every frame of INPUT and writes FILE (CSV:
+``id,timestamp,px,py,pz,qw,qx,qy,qz``; metres, w-first quaternion with w >= 0, T_wc)
+and FILE with the suffix ``.tum`` (``timestamp tx ty tz qx qy qz qw``). Timestamps:
+the video position, or the header stamp of a bag message; image files have none
+(empty in the CSV, the frame index in the TUM file). A bad frame or a video that
+ends early stops the run: the poses of the frames before it are written, the
+problem is reported, and the exit status is non-zero.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uwpose.atomic import atomic_file
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg")
+CSV_HEADER = ("id", "timestamp", "px", "py", "pz", "qw", "qx", "qy", "qz")
+
+
+@dataclass
+class Frame:
+    id: str
+    timestamp: float | None
+    image: np.ndarray  # uint8 RGB (H, W, 3)
+
+
+@dataclass
+class FrameSource:
+    frames: Iterator[Frame]
+    total: int | None  # for the progress bar; None when unknown
+
+
+# --- frame sources ---------------------------------------------------------------------
+
+
+def _image_files(paths: list[Path]) -> FrameSource:
+    from uwpose.inference import read_image
+
+    def frames() -> Iterator[Frame]:
+        for path in paths:
+            yield Frame(path.stem, None, read_image(path))
+
+    return FrameSource(frames(), len(paths))
+
+
+def _folder(folder: Path) -> FrameSource:
+    paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not paths:
+        raise ValueError(f"{folder}: no image files ({', '.join(IMAGE_SUFFIXES)})")
+    return _image_files(paths)
+
+
+def _video(path: Path) -> FrameSource:
+    import cv2
+
+    capture = cv2.VideoCapture(str(path))
+    if not capture.isOpened():
+        raise ValueError(f"{path}: cannot open the video (unsupported or corrupt)")
+    expected = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+
+    def frames() -> Iterator[Frame]:
+        index = 0
+        try:
+            while True:
+                ok, bgr = capture.read()
+                if not ok:
+                    break
+                stamp = capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
+                yield Frame(f"frame{index:06d}", stamp, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+                index += 1
+        finally:
+            capture.release()
+        if index == 0 or (expected > 0 and index < expected):
+            raise ValueError(
+                f"{path}: video ended early at frame {index} of {max(expected, 0)} in its "
+                "header (truncated or corrupt)"
+            )
+
+    return FrameSource(frames(), expected if expected > 0 else None)
+
+
+def _bag_image(msg: Any, where: str) -> np.ndarray:
+    import cv2
+
+    from uwpose.inference import check_image, decode_image
+    from uwpose.ingest.formats.rosbag import pixels_from_image
+
+    if hasattr(msg, "format"):  # CompressedImage
+        return decode_image(np.asarray(msg.data, dtype=np.uint8), where)
+    pixels = check_image(pixels_from_image(msg, where), where)  # BGR after the conversion
+    return cv2.cvtColor(pixels, cv2.COLOR_BGR2RGB)
+
+
+def _image_topic(path: Path, topics: dict, topic: str | None) -> str:
+    from uwpose.ingest.formats.rosbag import IMAGE_TYPES
+
+    images = sorted(t for t, info in topics.items() if info.msgtype in IMAGE_TYPES)
+    if topic is None and len(images) == 1:
+        return images[0]
+    if topic is not None and topic in images:
+        return topic
+    what = f"topic {topic!r} is not an image topic" if topic else "several image topics"
+    raise ValueError(f"{path}: {what}; pass --topic, one of: {', '.join(images) or 'none'}")
+
+
+def _bag(path: Path, topic: str | None) -> FrameSource:
+    from uwpose.ingest.formats.rosbag import _messages, _open, _stamp
+
+    with _open(path) as reader:  # checks the topic before the progress bar starts
+        name = _image_topic(path, reader.topics, topic)
+        total = reader.topics[name].msgcount
+
+    def frames() -> Iterator[Frame]:
+        with _open(path) as reader:
+            connections = [c for c in reader.connections if c.topic == name]
+            for index, (_, msg) in enumerate(_messages(reader, connections, path)):
+                stamp = _stamp(msg) / 1e9
+                where = f"{path}: topic {name}, message {index}"
+                yield Frame(f"{path.stem}_{index:06d}", stamp, _bag_image(msg, where))
+
+    return FrameSource(frames(), total)
+
+
+def open_frames(source: Path, topic: str | None = None) -> FrameSource:
+    """The frames of an image file, an image folder, a video or a ROS bag."""
+    from uwpose.ingest.formats.rosbag import BAG_FILES
+
+    if not source.exists():
+        raise FileNotFoundError(f"{source}: input not found")
+    if source.suffix in BAG_FILES or (source / "metadata.yaml").is_file():
+        return _bag(source, topic)
+    if source.is_dir():
+        return _folder(source)
+    if source.suffix.lower() in VIDEO_SUFFIXES:
+        return _video(source)
+    return _image_files([source])
+
+
+# --- prediction and outputs ------------------------------------------------------------
+
+
+def predict_frames(predictor, source: FrameSource, batch_size: int = 8, progress: bool = True):
+    """(ids, poses, the first error or None): the poses of every frame before an error."""
+    from tqdm import tqdm
+
+    ids, poses, pending = [], [], []
+
+    def flush() -> None:
+        batch = predictor.predict_batch([f.image for f in pending], [f.timestamp for f in pending])
+        ids.extend(f.id for f in pending)
+        poses.extend(batch)
+        pending.clear()
+
+    frames = tqdm(source.frames, total=source.total, desc="predict", unit="frame",
+                  disable=not progress)  # fmt: skip
+    try:
+        for frame in frames:
+            pending.append(frame)
+            if len(pending) >= batch_size:
+                flush()
+        flush()
+    except ValueError as exc:  # a bad frame, an early end, a non-finite prediction
+        # The frames read before the bad one; if that batch itself fails, keep the earlier.
+        with contextlib.suppress(ValueError):
+            flush()
+        return ids, poses, exc
+    finally:
+        frames.close()
+    return ids, poses, None
+
+
+def write_poses(out: Path, ids: list[str], poses: list) -> Path:
+    """The CSV at ``out`` and the TUM trajectory beside it; returns the TUM path."""
+    from uwpose.evaluate import write_tum
+
+    with atomic_file(out) as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(CSV_HEADER)
+        for ident, pose in zip(ids, poses, strict=True):
+            stamp = "" if pose.timestamp is None else f"{pose.timestamp:.9f}"
+            writer.writerow([ident, stamp, *(f"{v:.9g}" for v in pose.as_vector())])
+    tum = out.with_suffix(".tum")
+    stamps = np.array([i if p.timestamp is None else p.timestamp for i, p in enumerate(poses)])
+    write_tum(tum, stamps, np.array([p.as_vector() for p in poses]).reshape(-1, 7))
+    return tum
+
+
+def run_predict(
+    model: Path, source: Path, out: Path, topic: str | None = None, batch_size: int = 8
+) -> int:
+    """Predict and write; raises ValueError after writing when a frame was bad."""
+    from uwpose.inference import load
+
+    if batch_size < 1:
+        raise ValueError(f"--batch-size: expected a positive integer, got {batch_size}")
+    predictor = load(model)
+    frames = open_frames(source, topic)
+    ids, poses, error = predict_frames(predictor, frames, batch_size)
+    if poses:
+        tum = write_poses(out, ids, poses)
+        print(f"wrote {len(poses)} poses to {out} and {tum}")
+    if error is not None:
+        kept = f"the {len(poses)} poses before it are in {out}" if poses else "no poses written"
+        raise ValueError(f"{error}; {kept}")
+    return len(poses)
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "predict",
+        help="predict one pose per frame of an image, folder, video or bag",
+        description="Run a checkpoint or an export on every frame of INPUT (an image, a "
+        "folder of images, a video file, or a ROS 1/ROS 2 bag with an image topic) and write "
+        "the camera-to-world poses (metres; quaternion w-first, w >= 0) as CSV and TUM. A bad "
+        "frame stops the run after writing the poses before it (exit status 2).",
+    )
+    parser.add_argument(
+        "--checkpoint", type=Path, required=True, help="a checkpoint, .onnx or TorchScript file"
+    )
+    parser.add_argument("input", type=Path, help="image, image folder, video or bag")
+    parser.add_argument(
+        "--out", type=Path, help="CSV file (default INPUT_poses.csv); the TUM file is beside it"
+    )
+    parser.add_argument("--topic", help="bag image topic (needed when the bag has several)")
+    parser.add_argument("--batch-size", type=int, default=8, help="frames per forward pass")
+    parser.set_defaults(func=_run)
+
+
+def _run(args: Any) -> int:
+    out = args.out or Path(f"{args.input.stem or args.input.name}_poses.csv")
+    run_predict(args.checkpoint, args.input, out, args.topic, args.batch_size)
+    return 0

@@ -1,0 +1,401 @@
+"""Predict, export and the Python API on a real tiny checkpoint of the built-in tank.
+
+One module fixture generates tank1 (40 stereo pairs at 80 x 60), ingests and
+normalises it (40 px, crop 32) and trains a small ResNet-18 + LSTM head for one epoch
+with the train app; a second exports it to ONNX and TorchScript with `uwpose export`.
+The parity test runs the three on the raw test-split images.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+import uwpose
+from uwpose.cli import main as cli
+from uwpose.config import config_dir, register_resolvers
+from uwpose.dataset import load_dataset
+from uwpose.evaluate import predict_split
+from uwpose.export import build_pipeline
+from uwpose.geometry import orientation_error_deg
+from uwpose.inference import Pose, model_crop
+from uwpose.normalise import normalise_dataset
+from uwpose.train import fit, prepare
+
+LEFT_TOPIC = "/stereo/left/image_raw/compressed"
+TINY = ["model.backbone=resnet18", "model.head=lstm", "model.lstm_hidden=8"]
+TINY += ["model.lstm_grid=[4,8]", "model.dropout=0.1"]
+
+
+def _train(normalised: Path, run_dir: Path) -> Path:
+    register_resolvers()
+    overrides = [
+        f"data.root={normalised}",
+        "data.name=tank1",
+        "data.crop=32",
+        "data.batch_size=8",
+        f"run_dir={run_dir}",
+        "experiment=demo",
+        "trainer.max_epochs=1",
+        "logger=none",
+        "+trainer.enable_progress_bar=false",
+        "callbacks.progress_bar=null",
+        *TINY,
+    ]
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=overrides)
+    fit(prepare(cfg))
+    return run_dir / "best.ckpt"
+
+
+@pytest.fixture(scope="module")
+def tank(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    work = tmp_path_factory.mktemp("tank")
+    raw, dataset, normalised = work / "raw", work / "tank1", work / "normalised" / "tank1"
+    args = ["--frames", "40", "--size", "80x60", "--no-preview", "--quiet", "--workers", "1"]
+    assert cli(["generate", "tank1", "--out", str(raw), *args]) == 0
+    assert cli(["ingest", str(raw), "--out", str(dataset)]) == 0
+    normalise_dataset(dataset, normalised, size=40)
+    checkpoint = _train(normalised, work / "models")
+    return {"work": work, "raw": raw, "dataset": dataset, "normalised": normalised,
+            "checkpoint": checkpoint}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def exports(tank: dict[str, Path]) -> dict[str, Path]:
+    paths = {"onnx": tank["work"] / "pose.onnx", "torchscript": tank["work"] / "pose.pt"}
+    for fmt, path in paths.items():
+        argv = ["export", "--checkpoint", str(tank["checkpoint"]), "--format", fmt]
+        assert cli([*argv, "--out", str(path)]) == 0
+    return paths
+
+
+def _test_images(tank: dict[str, Path]) -> tuple[list[Path], list[np.ndarray]]:
+    dataset = load_dataset(tank["dataset"])
+    paths = [dataset.image_path(rel) for rel in dataset.split("test").images]
+    return paths, [cv2.cvtColor(cv2.imread(str(p)), cv2.COLOR_BGR2RGB) for p in paths]
+
+
+def _vectors(poses: list[Pose]) -> np.ndarray:
+    return np.array([p.as_vector() for p in poses])
+
+
+def _assert_same_poses(actual: np.ndarray, expected: np.ndarray) -> None:
+    """Equal up to batch-size-dependent float rounding: 1e-5 m, 0.005 degrees."""
+    assert actual.shape == expected.shape
+    assert np.max(np.linalg.norm(actual[:, :3] - expected[:, :3], axis=1)) < 1e-5
+    assert np.max(orientation_error_deg(expected[:, 3:], actual[:, 3:])) < 0.005
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def _csv_poses(path: Path) -> np.ndarray:
+    keys = ("px", "py", "pz", "qw", "qx", "qy", "qz")
+    return np.array([[float(r[k]) for k in keys] for r in _read_csv(path)])
+
+
+def _run(capsys: pytest.CaptureFixture, *args: str) -> tuple[int, str]:
+    """`uwpose ARGS` in this process: (exit status, stderr)."""
+    capsys.readouterr()
+    status = cli(list(args))
+    return status, capsys.readouterr().err
+
+
+# -- exactness and parity ---------------------------------------------------------------
+
+
+def test_checkpoint_predictions_equal_evaluation(tank: dict[str, Path]) -> None:
+    predictor = uwpose.load(tank["checkpoint"])
+    _, images = _test_images(tank)
+    poses = _vectors(predictor.predict_batch(images))
+    cfg = OmegaConf.create({"data": {"batch_size": 4, "num_workers": 0},
+                            "timing": {"warmup_batches": 0}})  # fmt: skip
+    expected, _ = predict_split(
+        predictor.model, tank["normalised"], "test", 6, cfg, torch.device("cpu")
+    )
+    np.testing.assert_allclose(poses[:, :3], expected[:, :3], rtol=0, atol=1e-6)
+    assert np.all(orientation_error_deg(expected[:, 3:], poses[:, 3:]) < 1e-3)
+    assert np.all(poses[:, 3] >= 0) and np.allclose(np.linalg.norm(poses[:, 3:], axis=1), 1)
+
+
+def test_exports_match_the_checkpoint_on_the_test_split(tank, exports) -> None:
+    _, images = _test_images(tank)
+    reference = _vectors(uwpose.load(tank["checkpoint"]).predict_batch(images))
+    for fmt, path in exports.items():
+        predictor = uwpose.load(path)
+        assert predictor.metadata["model_format"] == fmt
+        poses = _vectors([predictor.predict(image) for image in images])
+        position_m = np.linalg.norm(poses[:, :3] - reference[:, :3], axis=1)
+        orientation = orientation_error_deg(reference[:, 3:], poses[:, 3:])
+        assert position_m.max() < 1e-4, fmt
+        assert orientation.max() < 0.01, fmt
+
+
+def test_export_metadata_describes_the_model(tank, exports) -> None:
+    hparams = uwpose.load(tank["checkpoint"]).model.hparams
+    for fmt, path in exports.items():
+        meta = uwpose.load(path).metadata
+        assert meta["format"] == "uwpose-export" and meta["format_version"] == 1
+        assert meta["model"] == "poselstm_resnet18" and meta["model_format"] == fmt
+        assert meta["uwpose_version"] == uwpose.__version__
+        assert meta["normalisation"] == dict(hparams["normalisation"])
+        assert meta["input"]["shape"] == ["H", "W", 3]
+
+
+def test_in_graph_resize_matches_cv2_inter_area(tank: dict[str, Path]) -> None:
+    pipeline = build_pipeline(uwpose.load(tank["checkpoint"]).model)
+    rng = np.random.default_rng(1)
+    for height, width in ((40, 40), (60, 80), (97, 131), (480, 640), (30, 20)):
+        image = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+        with torch.no_grad():
+            graph = pipeline.crop_image(torch.from_numpy(image))[0].permute(1, 2, 0).numpy()
+        difference = np.abs(graph.astype(int) - model_crop(image, 40, 32).astype(int))
+        # One grey level where the exact value is k + 0.5 and float error decides.
+        assert difference.max() <= (0 if height == 40 else 1), (height, width)
+        if height > 40:  # downscaling, the camera case (upscaling has more such ties)
+            assert np.mean(difference > 0) < 0.03, (height, width)
+
+
+def test_raw_camera_frames_in_the_onnx_graph_stay_close(tank, exports) -> None:
+    import onnxruntime
+
+    _, images = _test_images(tank)  # 80 x 60 frames: resized inside the graph
+    reference = _vectors(uwpose.load(tank["checkpoint"]).predict_batch(images))
+    session = onnxruntime.InferenceSession(str(exports["onnx"]))
+    outputs = [session.run(None, {"image": image}) for image in images]
+    position = np.array([o[0] for o in outputs])
+    assert position.dtype == np.float64 and position.shape == (6, 3)
+    quaternion = np.array([o[1] for o in outputs])
+    assert np.all(quaternion[:, 0] >= 0)
+    assert np.max(np.linalg.norm(position - reference[:, :3], axis=1)) < 1e-3
+    assert np.max(orientation_error_deg(reference[:, 3:], quaternion)) < 0.1
+
+
+@pytest.mark.slow  # 15-30 s: calibration runs the graph per image
+def test_int8_export_accuracy_cost_on_the_test_split(tank, tmp_path: Path) -> None:
+    """Not under the parity tolerance: the cost is measured against the fp32 checkpoint."""
+    out = tmp_path / "pose.int8.onnx"
+    argv = ["export", "--checkpoint", str(tank["checkpoint"]), "--format", "onnx"]
+    assert cli([*argv, "--out", str(out), "--quantize", "int8",
+                "--calibration", str(tank["normalised"])]) == 0  # fmt: skip
+    _, images = _test_images(tank)
+    reference = _vectors(uwpose.load(tank["checkpoint"]).predict_batch(images))
+    predictor = uwpose.load(out)
+    assert predictor.metadata["quantize"] == "int8"
+    poses = _vectors(predictor.predict_batch(images))
+    position_m = np.linalg.norm(poses[:, :3] - reference[:, :3], axis=1)
+    orientation = orientation_error_deg(reference[:, 3:], poses[:, 3:])
+    print(f"int8 vs fp32: position max {position_m.max():.2e} m, "
+          f"orientation max {orientation.max():.3f} deg")  # fmt: skip
+    assert position_m.max() < 0.01 and orientation.max() < 1.0
+    with pytest.raises(ValueError, match="--quantize int8 needs --calibration NORMALISED_DIR"):
+        from uwpose.export import export_model
+
+        export_model(tank["checkpoint"], "onnx", tmp_path / "x.onnx", quantize="int8")
+    assert not (tmp_path / "x.onnx").exists()
+
+
+# -- the predict verb -------------------------------------------------------------------
+
+
+def test_predict_folder_and_image_write_csv_and_tum(tank, tmp_path: Path) -> None:
+    paths, images = _test_images(tank)
+    expected = _vectors(uwpose.load(tank["checkpoint"]).predict_batch(images))
+    folder = paths[0].parent
+    out = tmp_path / "folder.csv"
+    assert cli(["predict", "--checkpoint", str(tank["checkpoint"]), str(folder),
+                "--out", str(out)]) == 0  # fmt: skip
+    rows = _read_csv(out)
+    assert [r["id"] for r in rows] == [p.stem for p in paths]
+    assert all(r["timestamp"] == "" for r in rows)
+    np.testing.assert_allclose(_csv_poses(out), expected, rtol=0, atol=1e-6)
+    tum = np.loadtxt(out.with_suffix(".tum"))  # t tx ty tz qx qy qz qw
+    np.testing.assert_allclose(tum[:, 0], np.arange(6))
+    np.testing.assert_allclose(tum[:, 1:4], expected[:, :3], atol=1e-6)
+    np.testing.assert_allclose(tum[:, [7, 4, 5, 6]], expected[:, 3:], atol=1e-6)
+    single = tmp_path / "one.csv"
+    assert cli(["predict", "--checkpoint", str(tank["checkpoint"]), str(paths[2]),
+                "--out", str(single)]) == 0  # fmt: skip
+    _assert_same_poses(_csv_poses(single), expected[2:3])
+
+
+def test_predict_bag_uses_header_stamps(tank, exports, tmp_path: Path, capsys) -> None:
+    bag = tank["raw"] / "bags" / "test"
+    _, images = _test_images(tank)
+    expected = _vectors(uwpose.load(tank["checkpoint"]).predict_batch(images))
+    out = tmp_path / "bag.csv"
+    model = str(exports["onnx"])
+    assert cli(["predict", "--checkpoint", model, str(bag), "--topic", LEFT_TOPIC,
+                "--out", str(out)]) == 0  # fmt: skip
+    rows = _read_csv(out)
+    stamps = load_dataset(tank["dataset"]).split("test").timestamps
+    np.testing.assert_allclose([float(r["timestamp"]) for r in rows], stamps, atol=1e-6)
+    poses = _csv_poses(out)
+    assert np.max(np.linalg.norm(poses[:, :3] - expected[:, :3], axis=1)) < 1e-4
+    status, err = _run(capsys, "predict", "--checkpoint", model, str(bag), "--out", str(out))
+    assert status == 2
+    assert f"{bag}: several image topics; pass --topic, one of: " in err and LEFT_TOPIC in err
+
+
+def _write_video(path: Path, images: list[np.ndarray]) -> None:
+    height, width = images[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (width, height))
+    for image in images:
+        writer.write(cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    writer.release()
+
+
+def _video_frames(path: Path) -> list[np.ndarray]:
+    capture, frames = cv2.VideoCapture(str(path)), []
+    while True:
+        ok, frame = capture.read()
+        if not ok:
+            return frames
+        frames.append(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
+
+
+def test_predict_video_and_a_video_that_ends_early(tank, tmp_path: Path, capsys) -> None:
+    _, images = _test_images(tank)
+    video = tmp_path / "dive.avi"
+    _write_video(video, images * 3)
+    predictor = uwpose.load(tank["checkpoint"])
+    expected = _vectors(predictor.predict_batch(_video_frames(video)))
+    out = tmp_path / "video.csv"
+    ckpt = str(tank["checkpoint"])
+    assert cli(["predict", "--checkpoint", ckpt, str(video), "--out", str(out)]) == 0
+    rows = _read_csv(out)
+    assert len(rows) == 18
+    np.testing.assert_allclose([float(r["timestamp"]) for r in rows], np.arange(18) / 10.0)
+    _assert_same_poses(_csv_poses(out), expected)
+    truncated = tmp_path / "cut.avi"
+    truncated.write_bytes(video.read_bytes()[: video.stat().st_size // 2])
+    cut_out = tmp_path / "cut.csv"
+    status, err = _run(capsys, "predict", "--checkpoint", ckpt, str(truncated), "--out",
+                       str(cut_out))  # fmt: skip
+    assert status == 2
+    kept = len(_read_csv(cut_out))
+    assert 0 < kept < 18
+    assert f"{truncated}: video ended early at frame {kept} of 18 in its header" in err
+    assert f"the {kept} poses before it are in {cut_out}" in err
+    _assert_same_poses(_csv_poses(cut_out), expected[:kept])
+
+
+# -- bad input --------------------------------------------------------------------------
+
+
+def test_bad_images_stop_the_run_and_keep_the_poses_before(tank, tmp_path: Path, capsys) -> None:
+    paths, images = _test_images(tank)
+    grey = cv2.cvtColor(images[0], cv2.COLOR_RGB2GRAY)
+    rgba = cv2.cvtColor(images[0], cv2.COLOR_RGB2BGRA)
+    cases = {
+        "c_broken.png": (b"not a png", "cannot decode image (empty, corrupt or not an image)"),
+        "c_grey.png": (grey, "grayscale image (60, 80); expected a colour RGB image (H, W, 3)"),
+        "c_rgba.png": (rgba, "4-channel image (60, 80, 4); expected RGB (H, W, 3)"),
+    }
+    for name, (content, message) in cases.items():
+        folder = tmp_path / name
+        folder.mkdir()
+        for i in range(2):
+            cv2.imwrite(str(folder / f"a{i}.png"), cv2.cvtColor(images[i], cv2.COLOR_RGB2BGR))
+        if isinstance(content, bytes):
+            (folder / name).write_bytes(content)
+        else:
+            cv2.imwrite(str(folder / name), content)
+        out = tmp_path / f"{name}.csv"
+        status, err = _run(capsys, "predict", "--checkpoint", str(tank["checkpoint"]),
+                           str(folder), "--out", str(out), "--batch-size", "1")  # fmt: skip
+        assert status == 2
+        assert f"uwpose predict: error: {folder / name}: {message}" in err
+        assert [r["id"] for r in _read_csv(out)] == ["a0", "a1"]
+
+
+def test_api_rejects_grey_and_four_channel_arrays(tank) -> None:
+    predictor = uwpose.load(tank["checkpoint"])
+    with pytest.raises(ValueError, match=r"image 0: grayscale image \(60, 80\); expected a col"):
+        predictor.predict(np.zeros((60, 80), np.uint8))
+    with pytest.raises(ValueError, match=r"image 0: 4-channel image \(6, 8, 4\); expected RGB"):
+        predictor.predict(np.zeros((6, 8, 4), np.uint8))
+    with pytest.raises(ValueError, match="image 0: image of dtype float32; expected uint8"):
+        predictor.predict(np.zeros((6, 8, 3), np.float32))
+
+
+class Executable:
+    """A pickled object that is not data: weights_only loading must refuse it."""
+
+
+def test_files_that_are_not_compatible_checkpoints(tank, exports, tmp_path: Path) -> None:
+    import onnx
+
+    text = tmp_path / "notes.ckpt"
+    text.write_text("not a checkpoint")
+    with pytest.raises(ValueError, match=rf"checkpoint {text}: cannot load it"):
+        uwpose.load(text)
+    pickled = tmp_path / "code.ckpt"
+    torch.save({"state_dict": Executable()}, pickled)
+    with pytest.raises(ValueError, match=r"cannot load it \(.*Unsupported global"):
+        uwpose.load(pickled)
+    checkpoint = torch.load(tank["checkpoint"], weights_only=False)
+    old = {
+        **checkpoint,
+        "state_dict": {
+            k.replace("head.", "regressor."): v for k, v in checkpoint["state_dict"].items()
+        },
+    }
+    renamed = tmp_path / "old_layers.ckpt"
+    torch.save(old, renamed)
+    with pytest.raises(ValueError, match=r"cannot load it \(Error\(s\) in loading state_dict"):
+        uwpose.load(renamed)
+    params = checkpoint["hyper_parameters"]
+    newer = {
+        **checkpoint,
+        "hyper_parameters": {**params, "model": {**params["model"], "attention": True}},
+    }
+    unknown = tmp_path / "newer.ckpt"
+    torch.save(newer, unknown)
+    with pytest.raises(ValueError, match=rf"checkpoint {unknown}: incompatible with this uwpose "
+                       r"\(model: unknown setting\(s\) \['attention'\]"):  # fmt: skip
+        uwpose.load(unknown)
+    proto = onnx.load(str(exports["onnx"]))
+    meta = json.loads(proto.metadata_props[0].value)
+    proto.metadata_props[0].value = json.dumps({**meta, "format_version": 99})
+    future = tmp_path / "future.onnx"
+    onnx.save(proto, str(future))
+    with pytest.raises(ValueError, match=r"metadata field 'format_version': 99; this uwpose "
+                       r"reads version 1"):  # fmt: skip
+        uwpose.load(future)
+
+
+# -- the Python API ---------------------------------------------------------------------
+
+
+def test_python_api_round_trip(tank, exports) -> None:
+    _, images = _test_images(tank)
+    for path in (tank["checkpoint"], exports["torchscript"]):
+        predictor = uwpose.load(path)
+        pose = predictor.predict(images[0], timestamp=12.5)
+        assert isinstance(pose, Pose) and pose.timestamp == 12.5
+        assert pose.position.shape == (3,) and pose.quaternion[0] >= 0
+        assert np.linalg.norm(pose.quaternion) == pytest.approx(1.0)
+        batch = predictor.predict_batch(images[:3])
+        _assert_same_poses(_vectors(batch[:1]), pose.as_vector()[None])
+        assert len(batch) == 3 and batch[1].timestamp is None
+
+
+def test_package_import_stays_light() -> None:
+    code = "import sys, uwpose; assert 'torch' not in sys.modules; print(uwpose.load.__module__)"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "uwpose.inference"
