@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -413,6 +414,60 @@ def test_turbid_water_has_lower_contrast_at_range_than_clear() -> None:
     assert turbid_far < 0.6 * clear_far
     # ... and the loss grows with range: far surfaces lose more than near ones.
     assert turbid_far / clear_far < turbid_near / clear_near
+
+
+def _detail_snr(water_name: str) -> tuple[float, float]:
+    """(gain, detail SNR): high-pass texture signal over sensor noise, at the normalised
+    64 px size (INTER_AREA, as ``uwpose normalise``), over a few tank1 views."""
+    settings = resolve("tank1", frames=20, size="160x120", water=water_name)
+    scene = build.make_scene(settings)
+    renderer = build.make_renderer(settings, scene, build.make_rig(settings), settings.water)
+    build.with_exposure(settings, renderer, build.plan_passes(settings))
+
+    def small(image: np.ndarray) -> np.ndarray:
+        return cv2.resize(image.astype(np.float32), (64, 64), interpolation=cv2.INTER_AREA)
+
+    detail, noise = [], []
+    for yaw in (0.0, 90.0, 180.0):
+        r_wc = camera_rotation(np.array([yaw]), np.array([15.0]), np.array([0.0])).as_matrix()[0]
+        centre = np.array([0.0, 0.0, 0.45])
+        clean = small(renderer.render(r_wc, centre, 0.0, False, None))
+        noisy = [
+            small(renderer.render(r_wc, centre, 0.0, False, np.random.default_rng(k)))
+            for k in (1, 2)
+        ]
+        detail.append(np.std(clean - cv2.GaussianBlur(clean, (0, 0), 2.0)))
+        noise.append(np.std(noisy[0] - noisy[1]) / np.sqrt(2))
+    return renderer.sensor.gain, float(np.mean(detail) / np.mean(noise))
+
+
+def test_turbid_water_leaves_less_detail_above_the_noise_at_64_px() -> None:
+    """The camera is set up for clear water: darker water is brought up by gain, so its
+    attenuated detail meets amplified noise (measured: SNR 37, 16, 3)."""
+    clear_gain, clear = _detail_snr("clear")
+    turbid_gain, turbid = _detail_snr("turbid")
+    very_gain, very = _detail_snr("very_turbid")
+    assert clear_gain == 1.0 and 1.3 < turbid_gain < very_gain
+    assert turbid < 0.6 * clear and very < 0.25 * clear
+    assert very > 1.0  # still above the noise: very turbid, not blind
+
+
+def test_gain_amplifies_shot_and_read_noise() -> None:
+    """Poisson-Gaussian noise at gain g: variance g * shot * x + (g * read)^2."""
+    settings = resolve("tank1", frames=20, size="160x120")
+    renderer = build.make_renderer(
+        settings, build.make_scene(settings), build.make_rig(settings), settings.water
+    )
+    flat = np.full((120, 160, 3), 0.1, np.float32)
+    sensor = renderer.sensor
+    spreads = {}
+    for gain in (1.0, 4.0):
+        renderer.sensor = replace(sensor, exposure=1.0, gain=gain)
+        out = renderer.expose(flat, np.random.default_rng(0)).astype(float)
+        spreads[gain] = out.std()
+    x, shot, read = 0.1, sensor.shot_noise, sensor.read_noise
+    expected = np.sqrt((4 * shot * x + (4 * read) ** 2) / (shot * x + read**2))
+    assert spreads[4.0] / spreads[1.0] == pytest.approx(expected, rel=0.1)
 
 
 def test_particles_light_up_in_front_of_the_scene_only() -> None:

@@ -34,6 +34,8 @@ sensor:
   read_noise: 0.004
   gamma: 2.2
   highlight_knee: 0.8         # tone curve: linear up to here, then a smooth shoulder (no clipping)
+  gain_reference: clear       # shutter and aperture are set for this water; darker water needs
+                              # gain (more noise per grey level); null: all exposure is photons
   forward_scatter_angle: 0.02 # blur sigma (rad) per (1/m of scattering b) per m of range
 
 render:

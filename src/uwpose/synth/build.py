@@ -14,7 +14,7 @@ from uwpose.geometry import matrix_from_quat
 from uwpose.synth.camera import Intrinsics, StereoRig
 from uwpose.synth.render import Renderer, Sensor, lighting_from_config
 from uwpose.synth.scene import Scene, build_scene
-from uwpose.synth.settings import PASSES, Settings, load_yaml
+from uwpose.synth.settings import PASSES, Settings, conf_dir, load_water, load_yaml
 from uwpose.synth.trajectory import PassMotion, TrajectoryError, Wobble, make_plan, tracking_noise
 from uwpose.synth.water import Lamp, Water
 
@@ -70,7 +70,9 @@ def make_sensor(settings: Settings, exposure: float = 1.0) -> Sensor:
 def make_scene(settings: Settings) -> Scene:
     config = load_yaml("scenes", settings.scene, "scene")
     try:
-        return build_scene(config, np.random.default_rng([settings.seed, SEED_TEXTURES]))
+        return build_scene(
+            config, np.random.default_rng([settings.seed, SEED_TEXTURES]), conf_dir("scenes")
+        )
     except ValueError as exc:
         raise ValueError(f"scene {settings.scene!r}: {exc}") from None
 
@@ -180,9 +182,24 @@ def measured_poses(settings: Settings, index: int, motion: PassMotion, stamps: n
     return pose_stamps, pos, quat
 
 
-def with_exposure(settings: Settings, renderer: Renderer, passes: Passes) -> Renderer:
-    """The renderer with its exposure set for the whole recording."""
-    renderer.sensor = replace(
-        renderer.sensor, exposure=calibrate_exposure(settings, renderer, passes)
+def sensor_gain(settings: Settings, renderer: Renderer, passes: Passes, exposure: float) -> float:
+    """Analogue gain of a recording. The camera's shutter and aperture are set for the
+    reference water (``sensor.gain_reference``; the shutter is bounded by motion blur at
+    the frame rate), so a darker water reaches the exposure target by gain, with fewer
+    photons per grey level: gain = exposure / reference exposure, at least 1."""
+    reference = settings.config.get("sensor", {}).get("gain_reference")
+    if not reference or reference == renderer.water.name:
+        return 1.0
+    water = load_water(str(reference))
+    ref = make_renderer(
+        settings, renderer.scene, renderer.rig, water, (renderer.atlas, renderer.tiles)
     )
+    return max(exposure / calibrate_exposure(settings, ref, passes), 1.0)
+
+
+def with_exposure(settings: Settings, renderer: Renderer, passes: Passes) -> Renderer:
+    """The renderer with its exposure (and the gain part of it) set for the recording."""
+    exposure = calibrate_exposure(settings, renderer, passes)
+    gain = sensor_gain(settings, renderer, passes, exposure)
+    renderer.sensor = replace(renderer.sensor, exposure=exposure, gain=gain)
     return renderer

@@ -3,15 +3,21 @@
 Why a ray caster in numpy rather than a rasteriser (pyrender/EGL): it runs headless
 on any CPU with nothing but numpy and OpenCV, is bit-for-bit deterministic, gives the
 exact range along every ray (which the water model needs per pixel), and the scenes
-here are a few dozen analytic primitives, so per-pixel cost stays a few dozen
-vectorised array operations. Each primitive is tested only inside the image
-rectangle its bounding box projects to.
+here are a few dozen analytic primitives (and optional triangle meshes,
+``uwpose.synth.mesh``), so per-pixel cost stays a few dozen vectorised array
+operations. Each primitive is tested only inside the image rectangle its bounding
+box projects to (all boxes projected in one step).
 
 Per camera and frame: world rays -> nearest hit (distance, part) -> per-part texture
-coordinates and normals -> one ``cv2.remap`` into the texture atlas -> lamps and
-ambient light -> water (``uwpose.synth.water``: attenuation, veiling light, forward
-scatter, lamp backscatter, suspended particles) -> sensor (exposure, Poisson-Gaussian
-noise, 16-bit ADC, a tone curve with a highlight shoulder and gamma, 8 bits).
+coordinates -> one ``cv2.remap`` into the texture atlas -> normals, lamps and ambient
+light on a coarse grid -> water (``uwpose.synth.water``: attenuation and veiling light
+per pixel; forward scatter and lamp backscatter, smooth halos, on the coarse grid;
+suspended particles) -> sensor (exposure and gain, Poisson-Gaussian noise, 16-bit
+ADC, a tone curve with a highlight shoulder and gamma, 8 bits).
+
+Speed (640 x 480, one core): mostly memory traffic, so work stays on contiguous
+float32 planes, smooth terms on the coarse grid, and exp through ``cv2.exp`` (whose
+argument is floored: it is 60x slower on values that underflow).
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ import numpy as np
 from uwpose.synth import textures as tex
 from uwpose.synth import water as wat
 from uwpose.synth.camera import StereoRig
-from uwpose.synth.scene import Scene
+from uwpose.synth.scene import PlanarPart, Scene
 
 PARTICLE_ALBEDO = 1.0  # particles scatter strongly forward: bright when lit from behind
 FAR = 1.0e3  # range given to rays that hit nothing (m): exp(-c * FAR) == 0
@@ -54,6 +60,7 @@ class Sensor:
     gamma: float  # display gamma of the camera's tone curve
     forward_scatter_angle: float  # blur sigma (rad) per (1/m scattering * m range)
     knee: float = 0.8  # highlights above this roll off smoothly instead of clipping
+    gain: float = 1.0  # analogue gain over the reference exposure: amplifies the noise too
 
 
 def lighting_from_config(
@@ -131,7 +138,6 @@ class Renderer:
         self._caustic = tex.caustic_pattern(256, rng) if lighting.caustic_strength > 0 else None
         self._noise_bank = rng.standard_normal(4 * k.width * k.height * 3 + 1024, dtype=np.float32)
         self._lut = tone_curve(sensor.gamma, sensor.knee)
-        self._water_lut = water_table(water)
 
     # ------------------------------------------------------------------ set-up
 
@@ -155,6 +161,17 @@ class Renderer:
             self._part_offset.append(offset)
             offset += len(prim.parts)
         # Look-up tables indexed by part id + 1 (0 = no hit).
+        corners = [prim.corners() for prim in self.scene.primitives]
+        self._bounded = np.array([i for i, c in enumerate(corners) if c is not None], int)
+        self._corners = np.array([c for c in corners if c is not None]).reshape(-1, 8, 3)
+        # Planar parts have one normal each (table by part id + 1; row 0: no hit).
+        self._curved = [p for p in parts if not isinstance(p, PlanarPart)]
+        self._any_faces = any(_has_faces(prim) for prim in self.scene.primitives)
+        self.faces: np.ndarray | None = None
+        self._flat_normals = np.zeros((len(parts) + 1, 3), np.float32)
+        for p in parts:
+            if isinstance(p, PlanarPart):
+                self._flat_normals[p.index + 1] = p.normal
         self._emission = np.array([0.0] + [p.emission for p in parts], np.float32)
         self._caustic_parts = np.array([False] + [p.caustics for p in parts])
 
@@ -186,48 +203,81 @@ class Renderer:
         self._rays = (key, dirs, inv)
         return dirs, inv
 
-    def _screen_box(self, corners: np.ndarray | None, r_wc: np.ndarray, centre: np.ndarray):
-        """Pixel rectangle (y0, y1, x0, x1) a bounding box can cover; None if off screen."""
+    def _screen_boxes(self, r_wc: np.ndarray, centre: np.ndarray) -> list[tuple | None]:
+        """Per primitive the pixel rectangle (y0, y1, x0, x1) its bounding box can cover,
+        None if off screen; all bounding boxes projected in one vectorised step."""
         h, w = self.shape
-        if corners is None:
-            return 0, h, 0, w
-        cam = (corners - centre) @ r_wc  # rows: corners in the camera frame
-        if np.all(cam[:, 2] <= 0):
-            return None
-        if np.any(cam[:, 2] <= NEAR):
-            return 0, h, 0, w
-        uv = self.rig.intrinsics.project(cam)
-        x0, y0 = np.floor(uv.min(axis=0)).astype(int)
-        x1, y1 = np.ceil(uv.max(axis=0)).astype(int) + 1
-        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
-        if x0 >= x1 or y0 >= y1:
-            return None
-        return y0, y1, x0, x1
+        boxes: list[tuple | None] = [(0, h, 0, w)] * len(self.scene.primitives)
+        if self._bounded.size == 0:
+            return boxes
+        cam = (self._corners - centre) @ r_wc  # (P, 8, 3): corners in the camera frame
+        z = cam[..., 2]
+        k = self.rig.intrinsics
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = k.fx * cam[..., 0] / z + k.cx
+            v = k.fy * cam[..., 1] / z + k.cy
+        x0 = np.maximum(np.floor(u.min(axis=1)), 0).astype(int).tolist()
+        y0 = np.maximum(np.floor(v.min(axis=1)), 0).astype(int).tolist()
+        x1 = np.minimum(np.ceil(u.max(axis=1)) + 1, w).astype(int).tolist()
+        y1 = np.minimum(np.ceil(v.max(axis=1)) + 1, h).astype(int).tolist()
+        behind = np.all(z <= 0, axis=1).tolist()
+        near = np.any(z <= NEAR, axis=1).tolist()  # straddles the camera plane: no culling
+        for j, i in enumerate(self._bounded.tolist()):
+            if behind[j]:
+                boxes[i] = None
+            elif not near[j]:
+                inside = x0[j] < x1[j] and y0[j] < y1[j]
+                boxes[i] = (y0[j], y1[j], x0[j], x1[j]) if inside else None
+        return boxes
 
     def cast(self, r_wc: np.ndarray, centre: np.ndarray):
-        """Nearest hit along every pixel ray: (distance, part id or -1, world dirs)."""
+        """Nearest hit along every pixel ray: (distance, part id or -1, world dirs).
+
+        Primitives with faces (meshes) also record the face hit; the last cast's face map
+        is kept in ``self.faces`` (-1 elsewhere) for texturing and shading.
+        """
         (dx, dy, dz), inv = self._world_rays(r_wc)
         t = np.full(self.shape, np.inf, np.float32)
         pid = np.full(self.shape, -1, np.int16)
-        for prim, offset in zip(self.scene.primitives, self._part_offset, strict=True):
-            box = self._screen_box(prim.corners(), r_wc, centre)
+        self.faces = np.full(self.shape, -1, np.int32) if self._any_faces else None
+        boxes = self._screen_boxes(r_wc, centre)
+        for prim, offset, box in zip(self.scene.primitives, self._part_offset, boxes, strict=True):
             if box is None:
                 continue
             y0, y1, x0, x1 = box
             sub = (slice(y0, y1), slice(x0, x1))
-            tk, pk = prim.intersect(centre, dx[sub], dy[sub], dz[sub], tuple(i[sub] for i in inv))
+            rays = (centre, dx[sub], dy[sub], dz[sub], tuple(i[sub] for i in inv))
+            fk = -1  # the face map of primitives without faces
+            if _has_faces(prim):
+                project = self._projector(r_wc, centre, x0, y0)
+                tk, pk, fk = prim.intersect(*rays, project=project)
+            else:
+                tk, pk = prim.intersect(*rays)
             closer = tk < t[sub]
-            t[sub][closer] = tk[closer]
-            pid[sub][closer] = pk[closer] + offset
+            np.copyto(t[sub], tk, where=closer)  # faster than boolean-mask assignment
+            np.copyto(pid[sub], pk + offset, where=closer)
+            if self.faces is not None:
+                np.copyto(self.faces[sub], fk, where=closer)
         return t, pid, (dx, dy, dz)
 
+    def _projector(self, r_wc: np.ndarray, centre: np.ndarray, x0: int, y0: int):
+        """World points -> (u, v, z): pixel coordinates relative to (x0, y0), camera depth."""
+        k = self.rig.intrinsics
+
+        def project(points: np.ndarray):
+            cam = (points - centre) @ r_wc
+            z = cam[:, 2]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                return k.fx * cam[:, 0] / z + k.cx - x0, k.fy * cam[:, 1] / z + k.cy - y0, z
+
+        return project
+
     def _surfaces(self, pid: np.ndarray, points: tuple[np.ndarray, ...]):
-        """Atlas coordinates and unit normals of every hit, one vectorised call per part."""
+        """Atlas coordinates of every hit, one vectorised call per part."""
         n = pid.size
         flat = pid.ravel()
         map_x = np.full(n, -16.0, np.float32)  # outside the atlas: remap returns 0 (water)
         map_y = np.full(n, -16.0, np.float32)
-        normals = [np.zeros(n, np.float32) for _ in range(3)]
         order = np.argsort(flat, kind="stable")
         counts = np.bincount(flat.astype(np.int64) + 1, minlength=len(self.scene.parts) + 1)
         start = counts[0]
@@ -237,26 +287,45 @@ class Renderer:
                 continue
             idx = order[start : start + count]
             start += count
-            u, v, nx, ny, nz = part.surface(px[idx], py[idx], pz[idx])
+            faces = (self.faces.ravel()[idx],) if _uses_faces(part) else ()
+            u, v = part.surface(px[idx], py[idx], pz[idx], *faces)[:2]
             tile = self.tiles[part.index]
             tu = u * tile.ppm
             tu = np.mod(tu, tile.width) if tile.wrap_u else np.clip(tu, 0.0, tile.width)
             map_x[idx] = tile.x0 + tu - 0.5
             map_y[idx] = tile.y0 + np.clip(v * tile.ppm, 0.0, tile.height) - 0.5
-            normals[0][idx], normals[1][idx], normals[2][idx] = nx, ny, nz
         h, w = self.shape
-        return map_x.reshape(h, w), map_y.reshape(h, w), [nn.reshape(h, w) for nn in normals]
+        return map_x.reshape(h, w), map_y.reshape(h, w)
+
+    def _normals(self, pid: np.ndarray, points, dirs) -> list[np.ndarray]:
+        """Unit normals facing the camera (coarse grid: only the lighting needs them).
+        Planar parts come from a per-part table; curved parts are evaluated per pixel."""
+        index = pid + 1
+        normals = [np.take(self._flat_normals[:, k], index) for k in range(3)]
+        flat = pid.ravel()
+        s = self.subsample
+        faces = None if self.faces is None else self.faces[::s, ::s].ravel()
+        for part in self._curved:
+            idx = np.flatnonzero(flat == part.index)
+            if idx.size:
+                extra = (faces[idx],) if _uses_faces(part) else ()
+                nxyz = part.surface(*(p.ravel()[idx] for p in points), *extra)[2:]
+                for k in range(3):
+                    normals[k].reshape(-1)[idx] = nxyz[k]
+        facing = normals[0] * dirs[0] + normals[1] * dirs[1] + normals[2] * dirs[2]
+        flip = np.where(facing > 0, np.float32(-1.0), np.float32(1.0))
+        return [n * flip for n in normals]
 
     # ------------------------------------------------------------------ light
 
     def _irradiance(
-        self, points, normals, pid, r_wc, centre, right: bool, time_s: float
+        self, points, dirs, pid, r_wc, centre, right: bool, time_s: float
     ) -> list[np.ndarray]:
         """Ambient + lamp irradiance planes (R, G, B) on the coarse grid."""
         s = self.subsample
         points = [np.ascontiguousarray(p[::s, ::s]) for p in points]
-        normals = [np.ascontiguousarray(n[::s, ::s]) for n in normals]
-        pid = pid[::s, ::s]
+        pid = np.ascontiguousarray(pid[::s, ::s])
+        normals = self._normals(pid, points, [d[::s, ::s] for d in dirs])
         light, w = self.lighting, self.water
         above = light.ambient_from_above
         geometry = (1.0 - above) + (0.5 * above) * (1.0 + normals[2])
@@ -340,11 +409,7 @@ class Renderer:
         reach = np.where(hit, t, 0.0).astype(np.float32)
         c0 = centre.tolist()
         points = (c0[0] + reach * dx, c0[1] + reach * dy, c0[2] + reach * dz)
-        map_x, map_y, (nx, ny, nz) = self._surfaces(pid, points)
-        flip = np.where(nx * dx + ny * dy + nz * dz > 0, -1.0, 1.0).astype(
-            np.float32
-        )  # face the camera
-        normals = (nx * flip, ny * flip, nz * flip)
+        map_x, map_y = self._surfaces(pid, points)
         albedo = _planes(
             cv2.remap(
                 self.atlas,
@@ -356,7 +421,7 @@ class Renderer:
             )
         )
         irradiance = self._upsample(
-            self._irradiance(points, normals, pid, r_wc, centre, right, time_s)
+            self._irradiance(points, (dx, dy, dz), pid, r_wc, centre, right, time_s)
         )
         signal = [albedo[c] * irradiance[c] for c in range(3)]
         if np.any(self._emission):
@@ -428,57 +493,73 @@ class Renderer:
         z_peak = np.log(w.c / w.G) / np.maximum(w.c - w.G, 1e-9)
         scatter = float(np.max(np.exp(-w.G * z_peak) - np.exp(-w.c * z_peak))) > 0.02
         spread = self.sensor.forward_scatter_angle * float(np.mean(w.b)) * self.rig.intrinsics.fx
-        sigma = spread * np.minimum(rng_, 50.0)
+        step = self.subsample
+        coarse_range = np.ascontiguousarray(rng_[::step, ::step])
+        sigma = spread * np.minimum(coarse_range, 50.0)
         scatter = scatter and float(sigma.max()) > 1.0
-        # Every term of the water model is a function of range alone: one table look-up
-        # per pixel gives all nine (attenuation, veiling fraction, forward-scatter weight).
-        q = np.sqrt(np.minimum(rng_ * (1.0 / WATER_LUT_RANGE), 1.0)) * (WATER_LUT_SIZE - 1)
-        terms = np.take(self._water_lut, (q + 0.5).astype(np.int32), axis=0)
-        image = [signal[c] * terms[..., c] + veil[c] * terms[..., 3 + c] for c in range(3)]
+        # Direct signal and veiling light per channel: cv2.exp on contiguous planes is
+        # faster than a gather from a range table (cache misses).
+        beta_d, beta_b = w.beta_D.tolist(), w.beta_B.tolist()
+        image = []
+        for c in range(3):
+            att = _decay(rng_, beta_d[c])
+            veil_c = veil[c] - veil[c] * _decay(rng_, beta_b[c])
+            image.append(cv2.add(cv2.multiply(signal[c], att), veil_c))
+        # Forward scatter and lamp backscatter are smooth halos: both on the coarse grid,
+        # summed there and brought to the pixel grid in one upsampling.
+        halo = self._lamp_backscatter(coarse_range, right) if light.lamps else [0.0] * 3
         if scatter:
+            g, beam = w.G.tolist(), w.c.tolist()
             for c, plane in enumerate(self._forward_scatter(signal, sigma)):
-                image[c] += plane * terms[..., 6 + c]
-        if light.lamps:
-            for c, plane in enumerate(self._upsample(self._lamp_backscatter(rng_, right))):
+                weight = np.maximum(_decay(coarse_range, g[c]) - _decay(coarse_range, beam[c]), 0)
+                halo[c] = halo[c] + plane * weight
+        if scatter or light.lamps:
+            for c, plane in enumerate(self._upsample(halo)):
                 image[c] += plane
         return image
 
     def _forward_scatter(self, signal: list[np.ndarray], sigma: np.ndarray) -> list[np.ndarray]:
-        """Each pixel's signal blurred by its own sigma, on the coarse grid (it is blurry)."""
+        """Each pixel's signal blurred by its own sigma (coarse grid, as ``sigma``)."""
         s = self.subsample
         coarse = cv2.merge([p[::s, ::s] for p in signal]) if s > 1 else cv2.merge(signal)
-        return self._upsample(
-            wat.forward_scatter(coarse, np.ascontiguousarray(sigma[::s, ::s]) / s)
-        )
+        return wat.forward_scatter(coarse, sigma / s)
 
-    def _lamp_backscatter(self, rng_: np.ndarray, right: bool) -> list[np.ndarray]:
-        s = self.subsample
-        coarse = rng_[::s, ::s]
+    def _lamp_backscatter(self, coarse: np.ndarray, right: bool) -> list[np.ndarray]:
+        """Lamp light scattered back along each ray, on the coarse grid (ranges ``coarse``)."""
         nodes, table = self._nodes, self._tables[int(right)]
-        k, n = len(nodes), coarse.size
+        k = len(nodes)
         q = np.sqrt(np.minimum(coarse.ravel() * (1.0 / float(nodes[-1])), 1.0)) * (k - 1)
         i0 = np.minimum(q.astype(np.int32), k - 2)
         frac = q - i0
-        flat = i0 * n + np.arange(n, dtype=np.int32)
+        # Pixel-major table: a pixel's nodes are adjacent, so the gathers stream through it.
+        flat = i0 + np.arange(0, coarse.size * k, k, dtype=np.int32)
         return [
-            ((1.0 - frac) * np.take(tc, flat) + frac * np.take(tc, flat + n)).reshape(coarse.shape)
+            ((1.0 - frac) * np.take(tc, flat) + frac * np.take(tc, flat + 1)).reshape(coarse.shape)
             for tc in table
         ]
 
     def expose(self, image: np.ndarray, noise_rng: np.random.Generator | None) -> np.ndarray:
-        """Sensor: gain, Poisson-Gaussian noise (Foi et al. 2008), ADC, tone curve -> uint8."""
+        """Sensor: exposure, Poisson-Gaussian noise (Foi et al. 2008), ADC, tone curve -> uint8.
+
+        Of the exposure, the part above the reference (``gain`` > 1) is analogue gain: the
+        photon count stays that of the reference exposure, so shot noise variance grows
+        with the gain and read noise with its square."""
         s = self.sensor
         x = image * np.float32(s.exposure)
         if noise_rng is not None:
             n = x.size
             start = int(noise_rng.integers(0, self._noise_bank.size - n))
             noise = self._noise_bank[start : start + n].reshape(x.shape)
-            x += (
-                np.sqrt(np.maximum(x, 0.0) * np.float32(s.shot_noise) + np.float32(s.read_noise**2))
-                * noise
-            )
-        code = np.clip(x * (TONE_CODES / TONE_RANGE) + 0.5, 0, TONE_CODES).astype(np.uint16)
-        return self._lut[code]
+            sd = np.maximum(x, 0.0)  # in place from here: fewer full-size temporaries
+            sd *= np.float32(s.shot_noise * s.gain)  # fewer photons, amplified
+            sd += np.float32((s.read_noise * s.gain) ** 2)
+            np.sqrt(sd, out=sd)
+            sd *= noise
+            x += sd
+        x *= TONE_CODES / TONE_RANGE
+        x += 0.5
+        np.clip(x, 0, TONE_CODES, out=x)
+        return np.take(self._lut, x.astype(np.uint16))
 
     def render(
         self,
@@ -494,22 +575,6 @@ class Renderer:
         return self.expose(linear, noise_rng)
 
 
-WATER_LUT_SIZE = 65536  # range samples, sqrt-spaced: 0.3 mm apart at 1 m, 1 mm at 10 m
-WATER_LUT_RANGE = 100.0  # m; beyond it (and for rays that hit nothing) the infinite-range row
-
-
-def water_table(water: wat.Water) -> np.ndarray:
-    """(WATER_LUT_SIZE, 9) float32: per channel exp(-beta_D z), 1 - exp(-beta_B z) and the
-    forward-scatter weight max(exp(-G z) - exp(-c z), 0), at sqrt-spaced ranges z."""
-    z = (np.linspace(0.0, 1.0, WATER_LUT_SIZE) ** 2 * WATER_LUT_RANGE)[:, None]
-    att = np.exp(-z * water.beta_D)
-    veil = 1.0 - np.exp(-z * water.beta_B)
-    fs = np.maximum(np.exp(-z * water.G) - np.exp(-z * water.c), 0.0)
-    table = np.concatenate([att, veil, fs], axis=1)
-    table[-1] = [0.0] * 3 + [1.0] * 3 + [0.0] * 3  # infinitely far: only veiling light
-    return table.astype(np.float32)
-
-
 TONE_RANGE = 4.0  # linear signal mapped by the tone curve (1.0 = the knee's white point)
 TONE_CODES = 65535
 
@@ -523,14 +588,28 @@ def tone_curve(gamma: float, knee: float) -> np.ndarray:
     return np.round(255 * np.clip(y, 0.0, 1.0) ** (1 / gamma)).astype(np.uint8)
 
 
+def _has_faces(prim: Any) -> bool:
+    return bool(getattr(prim, "has_faces", False))
+
+
+def _uses_faces(part: Any) -> bool:
+    return bool(getattr(part, "uses_faces", False))
+
+
+def _decay(distance: np.ndarray, coefficient: float) -> np.ndarray:
+    """exp(-coefficient * distance), float32. The exponent is floored at -80 (the result is
+    then below 2e-35 anyway): cv2.exp is 60x slower on arguments that underflow."""
+    return cv2.exp(np.maximum(distance * -coefficient, -80.0))
+
+
 def _planes(image: np.ndarray) -> list[np.ndarray]:
     """Channel views of an (H, W, 3) image (strided: no copy; numpy reads them fast)."""
     return [image[..., c] for c in range(image.shape[2])]
 
 
 def _planar_table(table: np.ndarray) -> list[np.ndarray]:
-    """(N, K, 3) lamp table -> per channel a flat (K * N,) array, node-major."""
-    return [np.ascontiguousarray(table[:, :, c].T).ravel() for c in range(3)]
+    """(N, K, 3) lamp table -> per channel a flat (N * K,) array, pixel-major."""
+    return [np.ascontiguousarray(table[:, :, c]).ravel() for c in range(3)]
 
 
 def _table_range(water: wat.Water) -> float:

@@ -13,6 +13,8 @@ primitive whose surfaces ("parts") carry a procedural texture (see
 - ``cylinder``: ``base`` centre, ``axis``, ``radius``, ``height``, ``caps``; parts
   ``side`` (texture wraps around), ``bottom``, ``top``.
 - ``ellipsoid``: ``centre``, ``radii`` [a, b, c], optional ``yaw_deg`` (rocks, boulders).
+- ``mesh``: a triangle mesh from an OBJ ``file``, placed by ``position``,
+  ``rotation_deg`` and ``scale`` (``uwpose.synth.mesh``): a user's own structure.
 
 Every part is textured in its own (u, v) metres; a rectangle's front is the side its
 normal u x v points to, where u reads to the right and v up. ``markers`` are ArUco
@@ -23,6 +25,8 @@ that poses and images agree projects them).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -103,8 +107,9 @@ class PlanarPart(Part):
     axis_u: np.ndarray = field(default_factory=lambda: np.array([1.0, 0, 0]))
     axis_v: np.ndarray = field(default_factory=lambda: np.array([0, 1.0, 0]))
 
-    @property
+    @cached_property
     def normal(self) -> np.ndarray:
+        # Cached (the axes are fixed): np.cross costs more than a small part's frame work.
         return np.cross(self.axis_u, self.axis_v)
 
     def surface(self, px, py, pz):
@@ -519,7 +524,13 @@ class Ellipsoid(Primitive):
         return np.where(ok, t, np.inf), np.zeros(np.shape(t), np.int16)
 
 
-PRIMITIVES = {"room": Room, "box": Box, "rect": Rect, "cylinder": Cylinder, "ellipsoid": Ellipsoid}
+PRIMITIVES: dict[str, type[Primitive]] = {
+    "room": Room,
+    "box": Box,
+    "rect": Rect,
+    "cylinder": Cylinder,
+    "ellipsoid": Ellipsoid,
+}  # + "mesh" (uwpose.synth.mesh), added by build_scene
 
 
 # ----------------------------------------------------------------------------- scene
@@ -556,8 +567,16 @@ class Scene:
         )
 
 
-def build_scene(config: dict[str, Any], rng: np.random.Generator) -> Scene:
-    """Primitives from the scene config, textures painted with ``rng``, markers placed."""
+def build_scene(
+    config: dict[str, Any], rng: np.random.Generator, base_dir: Path | None = None
+) -> Scene:
+    """Primitives from the scene config, textures painted with ``rng``, markers placed.
+
+    ``base_dir``: the folder relative mesh ``file`` paths start from (the scene file's).
+    """
+    from uwpose.synth.mesh import Mesh  # imports this module: registered on first use
+
+    PRIMITIVES.setdefault("mesh", Mesh)
     name = str(config.get("name", "scene"))
     ppm_default = _positive(config.get("texels_per_metre", 200), f"{name}.texels_per_metre")
     primitives: list[Primitive] = []
@@ -568,6 +587,8 @@ def build_scene(config: dict[str, Any], rng: np.random.Generator) -> Scene:
                 f"scene {name!r}: objects[{i}] has unknown type {kind!r}; "
                 f"known: {sorted(PRIMITIVES)}"
             )
+        if kind == "mesh" and spec.get("file") and base_dir is not None:
+            spec = {**spec, "file": str(Path(base_dir) / Path(str(spec["file"])).expanduser())}
         primitives.append(PRIMITIVES[kind](str(spec.get("name", f"{kind}{i}")), spec))
     if not primitives:
         raise SceneError(f"scene {name!r}: no objects")

@@ -140,7 +140,11 @@ def scenario_record(
             "ambient": scene.lighting.get("ambient", {}),
             "caustic_strength": light.caustic_strength,
         },
-        "sensor": {**cfg.get("sensor", {}), "exposure_used": renderer.sensor.exposure},
+        "sensor": {
+            **cfg.get("sensor", {}),
+            "exposure_used": renderer.sensor.exposure,
+            "gain_used": renderer.sensor.gain,
+        },
         "pose_convention": "T_wc camera-to-world, quaternion (w, x, y, z), w >= 0; "
         "pose of the left camera optical frame",
         "poses": (
