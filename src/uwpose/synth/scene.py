@@ -212,6 +212,15 @@ def _to_local(frame: np.ndarray, o: np.ndarray, centre: np.ndarray, dx, dy, dz):
     return ol, lx, ly, lz
 
 
+def _face_specs(name: str, spec: dict[str, Any], known: tuple[str, ...]) -> dict[str, Any]:
+    """The object's per-face overrides, refusing face names the object does not have."""
+    faces = spec.get("faces", {})
+    unknown = set(faces) - set(known)
+    if unknown:
+        raise SceneError(f"object {name!r}: unknown faces {sorted(unknown)}; known: {known}")
+    return faces
+
+
 def _face_part(name, key, spec, faces, origin, u_vec, v_vec, defaults) -> PlanarPart:
     face = {**defaults, **faces.get(key, {})}
     texture = face.get("texture", spec.get("texture"))
@@ -246,12 +255,7 @@ class Room(Primitive):
         self.lo, self.hi = lo, hi
         ext = hi - lo
         x, y, z = np.eye(3)
-        faces = spec.get("faces", {})
-        unknown = set(faces) - set(self.FACES)
-        if unknown:
-            raise SceneError(
-                f"object {name!r}: unknown faces {sorted(unknown)}; known: {self.FACES}"
-            )
+        faces = _face_specs(name, spec, self.FACES)
         # Inward normals (u x v points into the room): the textures read from inside.
         geometry = {
             "wall_xneg": ([lo[0], lo[1], lo[2]], y * ext[1], z * ext[2]),
@@ -296,12 +300,7 @@ class Box(Primitive):
         self.frame = _yaw_matrix(float(spec.get("yaw_deg", 0.0)))
         hx, hy, hz = self.half
         x, y, z = np.eye(3)
-        faces = spec.get("faces", {})
-        unknown = set(faces) - set(self.FACES)
-        if unknown:
-            raise SceneError(
-                f"object {name!r}: unknown faces {sorted(unknown)}; known: {self.FACES}"
-            )
+        faces = _face_specs(name, spec, self.FACES)
         # Outward normals, local frame: (corner, u edge, v edge).
         local = {
             "xneg": ([-hx, hy, -hz], -y * 2 * hy, z * 2 * hz),
