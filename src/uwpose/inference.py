@@ -80,9 +80,9 @@ def read_image(path: str | Path) -> np.ndarray:
 
 def model_resize(image: np.ndarray, size: int) -> np.ndarray:
     """uint8 RGB (H, W, 3) -> (size, size, 3), as uwpose.normalise resizes training images."""
-    if image.shape[:2] == (size, size):
-        return image
-    return cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA)
+    from uwpose.normalise import resize_square
+
+    return resize_square(image, size)
 
 
 def model_crop(image: np.ndarray, size: int, crop: int) -> np.ndarray:

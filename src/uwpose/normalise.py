@@ -134,8 +134,15 @@ def _read_resized(path: Path, size: int) -> np.ndarray:
     image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
     if image is None:
         raise DatasetError(f"{path}: cannot decode image (missing, empty or corrupt)")
-    image = cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA)
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return resize_square(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), size)
+
+
+def resize_square(image: np.ndarray, size: int) -> np.ndarray:
+    """uint8 (H, W, 3) -> (size, size, 3) with INTER_AREA: the one resize of training
+    images, evaluation and ``uwpose predict`` (uwpose.inference)."""
+    if image.shape[:2] == (size, size):
+        return image
+    return cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA)
 
 
 def _write_split(dataset: Dataset, split: str, size: int, out: Path, workers: int) -> np.ndarray:
