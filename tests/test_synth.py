@@ -23,7 +23,7 @@ from uwpose.synth import build, generate, writers
 from uwpose.synth import textures as tex
 from uwpose.synth.camera import Intrinsics, camera_rotation
 from uwpose.synth.settings import load_water, resolve
-from uwpose.synth.water import mix_turbidity
+from uwpose.synth.water import mix_turbidity, with_particle_load
 
 SPEC_TOPICS = {
     "/stereo/left/image_raw/compressed": "sensor_msgs/msg/CompressedImage",
@@ -500,6 +500,39 @@ def test_turbidity_interpolates_between_presets() -> None:
     assert np.all(clear.b < mid.b) and np.all(mid.b < very.b)
 
 
+def test_particle_load_scales_scattering_not_absorption() -> None:
+    turbid = load_water("turbid")
+    double = with_particle_load(turbid, 2.0)
+    assert np.allclose(double.a, turbid.a) and np.allclose(double.b, 2 * turbid.b)
+    assert np.allclose(double.c, turbid.a + 2 * turbid.b)  # direct signal: beta_D = c
+    assert np.allclose(double.beta_B - double.a, 2 * (turbid.beta_B - turbid.a))
+    assert double.particles_per_m3 == 2 * turbid.particles_per_m3
+    assert with_particle_load(turbid, 1.0) is turbid
+
+
+def test_each_pass_is_rendered_in_its_own_particle_load(tmp_path: Path) -> None:
+    """Passes are separate recordings: each draws its particle load, seeded, recorded."""
+    args = {"frames": 20, "size": "48x36", "water": "turbid"}
+    loads = build.particle_loads(resolve("tank1", seed=3, **args))
+    assert len(set(loads.values())) == 3 and all(0.3 < v < 3.0 for v in loads.values())
+    assert build.particle_loads(resolve("tank1", seed=3, **args)) == loads
+    assert build.particle_loads(resolve("tank1", seed=4, **args)) != loads
+    constant = resolve("tank1", seed=3, water_variation=0.0, **args)
+    assert set(build.particle_loads(constant).values()) == {1.0}
+    out = tmp_path / "rec"
+    generate("tank1", out, seed=3, preview=False, **args)
+    water = json.loads((out / "scenario.json").read_text())["water"]
+    assert water["particle_load"] == loads and water["variation"] == 0.25
+    # the test pass's renderer sees the test pass's water, with the recording's exposure
+    settings = resolve("tank1", seed=3, **args)
+    renderer = build.make_renderer(
+        settings, build.make_scene(settings), build.make_rig(settings), settings.water
+    )
+    test = build.pass_renderer(settings, renderer, loads["test"])
+    assert np.allclose(test.water.b, settings.water.b * loads["test"])
+    assert test.sensor is renderer.sensor
+
+
 # ----------------------------------------------------------------------------- determinism
 
 
@@ -549,6 +582,7 @@ def test_other_seed_other_textures_and_motion(tmp_path: Path) -> None:
         (["tank1", "--turbidity", "1.5"], "--turbidity must lie in [0, 1]"),
         (["tank1", "--water", "clear", "--turbidity", "0.5"], "not both"),
         (["tank1", "--baseline", "0"], "--baseline must be in (0, 1]"),
+        (["tank1", "--water-variation", "-1"], "--water-variation must be in [0, 1], got -1.0"),
     ],
 )
 def test_bad_arguments_fail_clearly_and_leave_nothing(

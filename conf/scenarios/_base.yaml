@@ -4,6 +4,12 @@ size: [640, 480]              # W x H of both cameras (--size)
 seed: 0                       # textures, trajectory wobble, tracking and sensor noise (--seed)
 water: clear                  # conf/water/<name>.yaml (--water)
 turbidity_range: [clear, very_turbid]   # --turbidity T mixes these, log-linear (T = 0 .. 1)
+# The passes are separate recordings: between them the particles settle and are stirred
+# up again, so each pass's particle load (scattering b and specks; not absorption) is
+# the preset's x exp(N(0, water_variation)), recorded in scenario.json (--water-variation).
+# An assumed spread, not a measured one; it matters in proportion to b: little in clear
+# water, much in turbid water.
+water_variation: 0.25
 splits: {train: 0.70, val: 0.15, test: 0.15}   # --frames N is the total over the passes
 min_frames_per_pass: 3
 

@@ -42,6 +42,12 @@ def register(subparsers: Any) -> None:
         type=float,
         help="instead of --water: 0 (clear) .. 1 (very turbid), log-linear",
     )
+    parser.add_argument(
+        "--water-variation",
+        type=float,
+        help="spread (lognormal sd) of the particle load between the passes, which are "
+        "separate recordings; 0: the same water in every pass (default: the scenario's)",
+    )
     parser.add_argument("--size", help="image size WxH (default 640x480)")
     parser.add_argument("--baseline", type=float, help="stereo baseline in metres (default 0.08)")
     parser.add_argument(
@@ -73,6 +79,7 @@ def _run(args: argparse.Namespace) -> int:
         seed=args.seed,
         water=args.water,
         turbidity=args.turbidity,
+        water_variation=args.water_variation,
         size=args.size,
         baseline=args.baseline,
         caustics=args.caustics,

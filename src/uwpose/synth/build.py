@@ -16,9 +16,9 @@ from uwpose.synth.render import Renderer, Sensor, lighting_from_config
 from uwpose.synth.scene import Scene, build_scene
 from uwpose.synth.settings import PASSES, Settings, conf_dir, load_water, load_yaml
 from uwpose.synth.trajectory import PassMotion, TrajectoryError, Wobble, make_plan, tracking_noise
-from uwpose.synth.water import Lamp, Water
+from uwpose.synth.water import Lamp, Water, with_particle_load
 
-SEED_TEXTURES, SEED_WOBBLE, SEED_TRACKING, SEED_SENSOR, SEED_PARTICLES = 1, 2, 3, 4, 5
+SEED_TEXTURES, SEED_WOBBLE, SEED_TRACKING, SEED_SENSOR, SEED_PARTICLES, SEED_WATER = range(1, 7)
 
 Passes = dict[str, tuple[PassMotion, np.ndarray]]
 
@@ -93,6 +93,34 @@ def make_renderer(
         subsample=render.get("subsample"),
         atlas=atlas,
     )
+
+
+def particle_loads(settings: Settings) -> dict[str, float]:
+    """Each pass's particle load relative to the preset's: exp(N(0, water_variation)).
+
+    The passes are separate recordings, and in a real tank the particles settle and are
+    stirred up again between them; constant water would let a model read its position
+    from the haze level alone (docs/architecture.md, "Water between recordings")."""
+    sd = settings.water_variation
+    return {
+        name: float(np.exp(sd * np.random.default_rng([settings.seed, SEED_WATER, i]).normal()))
+        if sd > 0
+        else 1.0
+        for i, name in enumerate(PASSES)
+    }
+
+
+def pass_renderer(settings: Settings, renderer: Renderer, load: float) -> Renderer:
+    """The recording's renderer in a pass's water (same exposure and gain: the camera
+    settings of the session do not change between its recordings)."""
+    if load == 1.0:
+        return renderer
+    water = with_particle_load(renderer.water, load)
+    out = make_renderer(
+        settings, renderer.scene, renderer.rig, water, (renderer.atlas, renderer.tiles)
+    )
+    out.sensor = renderer.sensor
+    return out
 
 
 def plan_passes(settings: Settings) -> dict[str, tuple[PassMotion, np.ndarray]]:

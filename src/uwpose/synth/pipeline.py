@@ -34,7 +34,9 @@ from uwpose.synth.build import (
     make_rig,
     make_scene,
     measured_poses,
+    particle_loads,
     pass_rate,
+    pass_renderer,
     plan_passes,
     with_exposure,
 )
@@ -221,9 +223,11 @@ def _write_recording(
     """All passes and side files into ``root``; returns the seconds spent on the passes."""
     per_pass = int(settings.config.get("preview", {}).get("frames_per_pass", 4))
     kept = {}
+    loads = particle_loads(settings)
     started = time.perf_counter()
     for index, name in enumerate(PASSES):
         motion, stamps = passes[name]
+        _WORKER["renderer"] = pass_renderer(settings, renderer, loads[name])
         keep = set(np.linspace(0, len(stamps) - 1, per_pass).round().astype(int).tolist())
         kept[name] = write_pass(
             root, settings, rig, index, motion, stamps, workers, keep, log, scene.world_name
@@ -257,6 +261,7 @@ def generate(
     size: str | tuple[int, int] | None = None,
     baseline: float | None = None,
     caustics: float | None = None,
+    water_variation: float | None = None,
     workers: int = 1,
     preview: bool = True,
     log: Callable[[str], None] = lambda message: None,
@@ -264,7 +269,9 @@ def generate(
     """Generate one scenario into ``out`` (replaced atomically); see the module docstring."""
     started = time.perf_counter()
     out = Path(out)
-    settings = resolve(scenario, frames, seed, water, turbidity, size, baseline, caustics)
+    settings = resolve(
+        scenario, frames, seed, water, turbidity, size, baseline, caustics, water_variation
+    )
     check_output(out)
     scene = make_scene(settings)
     rig = make_rig(settings)

@@ -135,6 +135,7 @@ class Settings:
     water: Water
     water_label: str
     turbidity: float | None
+    water_variation: float  # lognormal sd of the particle load between passes
     baseline: float
     caustics: float | None
 
@@ -148,6 +149,7 @@ def resolve(
     size: str | tuple[int, int] | None = None,
     baseline: float | None = None,
     caustics: float | None = None,
+    water_variation: float | None = None,
 ) -> Settings:
     cfg = load_scenario(scenario)
     fmt = cfg.get("format")
@@ -172,6 +174,11 @@ def resolve(
         raise ValueError(f"--baseline must be in (0, 1] metres, got {b}")
     if caustics is not None and not (np.isfinite(caustics) and 0.0 <= caustics <= 2.0):
         raise ValueError(f"--caustics must be in [0, 2], got {caustics}")
+    variation = float(
+        cfg.get("water_variation", 0.0) if water_variation is None else water_variation
+    )
+    if not np.isfinite(variation) or not 0.0 <= variation <= 1.0:
+        raise ValueError(f"--water-variation must be in [0, 1], got {variation}")
     seed_value = int(cfg.get("seed", 0) if seed is None else seed)
     if seed_value < 0:
         raise ValueError(f"--seed must be a non-negative integer, got {seed_value}")
@@ -186,6 +193,7 @@ def resolve(
         water=body,
         water_label=label,
         turbidity=None if turbidity is None else float(turbidity),
+        water_variation=variation,
         baseline=b,
         caustics=caustics,
     )

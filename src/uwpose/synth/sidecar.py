@@ -12,7 +12,14 @@ import numpy as np
 from uwpose import __version__
 from uwpose.geometry import matrix_from_quat
 from uwpose.synth import plots
-from uwpose.synth.build import Passes, make_renderer, make_rig, pass_rate, with_exposure
+from uwpose.synth.build import (
+    Passes,
+    make_renderer,
+    make_rig,
+    particle_loads,
+    pass_rate,
+    with_exposure,
+)
 from uwpose.synth.camera import StereoRig
 from uwpose.synth.render import Renderer
 from uwpose.synth.scene import Room, Scene
@@ -125,7 +132,12 @@ def scenario_record(
         },
         "baseline_m": settings.baseline,
         "T_lr": {"position": [settings.baseline, 0.0, 0.0], "quaternion": [1.0, 0.0, 0.0, 0.0]},
-        "water": {"label": settings.water_label, **settings.water.as_dict()},
+        "water": {
+            "label": settings.water_label,
+            **settings.water.as_dict(),
+            "variation": settings.water_variation,
+            "particle_load": particle_loads(settings),  # per pass, x the preset's
+        },
         "turbidity": settings.turbidity,
         "lighting": {
             "lamps": [

@@ -20,7 +20,7 @@ Jaffe-McGlamery lamp and forward-scatter terms:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import cv2
@@ -87,6 +87,25 @@ def water_from_config(name: str, spec: dict[str, Any], where: str) -> Water:
     if not np.isfinite(particles) or particles < 0:
         raise WaterError(f"{where}: 'particles_per_m3' must be >= 0, got {particles}")
     return Water(name, a, b, beta_D, beta_B, g, particles)
+
+
+def with_particle_load(water: Water, factor: float) -> Water:
+    """The same water with ``factor`` times its particles: scattering ``b``, the scattering
+    part of ``beta_D`` and ``beta_B``, and the suspended specks. Absorption stays (it is
+    mostly the water's own and that of dissolved matter, which neither settle nor stir up).
+    """
+    if factor == 1.0:
+        return water
+    if not np.isfinite(factor) or factor <= 0:
+        raise WaterError(f"particle load factor must be positive, got {factor}")
+    a = water.a
+    return replace(
+        water,
+        b=water.b * factor,
+        beta_D=a + np.maximum(water.beta_D - a, 0.0) * factor,
+        beta_B=a + np.maximum(water.beta_B - a, 0.0) * factor,
+        particles_per_m3=water.particles_per_m3 * factor,
+    )
 
 
 def mix_turbidity(clear: Water, turbid: Water, t: float) -> Water:
