@@ -51,3 +51,15 @@ datasets:
   - tank1
   - tank2
   - tank1_aug
+
+# The turbidity study (README, "Turbidity study"; not part of `dvc repro`):
+#   dvc repro studies/turbidity/dvc.yaml   -> reports/turbidity/turbidity.md
+# For each water and seed: the scenario recorded (generate.size above) with that seed,
+# the model trained with it (train.* above) and tested on the test pass in that water.
+turbidity:
+  scenario: tank1
+  frames: 900              # stereo pairs over all passes
+  model: posenet_googlenet
+  waters: [clear, coastal, turbid, very_turbid]   # conf/water presets, clearest first
+  seeds: [1, 2, 3]         # recording and training seeds
+  water_variation: 0.25    # particle load spread between passes (0: constant water)

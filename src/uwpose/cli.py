@@ -27,6 +27,7 @@ VERBS = {
     "evaluate": "uwpose.evaluate",
     "report": "uwpose.report",
     "compare": "uwpose.compare",
+    "turbidity": "uwpose.turbidity",
     "predict": "uwpose.predict",
     "export": "uwpose.export",
 }

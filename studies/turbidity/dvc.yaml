@@ -1,0 +1,133 @@
+# The turbidity study: does the water make pose regression harder? params.yaml
+# `turbidity` names the scenario, the model, the waters and the seeds; each (water, seed)
+# is its own recording (textures, motion, noise, each pass's particle load) and its own
+# training run; sizes, epochs and beta are the main pipeline's. From the project root:
+#   dvc repro studies/turbidity/dvc.yaml
+# Every stage runs in the project root (wdir), so paths read like the main dvc.yaml's;
+# MLflow: one run per water x seed in the experiment `uwpose-turbidity`.
+vars:
+  - ../../params.yaml
+
+stages:
+  generate:
+    matrix:
+      water: ${turbidity.waters}
+      seed: ${turbidity.seeds}
+    wdir: ../..
+    cmd: >-
+      uwpose generate ${turbidity.scenario} --out data/turbidity/raw/${item.water}-seed${item.seed}
+      --frames ${turbidity.frames} --size ${generate.size} --seed ${item.seed}
+      --water ${item.water} --water-variation ${turbidity.water_variation} --no-preview --quiet
+    deps:
+      - src/uwpose/synth
+      - src/uwpose/generate.py
+      - conf/scenes
+      - conf/scenarios
+      - conf/water/${item.water}.yaml
+    outs:
+      - data/turbidity/raw/${item.water}-seed${item.seed}
+
+  ingest:
+    matrix:
+      water: ${turbidity.waters}
+      seed: ${turbidity.seeds}
+    wdir: ../..
+    cmd: >-
+      uwpose ingest data/turbidity/raw/${item.water}-seed${item.seed}
+      --out data/turbidity/datasets/${item.water}-seed${item.seed}
+    deps:
+      - data/turbidity/raw/${item.water}-seed${item.seed}
+      - src/uwpose/ingest
+      - src/uwpose/dataset.py
+      - conf/ingest
+    outs:
+      - data/turbidity/datasets/${item.water}-seed${item.seed}
+
+  normalise:
+    matrix:
+      water: ${turbidity.waters}
+      seed: ${turbidity.seeds}
+    wdir: ../..
+    cmd: >-
+      uwpose normalise data/turbidity/datasets/${item.water}-seed${item.seed}
+      --out data/turbidity/normalised/${item.water}-seed${item.seed} --size ${normalise.size}
+    deps:
+      - data/turbidity/datasets/${item.water}-seed${item.seed}
+      - src/uwpose/normalise.py
+    outs:
+      - data/turbidity/normalised/${item.water}-seed${item.seed}
+
+  train:
+    matrix:
+      water: ${turbidity.waters}
+      seed: ${turbidity.seeds}
+    wdir: ../..
+    cmd: >-
+      uwpose train model=${turbidity.model} data.name=${turbidity.scenario}_${item.water}
+      data.root=data/turbidity/normalised/${item.water}-seed${item.seed} experiment=${train.experiment}
+      data.crop=${train.crop} data.batch_size=${train.batch_size}
+      trainer.max_epochs=${train.max_epochs} loss.beta=${train.beta} seed=${item.seed}
+      run_dir=models/turbidity/${item.water}-seed${item.seed} keep_last_checkpoint=false
+      logger.experiment_name=uwpose-turbidity
+    deps:
+      - data/turbidity/normalised/${item.water}-seed${item.seed}
+      - src/uwpose/train.py
+      - src/uwpose/models
+      - src/uwpose/data
+      - src/uwpose/tracking.py
+      - conf/train.yaml
+      - conf/data
+      - conf/model
+      - conf/loss
+      - conf/optimizer
+      - conf/scheduler
+      - conf/trainer
+      - conf/callbacks
+      - conf/logger
+      - conf/experiment
+    outs:
+      - models/turbidity/${item.water}-seed${item.seed}
+
+  evaluate:
+    matrix:
+      water: ${turbidity.waters}
+      seed: ${turbidity.seeds}
+    wdir: ../..
+    cmd: >-
+      uwpose evaluate checkpoint=models/turbidity/${item.water}-seed${item.seed}/best.ckpt
+      data.name=${turbidity.scenario}_${item.water}
+      data.root=data/turbidity/normalised/${item.water}-seed${item.seed}
+      data.batch_size=${evaluate.batch_size}
+      out_dir=reports/turbidity/eval/${item.water}-seed${item.seed}
+    deps:
+      - models/turbidity/${item.water}-seed${item.seed}
+      - data/turbidity/normalised/${item.water}-seed${item.seed}
+      - src/uwpose/evaluate.py
+      - src/uwpose/metrics.py
+      - src/uwpose/baselines.py
+      - src/uwpose/models
+      - conf/evaluate.yaml
+    outs:
+      - reports/turbidity/eval/${item.water}-seed${item.seed}
+
+  report:
+    wdir: ../..
+    cmd: >-
+      uwpose turbidity --params params.yaml --eval-dir reports/turbidity/eval
+      --normalised-dir data/turbidity/normalised --out reports/turbidity/turbidity.md
+      --figure reports/turbidity/error_vs_turbidity.png
+      --metrics-out reports/turbidity/metrics.json
+    deps:
+      - reports/turbidity/eval
+      - data/turbidity/normalised
+      - src/uwpose/turbidity.py
+    params:
+      - turbidity
+    outs:
+      - reports/turbidity/turbidity.md:
+          cache: false
+      - reports/turbidity/error_vs_turbidity.png:
+          cache: false
+    metrics:
+      - reports/turbidity/metrics.json:
+          cache: false
