@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import platform
 from dataclasses import replace
 from pathlib import Path
 
@@ -19,10 +20,10 @@ from rosbags.highlevel import AnyReader
 
 from uwpose.cli import main
 from uwpose.geometry import Pose
-from uwpose.synth import build, generate, writers
+from uwpose.synth import build, generate, pipeline, writers
 from uwpose.synth import textures as tex
 from uwpose.synth.camera import Intrinsics, camera_rotation
-from uwpose.synth.settings import load_water, resolve
+from uwpose.synth.settings import Settings, load_water, resolve
 from uwpose.synth.water import mix_turbidity, with_particle_load
 
 SPEC_TOPICS = {
@@ -383,6 +384,43 @@ def test_ray_cast_range_and_projection_agree() -> None:
     point = centre + t[v, u] * np.array([dx[v, u], dy[v, u], dz[v, u]])
     uv = k.project(((point - centre) @ r_wc)[None])[0]
     assert np.allclose(uv, [u, v], atol=1e-3)
+
+
+def test_renderer_memory_stays_in_the_heap_on_glibc() -> None:
+    """Fixed malloc thresholds (no page faults per frame) where the C library allows it."""
+    assert pipeline.keep_freed_memory() is (platform.libc_ver()[0] == "glibc")
+
+
+def _png_settings(png: dict) -> Settings:
+    settings = resolve("simulator", frames=40, size="64x48")
+    return replace(settings, config={**settings.config, "png": png})
+
+
+def test_png_settings_come_from_the_scenario_and_stay_lossless() -> None:
+    ramp = np.arange(64, dtype=np.uint8)[None, :, None] * 3  # a ramp with camera-like noise
+    image = ramp + np.random.default_rng(0).integers(0, 8, (48, 64, 3), dtype=np.uint8)
+    sizes = {}
+    for level in (0, 1):
+        codec = pipeline.encoding(_png_settings({"compression": level, "filter": "none"}))
+        assert codec["params"][:2] == [cv2.IMWRITE_PNG_COMPRESSION, level]
+        ok, data = cv2.imencode(codec["ext"], image, codec["params"])
+        assert ok and np.array_equal(cv2.imdecode(data, cv2.IMREAD_UNCHANGED), image)
+        sizes[level] = data.size
+    assert sizes[0] > 64 * 48 * 3 > sizes[1]  # level 0 stores the rows, level 1 codes them
+
+
+@pytest.mark.parametrize(
+    ("png", "message"),
+    [
+        ({"compression": 12}, "png.compression must be a zlib level 0..9, got 12"),
+        ({"filter": "best"}, "png.filter must be one of ['adaptive', 'avg', 'none', 'paeth'"),
+        ({"strategy": "zip"}, "png.strategy must be one of ['default', 'filtered', 'fixed'"),
+    ],
+)
+def test_bad_png_settings_name_the_key(png: dict, message: str) -> None:
+    with pytest.raises(ValueError, match="^scenario 'simulator': ") as info:
+        pipeline.encoding(_png_settings(png))
+    assert message in str(info.value)
 
 
 # ----------------------------------------------------------------------------- water

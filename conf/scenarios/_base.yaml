@@ -47,5 +47,11 @@ sensor:
 render:
   subsample: null             # smooth terms (light, haze) every N pixels; null: 2 from 320 px wide
 texture_filter_range_m: 1.0   # textures are prefiltered for a pixel footprint at this range
-jpeg_quality: 92              # images in bags (tank); EuRoC folders use lossless PNG
+jpeg_quality: 92              # images in bags (tank)
+png:                          # images in EuRoC folders (simulator): lossless PNG, OpenCV encoder.
+  compression: 1              # zlib level 0..9. 1 + sub + huffman_only: 3-4x faster than zlib's
+  filter: sub                 #   default on noisy images, files ~10 % larger (~535 kB at 640x480);
+  strategy: huffman_only      #   0 + none stores the rows: ~8 ms less per image, files ~1.7x larger
+                              # filter: none | sub | up | avg | paeth | adaptive (zlib picks per row)
+                              # strategy: default | filtered | huffman_only | rle | fixed
 preview: {frames_per_pass: 4, tile_width: 160, waters: [clear, coastal, turbid, very_turbid]}

@@ -11,6 +11,7 @@ when everything succeeded.
 
 from __future__ import annotations
 
+import ctypes
 import json
 import multiprocessing
 import os
@@ -47,13 +48,25 @@ from uwpose.synth.settings import PASSES, Settings, resolve
 from uwpose.synth.trajectory import PassMotion
 from uwpose.synth.water import sample_particles
 
-# Lossless PNG for EuRoC folders: the "sub" filter with Huffman-only coding is 3-4x
-# faster than zlib's default on noisy camera images, for a file about 10 % larger.
-PNG_FAST = [
-    cv2.IMWRITE_PNG_COMPRESSION, 1,
-    cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB,
-    cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
-]  # fmt: skip
+# Names of the PNG settings of EuRoC folders (scenario key ``png``) -> OpenCV's values.
+PNG_FILTERS = {
+    "none": cv2.IMWRITE_PNG_FILTER_NONE,
+    "sub": cv2.IMWRITE_PNG_FILTER_SUB,
+    "up": cv2.IMWRITE_PNG_FILTER_UP,
+    "avg": cv2.IMWRITE_PNG_FILTER_AVG,
+    "paeth": cv2.IMWRITE_PNG_FILTER_PAETH,
+    "adaptive": cv2.IMWRITE_PNG_ALL_FILTERS,
+}
+PNG_STRATEGIES = {
+    "default": cv2.IMWRITE_PNG_STRATEGY_DEFAULT,
+    "filtered": cv2.IMWRITE_PNG_STRATEGY_FILTERED,
+    "huffman_only": cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
+    "rle": cv2.IMWRITE_PNG_STRATEGY_RLE,
+    "fixed": cv2.IMWRITE_PNG_STRATEGY_FIXED,
+}
+# glibc mallopt parameters (malloc.h) and the largest mmap threshold it accepts (64-bit).
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+MALLOC_KEEP_BYTES = 32 * 1024 * 1024
 
 
 @dataclass(frozen=True)
@@ -92,9 +105,8 @@ def _render_job(job: tuple[int, int, list, list, float]) -> tuple[bytes, bytes]:
         c = centre + r_wl @ np.array([renderer.rig.baseline, 0.0, 0.0]) if right else centre
         noise = np.random.default_rng([_WORKER["seed"], SEED_SENSOR, pass_index, frame, int(right)])
         rgb = renderer.render(r_wl, c, time_s, right, noise, particles)
-        ok, data = cv2.imencode(
-            _WORKER["ext"], np.ascontiguousarray(rgb[..., ::-1]), _WORKER["params"]
-        )
+        bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)  # SIMD: 40x faster than rgb[..., ::-1]
+        ok, data = cv2.imencode(_WORKER["ext"], bgr, _WORKER["params"])
         if not ok:
             raise OSError(f"encoding {_WORKER['ext']} failed for frame {frame}")
         encoded.append(data.tobytes())
@@ -115,7 +127,26 @@ def _particles(
     return centre + local @ r_wl.T, diameter
 
 
+def keep_freed_memory() -> bool:
+    """Make glibc keep freed image buffers for reuse instead of returning them to the OS.
+
+    A frame allocates and frees some hundred planes of 1-5 MB. glibc's adaptive
+    thresholds sometimes hand them back to the OS after every frame, and every page of the
+    next frame's planes then faults in afresh (~7,000 faults per pair at 640x480, 15-20 %
+    of the CPU time). Fixed thresholds keep them in the heap: a few hundred MB at most per
+    process. Returns False where the C library has no ``mallopt`` (not glibc).
+    """
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (AttributeError, OSError):
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    keep = mallopt(M_MMAP_THRESHOLD, MALLOC_KEEP_BYTES)
+    return bool(keep and mallopt(M_TRIM_THRESHOLD, 8 * MALLOC_KEEP_BYTES))
+
+
 def render_pairs(jobs: list, workers: int) -> Iterator[tuple[bytes, bytes]]:
+    keep_freed_memory()  # before forking: the workers inherit it
     if workers <= 1 or len(jobs) < 8:
         yield from map(_render_job, jobs)
         return
@@ -202,11 +233,27 @@ def write_pass(
     return kept
 
 
-def _encoding(settings: Settings) -> dict[str, Any]:
+def encoding(settings: Settings) -> dict[str, Any]:
+    """Image codec of the recording: JPEG in bags, lossless PNG in EuRoC folders (its zlib
+    level, filter and strategy from the scenario's ``png``)."""
     if settings.format == "rosbag":
         quality = int(settings.config.get("jpeg_quality", 92))
         return {"ext": ".jpg", "params": [cv2.IMWRITE_JPEG_QUALITY, quality]}
-    return {"ext": ".png", "params": PNG_FAST}
+    png = settings.config.get("png", {})
+    where = f"scenario {settings.scenario!r}: png"
+    level = png.get("compression", 1)
+    if isinstance(level, bool) or not isinstance(level, int) or not 0 <= level <= 9:
+        raise ValueError(f"{where}.compression must be a zlib level 0..9, got {level!r}")
+    params = [cv2.IMWRITE_PNG_COMPRESSION, level]
+    for key, names, cv_key in (
+        ("filter", PNG_FILTERS, cv2.IMWRITE_PNG_FILTER),
+        ("strategy", PNG_STRATEGIES, cv2.IMWRITE_PNG_STRATEGY),
+    ):
+        name = png.get(key, "default" if key == "strategy" else "adaptive")
+        if name not in names:
+            raise ValueError(f"{where}.{key} must be one of {sorted(names)}, got {name!r}")
+        params += [cv_key, names[name]]
+    return {"ext": ".png", "params": params}
 
 
 def _write_recording(
@@ -215,19 +262,21 @@ def _write_recording(
     scene: Scene,
     rig: StereoRig,
     renderer: Renderer,
+    pass_renderers: dict[str, Renderer],
     passes: Passes,
     workers: int,
     preview: bool,
     log: Callable[[str], None],
 ) -> float:
-    """All passes and side files into ``root``; returns the seconds spent on the passes."""
+    """All passes and side files into ``root``; returns the seconds spent on the passes.
+
+    ``pass_renderers``: the recording's ``renderer`` in each pass's water."""
     per_pass = int(settings.config.get("preview", {}).get("frames_per_pass", 4))
     kept = {}
-    loads = particle_loads(settings)
     started = time.perf_counter()
     for index, name in enumerate(PASSES):
         motion, stamps = passes[name]
-        _WORKER["renderer"] = pass_renderer(settings, renderer, loads[name])
+        _WORKER["renderer"] = pass_renderers[name]
         keep = set(np.linspace(0, len(stamps) - 1, per_pass).round().astype(int).tolist())
         kept[name] = write_pass(
             root, settings, rig, index, motion, stamps, workers, keep, log, scene.world_name
@@ -273,6 +322,7 @@ def generate(
         scenario, frames, seed, water, turbidity, size, baseline, caustics, water_variation
     )
     check_output(out)
+    codec = encoding(settings)
     scene = make_scene(settings)
     rig = make_rig(settings)
     renderer = make_renderer(settings, scene, rig, settings.water)
@@ -283,7 +333,9 @@ def generate(
         raise ValueError(
             f"scenario {scenario!r}: the trajectory leaves the scene ({exc})"
         ) from None
-    _WORKER.update(renderer=renderer, seed=settings.seed, **_encoding(settings))
+    loads = particle_loads(settings)  # set-up, as the exposure: not in the passes' time
+    pass_renderers = {name: pass_renderer(settings, renderer, loads[name]) for name in PASSES}
+    _WORKER.update(seed=settings.seed, **codec)
     new_parents = _created_parents(out)
     log(
         f"generate {scenario}: {settings.frames} pairs at {settings.size[0]}x{settings.size[1]}, "
@@ -293,7 +345,7 @@ def generate(
         with atomic_dir(out) as tmp:
             tmp.chmod(0o755)  # mkdtemp makes it private; a recording is for everyone to read
             render_seconds = _write_recording(
-                tmp, settings, scene, rig, renderer, passes, workers, preview, log
+                tmp, settings, scene, rig, renderer, pass_renderers, passes, workers, preview, log
             )
     except OutputError as exc:
         raise ValueError(f"--out {out}: {exc}") from None

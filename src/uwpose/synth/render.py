@@ -123,7 +123,7 @@ class Renderer:
         self._nodes = wat.range_nodes(_table_range(water), table_nodes)
         coarse_dirs = self.dirs[::s, ::s]
         self._tables = [
-            _planar_table(
+            _interleaved_table(
                 wat.lamp_backscatter_table(
                     coarse_dirs,
                     list(lighting.lamps),
@@ -181,7 +181,8 @@ class Renderer:
             return planes
         h, w = self.shape
         if self.subsample == 2:  # pyrUp puts coarse sample i on pixel 2i: aligned, and fast
-            return _planes(cv2.pyrUp(cv2.merge(planes))[:h, :w])
+            # Plane by plane: contiguous results, which the per-pixel stages read faster.
+            return [cv2.pyrUp(p)[:h, :w] for p in planes]
         mx, my = self._up
         return [
             cv2.remap(p, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE) for p in planes
@@ -405,8 +406,8 @@ class Renderer:
         centre = np.asarray(centre, np.float64)
         t, pid, (dx, dy, dz) = self.cast(r_wc, centre)
         hit = pid >= 0
-        rng_ = np.where(hit, t, FAR).astype(np.float32)
-        reach = np.where(hit, t, 0.0).astype(np.float32)
+        rng_ = np.where(hit, t, np.float32(FAR))
+        reach = np.where(hit, t, np.float32(0.0))
         c0 = centre.tolist()
         points = (c0[0] + reach * dx, c0[1] + reach * dy, c0[2] + reach * dz)
         map_x, map_y = self._surfaces(pid, points)
@@ -425,7 +426,7 @@ class Renderer:
         )
         signal = [albedo[c] * irradiance[c] for c in range(3)]
         if np.any(self._emission):
-            emission = self._emission[pid + 1]
+            emission = np.take(self._emission, pid + 1)  # take: faster than fancy indexing
             for c, e in enumerate(self.lighting.emission_colour.tolist()):
                 signal[c] += emission * e
         image = self._through_water(signal, rng_, centre, right)
@@ -501,10 +502,14 @@ class Renderer:
         # faster than a gather from a range table (cache misses).
         beta_d, beta_b = w.beta_D.tolist(), w.beta_B.tolist()
         image = []
-        for c in range(3):
-            att = _decay(rng_, beta_d[c])
-            veil_c = veil[c] - veil[c] * _decay(rng_, beta_b[c])
-            image.append(cv2.add(cv2.multiply(signal[c], att), veil_c))
+        for c in range(3):  # in place: each full-size temporary costs a pass over memory
+            plane = _decay(rng_, beta_d[c])
+            plane *= signal[c]
+            veiled = _decay(rng_, beta_b[c])  # veil (1 - exp(-beta_B z)), as -veil e + veil
+            veiled *= np.float32(-veil[c])
+            veiled += np.float32(veil[c])
+            plane += veiled
+            image.append(plane)
         # Forward scatter and lamp backscatter are smooth halos: both on the coarse grid,
         # summed there and brought to the pixel grid in one upsampling.
         halo = self._lamp_backscatter(coarse_range, right) if light.lamps else [0.0] * 3
@@ -531,11 +536,14 @@ class Renderer:
         q = np.sqrt(np.minimum(coarse.ravel() * (1.0 / float(nodes[-1])), 1.0)) * (k - 1)
         i0 = np.minimum(q.astype(np.int32), k - 2)
         frac = q - i0
-        # Pixel-major table: a pixel's nodes are adjacent, so the gathers stream through it.
-        flat = i0 + np.arange(0, coarse.size * k, k, dtype=np.int32)
+        # Pixel-major, channels interleaved: a pixel's two nodes and three channels share a
+        # cache line or two, so the six gathers stream through the table once.
+        flat = (i0 + np.arange(0, coarse.size * k, k, dtype=np.int32)) * 3
         return [
-            ((1.0 - frac) * np.take(tc, flat) + frac * np.take(tc, flat + 1)).reshape(coarse.shape)
-            for tc in table
+            (
+                (1.0 - frac) * np.take(table, flat + c) + frac * np.take(table, flat + (c + 3))
+            ).reshape(coarse.shape)
+            for c in range(3)
         ]
 
     def expose(self, image: np.ndarray, noise_rng: np.random.Generator | None) -> np.ndarray:
@@ -599,7 +607,8 @@ def _uses_faces(part: Any) -> bool:
 def _decay(distance: np.ndarray, coefficient: float) -> np.ndarray:
     """exp(-coefficient * distance), float32. The exponent is floored at -80 (the result is
     then below 2e-35 anyway): cv2.exp is 60x slower on arguments that underflow."""
-    return cv2.exp(np.maximum(distance * -coefficient, -80.0))
+    out = np.multiply(distance, np.float32(-coefficient))
+    return cv2.exp(np.maximum(out, np.float32(-80.0), out=out), dst=out)
 
 
 def _planes(image: np.ndarray) -> list[np.ndarray]:
@@ -607,9 +616,9 @@ def _planes(image: np.ndarray) -> list[np.ndarray]:
     return [image[..., c] for c in range(image.shape[2])]
 
 
-def _planar_table(table: np.ndarray) -> list[np.ndarray]:
-    """(N, K, 3) lamp table -> per channel a flat (N * K,) array, pixel-major."""
-    return [np.ascontiguousarray(table[:, :, c]).ravel() for c in range(3)]
+def _interleaved_table(table: np.ndarray) -> np.ndarray:
+    """(N, K, 3) lamp table -> one flat (N * K * 3,) array: pixel, node, channel."""
+    return np.ascontiguousarray(table).ravel()
 
 
 def _table_range(water: wat.Water) -> float:

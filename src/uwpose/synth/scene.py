@@ -34,6 +34,7 @@ import numpy as np
 from uwpose.synth import textures as tex
 
 EPS_T = 1e-4  # rays start this far from the camera centre (m)
+_I16 = [np.int16(k) for k in range(6)]  # typed part numbers: int16 planes stay int16
 
 
 class SceneError(ValueError):
@@ -281,7 +282,9 @@ class Room(Primitive):
         t = np.minimum(np.minimum(tx, ty), tz)
         on_x = (tx <= ty) & (tx <= tz)
         on_y = ~on_x & (ty <= tz)
-        part = np.where(on_x, (dx > 0), np.where(on_y, 2 + (dy > 0), 4 + (dz > 0))).astype(np.int16)
+        # int16 throughout: mixing bools and Python ints would build int64 planes.
+        part = np.where(on_x, _I16[0], np.where(on_y, _I16[2], _I16[4]))
+        part += np.where(on_x, dx > 0, np.where(on_y, dy > 0, dz > 0))
         return t, part
 
 
@@ -343,10 +346,11 @@ class Box(Primitive):
                 # Moving towards -k the ray enters through the + face (part 2k + 1).
                 if near is None:
                     near, far, part = tn, tf, (d < 0).astype(np.int16)
-                else:
+                else:  # in place, int16: ``2 * k + bool`` would build an int64 plane
                     better = tn > near
-                    part = np.where(better, 2 * k + (d < 0), part).astype(np.int16)
-                    near, far = np.maximum(near, tn), np.minimum(far, tf)
+                    np.copyto(part, _I16[2 * k] + (d < 0), where=better)
+                    np.maximum(near, tn, out=near)
+                    np.minimum(far, tf, out=far)
         hit = (near <= far) & (near > EPS_T)
         return np.where(hit, near, np.inf), part
 
@@ -382,12 +386,13 @@ class Rect(Primitive):
         p = self.parts[0]
         n, au, av = p.normal.tolist(), p.axis_u.tolist(), p.axis_v.tolist()
         rel = (np.asarray(o) - p.origin).tolist()  # camera relative to the rectangle's corner
+        # Rays parallel to the plane: t = inf, and inf * 0 = nan below (a miss either way).
         with np.errstate(divide="ignore", invalid="ignore"):
             denom = dx * n[0] + dy * n[1] + dz * n[2]
             t = -(rel[0] * n[0] + rel[1] * n[1] + rel[2] * n[2]) / denom
-        qx, qy, qz = rel[0] + t * dx, rel[1] + t * dy, rel[2] + t * dz
-        a = qx * au[0] + qy * au[1] + qz * au[2]
-        b = qx * av[0] + qy * av[1] + qz * av[2]
+            qx, qy, qz = rel[0] + t * dx, rel[1] + t * dy, rel[2] + t * dz
+            a = qx * au[0] + qy * au[1] + qz * au[2]
+            b = qx * av[0] + qy * av[1] + qz * av[2]
         hit = (t > EPS_T) & (a >= 0) & (a <= p.size_m[0]) & (b >= 0) & (b <= p.size_m[1])
         return np.where(hit, t, np.inf), np.zeros(t.shape, np.int16)
 
