@@ -59,7 +59,7 @@ datasets:
 turbidity:
   scenario: tank1
   frames: 900              # stereo pairs over all passes
-  model: posenet_googlenet
+  models: [posenet_googlenet]   # any of `models` above; each adds waters x seeds runs
   waters: [clear, coastal, turbid, very_turbid]   # conf/water presets, clearest first
   seeds: [1, 2, 3]         # recording and training seeds
   water_variation: 0.25    # particle load spread between passes (0: constant water)

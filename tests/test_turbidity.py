@@ -44,7 +44,7 @@ def study(tmp_path: Path) -> Path:
         "turbidity": {
             "scenario": "tank1",
             "frames": 90,
-            "model": "posenet_googlenet",
+            "models": ["posenet_googlenet"],
             "waters": WATERS,
             "seeds": SEEDS,
         }
@@ -52,7 +52,10 @@ def study(tmp_path: Path) -> Path:
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     for (water, seed), error in ERRORS.items():
         metrics_json = {**_block(error, 10 * error), "baselines": {"mean_pose": _block(0.25, 9)}}
-        write_json(tmp_path / "eval" / f"{water}-seed{seed}" / "metrics.json", metrics_json)
+        write_json(
+            tmp_path / "eval" / f"posenet_googlenet-{water}-seed{seed}" / "metrics.json",
+            metrics_json,
+        )
     for i, water in enumerate(WATERS[:2]):
         images = np.full((2, 8, 8, 3), 60 * (i + 1), np.uint8)
         (tmp_path / "norm" / f"{water}-seed1" / "test").mkdir(parents=True)
@@ -85,11 +88,12 @@ def test_table_medians_over_seeds_ratio_to_clear_and_missing_runs(study: Path):
     assert turbid[7] == "0.60" and clear[8] == "25.0"
     # beam attenuation of conf/water/turbid.yaml: c = a + b (R/G/B) and exp(-c_G * 1 m)
     assert turbid[1] == "1.45/1.38/1.58" and turbid[2] == "25%"
-    assert "very_turbid-seed2/metrics.json: missing; shown as not run" in text
+    assert "posenet_googlenet-very_turbid-seed2/metrics.json: missing; shown as not run" in text
     assert "![error against turbidity](fig.png)" in text
     summary = read_json(study / "reports" / "metrics.json")
-    assert summary["turbid"]["position_median_m"] == pytest.approx(0.06)
-    assert summary["clear"]["baseline_position_median_m"] == pytest.approx(0.25)
+    assert summary["posenet_googlenet"]["turbid"]["position_median_m"] == pytest.approx(0.06)
+    assert summary["baseline"]["clear"]["position_median_m"] == pytest.approx(0.25)
+    assert "## posenet_googlenet" in text
     figure = cv2.imread(str(study / "reports" / "fig.png"))
     assert figure is not None and figure.shape[1] > 800  # two panels and a row of frames
 
@@ -136,7 +140,7 @@ def test_study_pipeline_end_to_end_on_tiny_data(tmp_path: Path):
         "turbidity": {
             "scenario": "tank1",
             "frames": 60,
-            "model": "posenet_googlenet",
+            "models": ["posenet_googlenet"],
             "waters": ["clear", "very_turbid"],
             "seeds": [1, 2],
             "water_variation": 0.25,
@@ -147,7 +151,8 @@ def test_study_pipeline_end_to_end_on_tiny_data(tmp_path: Path):
     out = run([DVC, "repro", "studies/turbidity/dvc.yaml"], tmp_path, env).stdout
     cells = [f"{w}-{s}" for w in ("clear", "very_turbid") for s in (1, 2)]
     stages = {f"{verb}@{c}" for verb in ("generate", "ingest", "normalise") for c in cells}
-    stages |= {f"{verb}@{c}" for verb in ("train", "evaluate") for c in cells} | {"report"}
+    stages |= {f"{verb}@posenet_googlenet-{c}" for verb in ("train", "evaluate") for c in cells}
+    stages |= {"report"}
     assert {s.split(":")[-1] for s in ran_stages(out)} == stages
     assert not (tmp_path / "models" / "posenet_googlenet-tank1").exists()  # main pipeline idle
     report = tmp_path / "reports" / "turbidity"

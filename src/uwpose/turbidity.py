@@ -2,17 +2,17 @@
 
 ``studies/turbidity/dvc.yaml`` records one scenario (params.yaml ``turbidity``) in each
 water preset with each seed (a seed: textures, motion, noise, each pass's particle load,
-and the training run), trains the model and evaluates it on the test pass of the same
-recording; ``uwpose turbidity`` then reads ``<eval-dir>/<water>-seed<seed>/metrics.json``
-and writes, atomically:
+and the training run), trains each model and evaluates it on the test pass of the same
+recording; ``uwpose turbidity`` then reads
+``<eval-dir>/<model>-<water>-seed<seed>/metrics.json`` and writes, atomically:
 
-- ``turbidity.md``: per water its beam attenuation c (R/G/B, 1/m), the share of the
-  direct signal left after 1 m (green), the test median position and orientation error
-  of every seed, their median over seeds, that median over the clear water's, and the
-  mean-position baseline;
+- ``turbidity.md``: per model a table, per water its beam attenuation c (R/G/B, 1/m),
+  the share of the direct signal left after 1 m (green), the test median position error
+  of every seed, their median over seeds, that median over the clear water's, the
+  orientation median and the mean-position baseline;
 - ``error_vs_turbidity.png``: those errors against c (green), one dot per seed, the
-  median over seeds as a line, the baseline dashed, and one test frame of each water;
-- ``metrics.json``: the medians over seeds per water (``dvc metrics show``).
+  median over seeds as a line per model, the baseline dashed, one test frame per water;
+- ``metrics.json``: the medians over seeds per model and water (``dvc metrics show``).
 
 Seeds matter: a model trained from scratch on a few hundred images varies from seed to
 seed, and so does the particle load each pass draws, so the study compares medians over
@@ -21,6 +21,7 @@ seeds.
 
 from __future__ import annotations
 
+import itertools
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,14 +42,14 @@ class Study:
     """What params.yaml's ``turbidity`` block asks for."""
 
     scenario: str
-    model: str
+    models: list[str]
     waters: list[str]
     seeds: list[int]
 
 
 @dataclass
 class Cell:
-    """Test errors of one (water, seed) run (medians over the test frames)."""
+    """Test errors of one (model, water, seed) run (medians over the test frames)."""
 
     position_m: float
     orientation_deg: float
@@ -59,28 +60,26 @@ class Cell:
 class StudyResults:
     study: Study
     attenuation: dict[str, np.ndarray]  # water -> beam attenuation c (R, G, B), 1/m
-    cells: dict[tuple[str, int], Cell] = field(default_factory=dict)
+    cells: dict[tuple[str, str, int], Cell] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
 
-    def seed_errors(self, water: str, key: str) -> list[float]:
-        return [
-            getattr(self.cells[(water, s)], key)
-            for s in self.study.seeds
-            if (water, s) in self.cells
-        ]
+    def seed_errors(self, model: str, water: str, key: str) -> list[float]:
+        found = (self.cells.get((model, water, s)) for s in self.study.seeds)
+        return [getattr(c, key) for c in found if c is not None]
 
-    def median(self, water: str, key: str) -> float | None:
-        values = self.seed_errors(water, key)
+    def median(self, model: str, water: str, key: str) -> float | None:
+        values = self.seed_errors(model, water, key)
         return float(np.median(values)) if values else None
 
     def baseline(self, water: str) -> float | None:
-        """The mean-position baseline's test median, median over the seeds."""
-        found = [
-            c.baseline_position_m
-            for s in self.study.seeds
-            if (c := self.cells.get((water, s))) and c.baseline_position_m is not None
-        ]
-        return float(np.median(found)) if found else None
+        """The mean-position baseline's test median (the same for every model), median
+        over the seeds."""
+        found = {
+            s: c.baseline_position_m
+            for (_, w, s), c in self.cells.items()
+            if w == water and c.baseline_position_m is not None
+        }
+        return float(np.median(list(found.values()))) if found else None
 
 
 def _field(block: dict[str, Any], key: str, kind: type, path: Path) -> Any:
@@ -101,15 +100,15 @@ def read_study(path: Path) -> Study:
     block = params.get("turbidity") if isinstance(params, dict) else None
     if not isinstance(block, dict):
         raise ValueError(f"{path}, field 'turbidity': expected a mapping (README, Turbidity)")
+    models = _field(block, "models", list, path)
     waters = _field(block, "waters", list, path)
     seeds = _field(block, "seeds", list, path)
-    if not all(isinstance(w, str) for w in waters):
-        raise ValueError(f"{path}, field 'turbidity.waters': expected water preset names")
+    for key, names in (("models", models), ("waters", waters)):
+        if not all(isinstance(n, str) and n for n in names):
+            raise ValueError(f"{path}, field 'turbidity.{key}': expected names, got {names!r}")
     if not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
         raise ValueError(f"{path}, field 'turbidity.seeds': expected integers, got {seeds!r}")
-    return Study(
-        _field(block, "scenario", str, path), _field(block, "model", str, path), waters, seeds
-    )
+    return Study(_field(block, "scenario", str, path), models, waters, seeds)
 
 
 def _median_of(metrics: dict[str, Any], key: str) -> float:
@@ -133,18 +132,17 @@ def load_study(eval_dir: Path, study: Study) -> StudyResults:
     from uwpose.synth.settings import load_water
 
     results = StudyResults(study, {w: load_water(w).c for w in study.waters})
-    for water in study.waters:
-        for seed in study.seeds:
-            path = Path(eval_dir) / f"{water}-seed{seed}" / "metrics.json"
-            if not path.is_file():
-                results.problems.append(f"{path}: missing; shown as {NOT_RUN}")
-                continue
-            try:
-                results.cells[(water, seed)] = _cell(read_json(path))
-            except (OSError, ValueError, KeyError, TypeError) as exc:
-                results.problems.append(
-                    f"{path}: unreadable or without test medians ({exc!r}); shown as {NOT_RUN}"
-                )
+    for model, water, seed in itertools.product(study.models, study.waters, study.seeds):
+        path = Path(eval_dir) / f"{model}-{water}-seed{seed}" / "metrics.json"
+        if not path.is_file():
+            results.problems.append(f"{path}: missing; shown as {NOT_RUN}")
+            continue
+        try:
+            results.cells[(model, water, seed)] = _cell(read_json(path))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            results.problems.append(
+                f"{path}: unreadable or without test medians ({exc!r}); shown as {NOT_RUN}"
+            )
     return results
 
 
@@ -152,7 +150,7 @@ def _cm(value: float | None) -> str:
     return NOT_RUN if value is None else f"{100 * value:.1f}"
 
 
-def table_lines(results: StudyResults) -> list[str]:
+def table_lines(results: StudyResults, model: str) -> list[str]:
     seeds = results.study.seeds
     header = [
         "water",
@@ -164,19 +162,20 @@ def table_lines(results: StudyResults) -> list[str]:
         "orientation median (°)",
         "mean-position baseline (cm)",
     ]
-    clear = results.median(results.study.waters[0], "position_m")
+    clear = results.median(model, results.study.waters[0], "position_m")
     rows = []
     for water in results.study.waters:
         c = results.attenuation[water]
-        median = results.median(water, "position_m")
+        median = results.median(model, water, "position_m")
         ratio = f"{median / clear:.2f}" if median is not None and clear else NOT_RUN
-        orientation = results.median(water, "orientation_deg")
+        orientation = results.median(model, water, "orientation_deg")
+        runs = (results.cells.get((model, water, s)) for s in seeds)
         rows.append(
             [
                 f"`{water}`",
                 "/".join(f"{v:.2f}" for v in c),
                 f"{np.exp(-c[GREEN]):.0%}",
-                *(_cm(getattr(results.cells.get((water, s)), "position_m", None)) for s in seeds),
+                *(_cm(getattr(run, "position_m", None)) for run in runs),
                 _cm(median),
                 ratio,
                 NOT_RUN if orientation is None else f"{orientation:.2f}",
@@ -195,7 +194,8 @@ def render(results: StudyResults, figure: Path | None, out: Path, commit: str) -
     lines = [
         "# uwpose turbidity study",
         "",
-        f"`{s.model}` trained on `{s.scenario}` rendered in each water and tested on the "
+        f"{', '.join(f'`{m}`' for m in s.models)} trained on `{s.scenario}` recorded in "
+        "each water and tested on the "
         f"test pass of the same recording; seeds {', '.join(map(str, s.seeds))} (each "
         "seed is a recording, the same route and textures in every water, and a training "
         "run). Errors are "
@@ -203,9 +203,10 @@ def render(results: StudyResults, figure: Path | None, out: Path, commit: str) -
         f"divides it by the first water's (`{s.waters[0]}`); the baseline is the "
         "mean-position baseline's, median over the seeds. c is the beam attenuation of the "
         "preset (conf/water): the direct signal falls as exp(-c z) over range z.",
-        "",
-        *table_lines(results),
     ]
+    for model in s.models:
+        lines += ["", f"## {model}", "", *table_lines(results, model)]
+    lines += ["", "## Figure"]
     if figure is not None:
         rel = os.path.relpath(Path(figure).resolve(), Path(out).resolve().parent)
         lines += ["", f"![error against turbidity]({Path(rel).as_posix()})"]
@@ -225,6 +226,21 @@ def _example_frames(normalised_dir: Path | None, study: Study) -> list[np.ndarra
     return frames
 
 
+COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+
+
+def _model_curve(ax, results: StudyResults, model: str, key: str, scale: float, c, colour):
+    """One model: a dot per seed, a line through the medians over seeds."""
+    waters = results.study.waters
+    for x, water in zip(c, waters, strict=True):
+        values = np.asarray(results.seed_errors(model, water, key)) * scale
+        ax.plot(np.full(values.size, x), values, "o", color=colour, alpha=0.5, ms=5)
+    medians = [results.median(model, w, key) for w in waters]
+    have = [i for i, m in enumerate(medians) if m is not None]
+    values = [medians[i] * scale for i in have]
+    ax.plot(c[have], values, "-", color=colour, label=f"{model} (median over seeds)")
+
+
 def write_figure(
     results: StudyResults, path: Path, normalised_dir: Path | None, dpi: int = 120
 ) -> None:
@@ -242,18 +258,8 @@ def write_figure(
         (axes[0], "position_m", 100.0, "median position error (cm)"),
         (axes[1], "orientation_deg", 1.0, "median orientation error (°)"),
     ):
-        for x, water in zip(c, waters, strict=True):
-            values = np.asarray(results.seed_errors(water, key)) * scale
-            ax.plot(np.full(values.size, x), values, "o", color="tab:blue", alpha=0.5, ms=5)
-        medians = [results.median(w, key) for w in waters]
-        have = [i for i, m in enumerate(medians) if m is not None]
-        ax.plot(
-            c[have],
-            [medians[i] * scale for i in have],
-            "-",
-            color="tab:blue",
-            label=f"{results.study.model} (median over seeds)",
-        )
+        for model, colour in zip(results.study.models, COLOURS, strict=False):
+            _model_curve(ax, results, model, key, scale, c, colour)
         if key == "position_m":
             base = [results.baseline(w) for w in waters]
             keep = [i for i, b in enumerate(base) if b is not None]
@@ -290,16 +296,26 @@ def write_figure(
     plt.close(fig)
 
 
-def summary_metrics(results: StudyResults) -> dict[str, dict[str, float | None]]:
-    return {
+def summary_metrics(results: StudyResults) -> dict[str, dict[str, dict[str, float | None]]]:
+    """{model or "baseline": {water: medians over seeds}}."""
+    summary: dict[str, dict[str, dict[str, float | None]]] = {
+        model: {
+            w: {
+                "position_median_m": results.median(model, w, "position_m"),
+                "orientation_median_deg": results.median(model, w, "orientation_deg"),
+            }
+            for w in results.study.waters
+        }
+        for model in results.study.models
+    }
+    summary["baseline"] = {
         w: {
-            "position_median_m": results.median(w, "position_m"),
-            "orientation_median_deg": results.median(w, "orientation_deg"),
-            "baseline_position_median_m": results.baseline(w),
+            "position_median_m": results.baseline(w),
             "beam_attenuation_green_per_m": float(results.attenuation[w][GREEN]),
         }
         for w in results.study.waters
     }
+    return summary
 
 
 def write_study_report(
@@ -357,7 +373,8 @@ def _run(args: Any) -> int:
     results = write_study_report(
         args.params, args.eval_dir, args.out, args.figure, args.normalised_dir, args.metrics_out
     )
-    cells = len(results.study.waters) * len(results.study.seeds)
+    s = results.study
+    cells = len(s.models) * len(s.waters) * len(s.seeds)
     print(f"wrote {args.out}: {len(results.cells)} of {cells} runs")
     for problem in results.problems:
         print(f"uwpose turbidity: warning: {problem}")

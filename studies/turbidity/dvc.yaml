@@ -1,10 +1,10 @@
 # The turbidity study: does the water make pose regression harder? params.yaml
-# `turbidity` names the scenario, the model, the waters and the seeds; each (water, seed)
+# `turbidity` names the scenario, the models, the waters and the seeds; each (water, seed)
 # is its own recording (textures, motion, noise, each pass's particle load) and its own
-# training run; sizes, epochs and beta are the main pipeline's. From the project root:
+# training run of each model; sizes, epochs and beta are the main pipeline's. From the project root:
 #   dvc repro studies/turbidity/dvc.yaml
 # Every stage runs in the project root (wdir), so paths read like the main dvc.yaml's;
-# MLflow: one run per water x seed in the experiment `uwpose-turbidity`.
+# MLflow: one run per model x water x seed in the experiment `uwpose-turbidity`.
 vars:
   - ../../params.yaml
 
@@ -59,15 +59,16 @@ stages:
 
   train:
     matrix:
+      model: ${turbidity.models}
       water: ${turbidity.waters}
       seed: ${turbidity.seeds}
     wdir: ../..
     cmd: >-
-      uwpose train model=${turbidity.model} data.name=${turbidity.scenario}_${item.water}
+      uwpose train model=${item.model} data.name=${turbidity.scenario}_${item.water}
       data.root=data/turbidity/normalised/${item.water}-seed${item.seed} experiment=${train.experiment}
       data.crop=${train.crop} data.batch_size=${train.batch_size}
       trainer.max_epochs=${train.max_epochs} loss.beta=${train.beta} seed=${item.seed}
-      run_dir=models/turbidity/${item.water}-seed${item.seed} keep_last_checkpoint=false
+      run_dir=models/turbidity/${item.model}-${item.water}-seed${item.seed} keep_last_checkpoint=false
       logger.experiment_name=uwpose-turbidity
     deps:
       - data/turbidity/normalised/${item.water}-seed${item.seed}
@@ -86,21 +87,22 @@ stages:
       - conf/logger
       - conf/experiment
     outs:
-      - models/turbidity/${item.water}-seed${item.seed}
+      - models/turbidity/${item.model}-${item.water}-seed${item.seed}
 
   evaluate:
     matrix:
+      model: ${turbidity.models}
       water: ${turbidity.waters}
       seed: ${turbidity.seeds}
     wdir: ../..
     cmd: >-
-      uwpose evaluate checkpoint=models/turbidity/${item.water}-seed${item.seed}/best.ckpt
+      uwpose evaluate checkpoint=models/turbidity/${item.model}-${item.water}-seed${item.seed}/best.ckpt
       data.name=${turbidity.scenario}_${item.water}
       data.root=data/turbidity/normalised/${item.water}-seed${item.seed}
       data.batch_size=${evaluate.batch_size}
-      out_dir=reports/turbidity/eval/${item.water}-seed${item.seed}
+      out_dir=reports/turbidity/eval/${item.model}-${item.water}-seed${item.seed}
     deps:
-      - models/turbidity/${item.water}-seed${item.seed}
+      - models/turbidity/${item.model}-${item.water}-seed${item.seed}
       - data/turbidity/normalised/${item.water}-seed${item.seed}
       - src/uwpose/evaluate.py
       - src/uwpose/metrics.py
@@ -108,7 +110,7 @@ stages:
       - src/uwpose/models
       - conf/evaluate.yaml
     outs:
-      - reports/turbidity/eval/${item.water}-seed${item.seed}
+      - reports/turbidity/eval/${item.model}-${item.water}-seed${item.seed}
 
   report:
     wdir: ../..
