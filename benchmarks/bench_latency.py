@@ -8,12 +8,19 @@ graph on a raw uint8 S x S RGB image (S = R * 256 / 224: the resize, crop,
 normalisation and de-normalisation included). Printed beside the bare torchvision
 ResNet-50 at the same resolution, eager fp32 and bf16, measured in the same run
 (shared/notes/machine.md: 37 ms fp32, 23 ms bf16 p50 at 224 on this 2-core CPU).
-``--int8`` adds ONNX Runtime with static int8 quantisation (uwpose export --quantize).
+``--int8`` adds ONNX Runtime with static int8 quantisation (uwpose export --quantize int8,
+conf/export/int8.yaml; calibrated here on random images, which sets the speed, not the
+accuracy). ``--profile`` prints, per ONNX Runtime path, where its time goes: the share
+of each op type in the summed kernel times of onnxruntime's profiler (shares hold on a
+loaded machine where absolute times do not).
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
+import json
+import os
 import tempfile
 import time
 from collections.abc import Callable
@@ -73,13 +80,31 @@ def reference(resolution: int) -> dict[tuple[str, str], Callable[[], object]]:
             ("reference", "resnet50 eager bf16"): bf16}  # fmt: skip
 
 
-def ort_session(path: Path, threads: int):
+def ort_session(path: Path, threads: int, profile: bool = False):
     import onnxruntime as ort
 
     options = ort.SessionOptions()
     options.intra_op_num_threads = threads
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    if profile:
+        options.enable_profiling = True
+        options.profile_file_prefix = str(path.with_suffix(""))
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+def op_shares(path: Path, feed: dict, threads: int, runs: int) -> list[tuple[str, float]]:
+    """(op type, share of the summed kernel time) of ``runs`` profiled runs, largest first."""
+    session = ort_session(path, threads, profile=True)
+    for _ in range(runs):
+        session.run(None, feed)
+    with open(session.end_profiling()) as handle:
+        events = json.load(handle)
+    totals: collections.Counter[str] = collections.Counter()
+    for event in events:
+        if event.get("cat") == "Node" and event["name"].endswith("_kernel_time"):
+            totals[event["args"]["op_name"]] += event["dur"]
+    total = sum(totals.values())
+    return [(op, dur / total) for op, dur in totals.most_common()]
 
 
 def preset_paths(preset: str, args: argparse.Namespace, work: Path) -> dict:
@@ -103,14 +128,22 @@ def preset_paths(preset: str, args: argparse.Namespace, work: Path) -> dict:
     feed = {"image": image.numpy()}
     fp32 = ort_session(onnx_path, args.threads)
     paths["onnxruntime"] = lambda: fp32.run(None, feed)
+    onnx_files = {"onnxruntime": onnx_path}
     if args.int8:
-        from uwpose.export import quantize_onnx
+        from uwpose.export import int8_settings, quantize_onnx
 
         int8_path = work / f"{preset}.int8.onnx"
         rng = np.random.default_rng(0)
-        quantize_onnx(onnx_path, int8_path, rng.integers(0, 256, (8, *image.shape), np.uint8))
+        calibration = rng.integers(0, 256, (8, *image.shape), np.uint8)
+        quantize_onnx(onnx_path, int8_path, calibration, int8_settings(args.set))
         int8 = ort_session(int8_path, args.threads)
         paths["onnxruntime int8"] = lambda: int8.run(None, feed)
+        onnx_files["onnxruntime int8"] = int8_path
+    if args.profile:
+        for name, path in onnx_files.items():
+            shares = op_shares(path, feed, args.threads, args.n)
+            top = ", ".join(f"{op} {100 * share:.1f}%" for op, share in shares[:8])
+            print(f"profile {preset} {name}: {top}")
     return {(preset, name): fn for name, fn in paths.items()}
 
 
@@ -122,11 +155,19 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5, help="turns the paths are timed in")
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     parser.add_argument("--int8", action="store_true", help="also ONNX Runtime int8 (static)")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE",
+        help="with --int8: override a key of conf/export/int8.yaml (repeatable)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--profile", action="store_true", help="op-type shares of each ONNX Runtime path"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     size = round(args.resolution * 256 / 224)
     print(f"batch 1, crop {args.resolution} px (exported paths: raw {size}x{size} input), "
-          f"{args.threads} threads, torch {torch.__version__}")  # fmt: skip
+          f"{args.threads} threads, torch {torch.__version__}, "
+          f"load average {os.getloadavg()[0]:.2f} at the start")  # fmt: skip
     paths = reference(args.resolution)
     with tempfile.TemporaryDirectory() as tmp:
         for preset in args.presets:
@@ -137,6 +178,7 @@ def main() -> None:
     print(f"{'model':<20} {'path':<20} {'p50 ms':>8} {'p95 ms':>8} {'p50/ref fp32':>13}")
     for (model, path), (p50, p95) in results.items():
         print(f"{model:<20} {path:<20} {p50:8.2f} {p95:8.2f} {p50 / base:13.2f}")
+    print(f"load average {os.getloadavg()[0]:.2f} at the end (this run itself adds about 2)")
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ from uwpose.cli import main as cli
 from uwpose.config import config_dir, register_resolvers
 from uwpose.dataset import load_dataset
 from uwpose.evaluate import predict_split
-from uwpose.export import build_pipeline
+from uwpose.export import build_pipeline, int8_settings, scoped_nodes
 from uwpose.geometry import orientation_error_deg
 from uwpose.inference import Pose, model_crop
 from uwpose.normalise import normalise_dataset
@@ -184,28 +184,74 @@ def test_raw_camera_frames_in_the_onnx_graph_stay_close(tank, exports) -> None:
     assert np.max(orientation_error_deg(reference[:, 3:], quaternion)) < 0.1
 
 
-@pytest.mark.slow  # 15-30 s: calibration runs the graph per image
 def test_int8_export_accuracy_cost_on_the_test_split(tank, tmp_path: Path) -> None:
-    """Not under the parity tolerance: the cost is measured against the fp32 checkpoint."""
+    """int8 against the fp32 checkpoint, not under the 1e-4 m parity tolerance.
+
+    Bound: 5 mm and 0.5 degrees on every test frame, half the finest accuracy threshold
+    evaluation reports (1 cm and 1 degree, conf/evaluate.yaml), so int8 cannot move a
+    frame across it by more than half its width.
+    """
     out = tmp_path / "pose.int8.onnx"
-    argv = ["export", "--checkpoint", str(tank["checkpoint"]), "--format", "onnx"]
-    assert cli([*argv, "--out", str(out), "--quantize", "int8",
-                "--calibration", str(tank["normalised"])]) == 0  # fmt: skip
+    argv = [
+        "export",
+        "--checkpoint",
+        str(tank["checkpoint"]),
+        "--format",
+        "onnx",
+        "--out",
+        str(out),
+        "--quantize",
+        "int8",
+        "--calibration",
+        str(tank["normalised"]),
+    ]
+    assert cli([*argv, "--calibration-frames", "16"]) == 0  # fmt: skip
     _, images = _test_images(tank)
     reference = _vectors(uwpose.load(tank["checkpoint"]).predict_batch(images))
     predictor = uwpose.load(out)
     assert predictor.metadata["quantize"] == "int8"
+    assert predictor.metadata["quantize_settings"] == int8_settings()
     poses = _vectors(predictor.predict_batch(images))
     position_m = np.linalg.norm(poses[:, :3] - reference[:, :3], axis=1)
     orientation = orientation_error_deg(reference[:, 3:], poses[:, 3:])
     print(f"int8 vs fp32: position max {position_m.max():.2e} m, "
           f"orientation max {orientation.max():.3f} deg")  # fmt: skip
-    assert position_m.max() < 0.01 and orientation.max() < 1.0
-    with pytest.raises(ValueError, match="--quantize int8 needs --calibration NORMALISED_DIR"):
-        from uwpose.export import export_model
+    assert position_m.max() < 0.005 and orientation.max() < 0.5
+    assert np.all(poses[:, 3] >= 0)
 
-        export_model(tank["checkpoint"], "onnx", tmp_path / "x.onnx", quantize="int8")
-    assert not (tmp_path / "x.onnx").exists()
+
+def test_int8_quantises_the_network_and_not_the_pre_and_post_processing(tank, exports) -> None:
+    import onnx
+
+    proto = onnx.load(str(exports["onnx"]))
+    selected = set(scoped_nodes(proto, int8_settings()["scopes"]))
+    by_type: dict[str, int] = {}
+    for node in proto.graph.node:
+        if node.name in selected:
+            by_type[node.op_type] = by_type.get(node.op_type, 0) + 1
+    # ResNet-18: 20 convolutions, 8 residual adds, 17 ReLUs, max pool, mean pool; the FC.
+    convs = sum(node.op_type == "Conv" for node in proto.graph.node)
+    assert convs == 20 and by_type["Conv"] == convs
+    assert by_type["Add"] == 8 and by_type["Relu"] == 17 and by_type["MaxPool"] == 1
+    assert by_type["Gemm"] == 1  # head.fc; the FC 3 / FC 4 outputs stay fp32
+    # The resize (If, MatMul), normalisation (Div, Sub) and LSTMs are not selected.
+    assert not {"If", "MatMul", "Div", "Sub", "LSTM", "Where"} & set(by_type)
+
+
+def test_int8_settings_reject_unknown_keys(tmp_path: Path) -> None:
+    from uwpose.export import export_model
+
+    assert int8_settings(["lstm=fp32"])["lstm"] == "fp32"
+    with pytest.raises(ValueError, match=r"--set: unknown or invalid int8 setting 'lstmm'; see "):
+        int8_settings(["lstmm=fp32"])
+    with pytest.raises(ValueError, match=r"int8.yaml, field 'lstm': expected one of \('dynamic'"):
+        int8_settings(["lstm=int4"])
+    out = tmp_path / "x.onnx"
+    with pytest.raises(ValueError, match="--quantize int8 needs --calibration NORMALISED_DIR"):
+        export_model(tmp_path / "x.ckpt", "onnx", out, quantize="int8")
+    with pytest.raises(ValueError, match="--set: int8 settings need --quantize int8"):
+        export_model(tmp_path / "x.ckpt", "onnx", out, overrides=["lstm=fp32"])
+    assert not out.exists()
 
 
 # -- the predict verb -------------------------------------------------------------------

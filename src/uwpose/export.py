@@ -12,14 +12,20 @@ pixel i averages the source pixels under [i * H / S, (i + 1) * H / S), each weig
 by its overlap. This is cv2.resize(INTER_AREA) whenever both axes shrink or both
 grow (cv2 uses another rule when one axis shrinks and the other grows); the result
 is rounded to uint8 as cv2 rounds. Only the rows and columns of the centre crop are
-computed. The metadata (normalisation, model, uwpose and format version) is stored
-in ONNX ``metadata_props`` and in the TorchScript extra file ``uwpose.json``.
+computed, and only when the image is not already S x S: INTER_AREA at scale 1 is the
+identity, so an S x S image (what uwpose.load's predictors pass, resized by cv2) takes
+a branch (an ONNX If) that only crops. ``--quantize int8`` is set in
+conf/export/int8.yaml (``quantize_onnx``). The metadata (normalisation, model, uwpose
+and format version) is stored in ONNX ``metadata_props`` and in the TorchScript extra
+file ``uwpose.json``.
 """
 
 from __future__ import annotations
 
+import ast
 import json
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +33,7 @@ import numpy as np
 
 from uwpose import __version__
 from uwpose.atomic import atomic_file
+from uwpose.config import config_dir
 
 FORMAT_NAME = "uwpose-export"
 FORMAT_VERSION = 1
@@ -35,6 +42,12 @@ EXTRA_FILE = "uwpose.json"
 FORMATS = ("onnx", "torchscript")
 INPUT_NAME = "image"
 OUTPUT_NAMES = ("position", "quaternion")
+NAME_SCOPES = "pkg.torch.onnx.name_scopes"  # node metadata torch.onnx writes: module paths
+INT8_CHOICES = {  # conf/export/int8.yaml keys with a fixed set of values
+    "lstm": ("dynamic", "fp32"),
+    "activation_type": ("QUInt8", "QInt8"),  # onnxruntime.quantization.QuantType names
+    "weight_type": ("QInt8", "QUInt8"),
+}
 
 
 def export_metadata(model, fmt: str, quantize: str | None = None) -> dict[str, Any]:
@@ -90,6 +103,28 @@ def _pipeline_class():
 
         def crop_image(self, image: torch.Tensor) -> torch.Tensor:
             """uint8 (H, W, 3) -> the uint8 (1, 3, crop, crop) network input."""
+            if torch.jit.is_scripting():
+                if image.shape[0] == self.size and image.shape[1] == self.size:
+                    return self.centre(image)
+                return self.resize(image)
+            return self.exported_crop(image)
+
+        @torch.jit.unused
+        def exported_crop(self, image: torch.Tensor) -> torch.Tensor:
+            """torch.cond -> an ONNX If: an S x S image only needs the centre crop, and the
+            resize (some 40 small nodes and two fp32 matrix products) runs otherwise."""
+            square = (image.shape[0] == self.size) & (image.shape[1] == self.size)
+            return torch.cond(square, self.centre, self.resize, (image,))
+
+        def centre(self, image: torch.Tensor) -> torch.Tensor:
+            """uint8 (S, S, 3) -> (1, 3, crop, crop): the crop alone (INTER_AREA at scale 1)."""
+            end = self.offset + self.crop
+            crop = image[self.offset : end, self.offset : end].permute(2, 0, 1)
+            # A torch.cond branch returns a fresh tensor of the other branch's shape and strides.
+            return crop.contiguous().view(1, 3, self.crop, self.crop)
+
+        def resize(self, image: torch.Tensor) -> torch.Tensor:
+            """uint8 (H, W, 3) -> (1, 3, crop, crop) through INTER_AREA to S x S."""
             height, width = image.shape[0], image.shape[1]
             rows = area_weights(height, self.size, self.offset, self.crop)
             cols = area_weights(width, self.size, self.offset, self.crop)
@@ -170,12 +205,52 @@ def export_torchscript(model, out: Path, metadata: dict[str, Any]) -> None:
             torch.jit.save(frozen, handle, _extra_files={EXTRA_FILE: json.dumps(metadata)})
 
 
-def quantize_onnx(fp32: Path, out: Path, calibration: np.ndarray) -> None:
-    """Static int8 (QDQ) quantisation of the convolutions of an fp32 export.
+def int8_settings(overrides: Sequence[str] = ()) -> dict[str, Any]:
+    """conf/export/int8.yaml with ``KEY=VALUE`` overrides; a misspelt key is an error."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    path = config_dir() / "export" / "int8.yaml"
+    cfg = OmegaConf.load(path)
+    OmegaConf.set_struct(cfg, True)
+    bad = [o for o in overrides if "=" not in o]
+    if bad:
+        raise ValueError(f"--set: expected KEY=VALUE, got {bad}")
+    try:
+        cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
+    except OmegaConfBaseException as exc:
+        raise ValueError(
+            f"--set: unknown or invalid int8 setting {getattr(exc, 'full_key', '')!r}; "
+            f"see {path} for the known keys"
+        ) from None
+    settings = OmegaConf.to_container(cfg, resolve=True)
+    for key, choices in INT8_CHOICES.items():
+        if settings[key] not in choices:
+            raise ValueError(
+                f"{path}, field {key!r}: expected one of {choices}, got {settings[key]!r}"
+            )
+    return settings
+
+
+def scoped_nodes(proto, scopes: Sequence[str]) -> list[str]:
+    """Names of the nodes that torch exported from inside any of the module ``scopes``."""
+    names = []
+    for node in proto.graph.node:
+        meta = {p.key: p.value for p in node.metadata_props}
+        if set(ast.literal_eval(meta.get(NAME_SCOPES, "[]"))) & set(scopes):
+            names.append(node.name)
+    return names
+
+
+def quantize_onnx(
+    fp32: Path, out: Path, calibration: np.ndarray, settings: dict[str, Any] | None = None
+) -> None:
+    """Static int8 (QDQ) quantisation of an fp32 export, as conf/export/int8.yaml says.
 
     ``calibration``: uint8 (N, H, W, 3) images (the training split) for the activation
-    ranges. Only Conv nodes are quantised: the in-graph resize, the LSTMs and the
-    regression layers stay fp32, so the pre/post-processing stays exact.
+    ranges. The graph is constant-folded first (``quant_pre_process``: the LSTM weights
+    become initialisers), then the nodes of ``settings["scopes"]`` are quantised
+    statically and the LSTMs dynamically; the pre/post-processing stays fp32 and exact.
     """
     import tempfile
 
@@ -184,8 +259,12 @@ def quantize_onnx(fp32: Path, out: Path, calibration: np.ndarray) -> None:
         CalibrationDataReader,
         QuantFormat,
         QuantType,
+        quantize_dynamic,
         quantize_static,
     )
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    settings = settings or int8_settings()
 
     class Reader(CalibrationDataReader):
         def __init__(self) -> None:
@@ -195,18 +274,28 @@ def quantize_onnx(fp32: Path, out: Path, calibration: np.ndarray) -> None:
             image = next(self.images, None)
             return None if image is None else {INPUT_NAME: np.ascontiguousarray(image)}
 
+    source = onnx.load(str(fp32))
+    nodes = scoped_nodes(source, settings["scopes"])
     with tempfile.TemporaryDirectory() as tmp:
-        staged = Path(tmp) / "int8.onnx"
+        folded, static = Path(tmp) / "folded.onnx", Path(tmp) / "static.onnx"
+        # Symbolic shape inference cannot follow the dynamic H x W of the resize.
+        quant_pre_process(str(fp32), str(folded), skip_symbolic_shape=True)
         quantize_static(
-            str(fp32), str(staged), Reader(), quant_format=QuantFormat.QDQ,
-            op_types_to_quantize=["Conv"], per_channel=True,
-            activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+            str(folded), str(static), Reader(), quant_format=QuantFormat.QDQ,
+            nodes_to_quantize=nodes, per_channel=settings["per_channel"],
+            activation_type=QuantType[settings["activation_type"]],
+            weight_type=QuantType[settings["weight_type"]],
         )  # fmt: skip
+        staged = static
+        if settings["lstm"] == "dynamic" and any(n.op_type == "LSTM" for n in source.graph.node):
+            staged = Path(tmp) / "lstm.onnx"
+            quantize_dynamic(
+                str(static), str(staged), op_types_to_quantize=["LSTM"],
+                per_channel=settings["per_channel"], weight_type=QuantType.QInt8,
+            )  # fmt: skip
         proto = onnx.load(str(staged))
-    metadata = json.loads(
-        dict((p.key, p.value) for p in onnx.load(str(fp32)).metadata_props)[METADATA_KEY]
-    )
-    _set_metadata(proto, {**metadata, "quantize": "int8"})
+    metadata = json.loads(dict((p.key, p.value) for p in source.metadata_props)[METADATA_KEY])
+    _set_metadata(proto, {**metadata, "quantize": "int8", "quantize_settings": settings})
     with atomic_file(out, "wb") as handle:
         handle.write(proto.SerializeToString())
 
@@ -230,9 +319,14 @@ def export_model(
     out: Path,
     quantize: str | None = None,
     calibration: Path | None = None,
-    frames: int = 64,
+    frames: int | None = None,
+    overrides: Sequence[str] = (),
 ) -> dict:
-    """Write the exported model to ``out`` atomically; returns its metadata."""
+    """Write the exported model to ``out`` atomically; returns its metadata.
+
+    ``frames`` (default: conf/export/int8.yaml) and ``overrides`` (``KEY=VALUE`` for that
+    file) apply with ``quantize="int8"`` only.
+    """
     import tempfile
 
     from uwpose.evaluate import load_model
@@ -243,18 +337,22 @@ def export_model(
         raise ValueError(f"--quantize {quantize}: only int8 with --format onnx is supported")
     if quantize is not None and calibration is None:
         raise ValueError("--quantize int8 needs --calibration NORMALISED_DIR (its train split)")
+    if quantize is None and overrides:
+        raise ValueError("--set: int8 settings need --quantize int8")
+    settings = int8_settings(overrides) if quantize is not None else None
     model = load_model(Path(checkpoint), "cpu")
     metadata = export_metadata(model, fmt)
     if fmt == "torchscript":
         export_torchscript(model, Path(out), metadata)
-    elif quantize is None:
+    elif settings is None:
         export_onnx(model, Path(out), metadata)
     else:
-        images = calibration_images(Path(calibration), model, frames)
+        count = settings["calibration_frames"] if frames is None else frames
+        images = calibration_images(Path(calibration), model, count)
         with tempfile.TemporaryDirectory() as tmp:
             export_onnx(model, Path(tmp) / "fp32.onnx", metadata)
-            quantize_onnx(Path(tmp) / "fp32.onnx", Path(out), images)
-        metadata["quantize"] = quantize
+            quantize_onnx(Path(tmp) / "fp32.onnx", Path(out), images, settings)
+        metadata.update(quantize=quantize, quantize_settings=settings)
     return metadata
 
 
@@ -273,7 +371,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--quantize",
         choices=("int8",),
-        help="ONNX only: static int8 quantisation of the convolutions (faster, less exact)",
+        help="ONNX only: static int8 quantisation (conf/export/int8.yaml; faster, less exact)",
     )
     parser.add_argument(
         "--calibration",
@@ -281,7 +379,17 @@ def register(subparsers: Any) -> None:
         help="with --quantize: the checkpoint's normalised dataset; its train split calibrates",
     )
     parser.add_argument(
-        "--calibration-frames", type=int, default=64, help="training images used (default 64)"
+        "--calibration-frames",
+        type=int,
+        help="training images used (default: calibration_frames of conf/export/int8.yaml)",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        dest="overrides",
+        help="with --quantize: override a key of conf/export/int8.yaml (repeatable)",
     )
     parser.set_defaults(func=_run)
 
@@ -289,7 +397,7 @@ def register(subparsers: Any) -> None:
 def _run(args: Any) -> int:
     metadata = export_model(
         args.checkpoint, args.fmt, args.out, args.quantize, args.calibration,
-        args.calibration_frames,
+        args.calibration_frames, args.overrides,
     )  # fmt: skip
     kind = args.fmt + (f", {args.quantize}" if args.quantize else "")
     print(f"exported {metadata['model']} ({kind}) -> {args.out}")
