@@ -2,14 +2,26 @@
 
 For each preset this prints images per second of
   - ``trainer``: ``uwpose.train.prepare`` + Lightning ``fit`` on a normalised
-    directory (the real data path, callbacks, logging to a scratch SQLite MLflow);
-  - ``bare``: forward, loss, backward and optimiser step of the same model, batch and
-    precision on batches already in memory (the ceiling the loop can approach);
+    directory (the real data path, callbacks, checkpoints, logging to a scratch SQLite
+    MLflow). Timed from the start of the first step after warm-up to the end of the
+    last timed step, so the per-epoch work between them counts (last.ckpt, epoch
+    metrics, learning-rate monitor): at 256 random frames and batch 32 an epoch is 8
+    steps (tank1 at the demo settings: about 12). Validation is switched off
+    (``limit_val_batches=0``) and so is the progress bar (it writes to stdout, once
+    every 10 steps);
+  - ``bare``: forward, loss, backward, gradient clipping and optimiser step of the same
+    model, batch and precision, with the optimiser the config builds
+    (``PoseRegressor.build_optimizer``: groups, ``fused``) and the trainer's
+    ``gradient_clip_val``, on batches already in memory (the ceiling the loop can
+    approach; its learning-rate schedule step, under 0.1 ms, is left out);
   - ``bare fp32``: the same loop without bf16 autocast,
 all measured in the same process after warm-up steps, so the ratios hold on a noisy
-shared machine. Reference figures: shared/notes/machine.md.
+shared machine. ``ratio`` compares wall time, ``cpu ratio`` process CPU time (work
+done, background threads included): on a loaded 2-core machine run ``--threads 1``,
+where two torch threads would spin-wait on each other and the CPU-time ratio hardly
+moves with the load. Reference figures: shared/notes/machine.md.
 
-    .venv/bin/python benchmarks/bench_train.py --crop 64 --steps 30
+    .venv/bin/python benchmarks/bench_train.py --steps 24
     .venv/bin/python benchmarks/bench_train.py --data data/normalised/tank1 \
         --presets posenet_googlenet
 """
@@ -25,6 +37,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from omegaconf import DictConfig
 
 PRESETS = ("posenet_googlenet", "posenet_resnet50", "poselstm_resnet50", "poselstm_googlenet")
 
@@ -61,8 +74,28 @@ def make_normalised(root: Path, size: int, frames: int) -> Path:
     return normalise_dataset(root / "ds", root / "normalised", size=size).root
 
 
+class Clock:
+    """Wall and process CPU time between ``start`` and the last ``stop``. With one torch
+    thread the CPU-time rate hardly moves when other processes load the machine."""
+
+    def __init__(self) -> None:
+        self.wall = self.cpu = (0.0, 0.0)
+
+    def start(self) -> None:
+        self.wall = (time.perf_counter(), 0.0)
+        self.cpu = (time.process_time(), 0.0)
+
+    def stop(self) -> None:
+        self.wall = (self.wall[0], time.perf_counter())
+        self.cpu = (self.cpu[0], time.process_time())
+
+    def rates(self, images: int) -> tuple[float, float]:
+        """Images per second of wall time and per second of CPU time."""
+        return tuple(images / max(end - begin, 1e-9) for begin, end in (self.wall, self.cpu))
+
+
 class StepTimer:
-    """Lightning callback: wall time of the training steps after ``warmup`` steps."""
+    """Lightning callback: the clock over the training steps after ``warmup`` steps."""
 
     def __init__(self, warmup: int):
         import lightning.pytorch as pl
@@ -72,99 +105,98 @@ class StepTimer:
         class _Callback(pl.Callback):
             def on_train_batch_start(self, trainer, module, batch, batch_idx):
                 if trainer.global_step == outer.warmup:
-                    outer.start = time.perf_counter()
+                    outer.clock.start()
                     outer.images = 0
 
             def on_train_batch_end(self, trainer, module, outputs, batch, batch_idx):
                 outer.images += len(batch["image"])
-                outer.end = time.perf_counter()
+                outer.clock.stop()
 
         self.warmup = warmup
-        self.start = self.end = 0.0
+        self.clock = Clock()
         self.images = 0
         self.callback = _Callback()
 
     @property
-    def rate(self) -> float:
-        return self.images / max(self.end - self.start, 1e-9)
+    def rates(self) -> tuple[float, float]:
+        return self.clock.rates(self.images)
 
 
-def trainer_rate(
-    preset: str,
-    data: Path,
-    crop: int,
-    batch: int,
-    steps: int,
-    warmup: int,
-    scratch: Path,
-    extra: list[str],
-) -> float:
+def compose_cfg(
+    preset: str, data: Path, args: argparse.Namespace, scratch: Path, extra: list[str]
+) -> DictConfig:
+    """The train app's config for one preset; the bare loop reads model, optimiser and
+    clipping from the same config."""
     from hydra import compose, initialize_config_dir
 
     from uwpose.config import config_dir, register_resolvers
-    from uwpose.train import prepare
 
     register_resolvers()
     overrides = [
         "experiment=demo",
         f"model={preset}",
         f"data.root={data}",
-        f"data.crop={crop}",
-        f"data.batch_size={batch}",
+        f"data.crop={args.crop}",
+        f"data.batch_size={args.batch}",
         f"run_dir={scratch / preset}",
         f"logger.tracking_uri=sqlite:///{scratch / 'mlflow.db'}",
         "logger.log_checkpoint=false",
-        f"+trainer.max_steps={warmup + steps}",
+        f"+trainer.max_steps={args.warmup + args.steps}",
         "+trainer.limit_val_batches=0",
         "+trainer.enable_progress_bar=false",
         "callbacks.progress_bar=null",
         *extra,
     ]
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=overrides)
+        return compose("train", overrides=overrides)
+
+
+def trainer_rates(cfg: DictConfig, warmup: int) -> tuple[float, float]:
+    from uwpose.train import prepare
+
     prep = prepare(cfg)
     timer = StepTimer(warmup)
     prep.trainer.callbacks.append(timer.callback)
     prep.trainer.fit(prep.model, datamodule=prep.datamodule)
-    return timer.rate
+    return timer.rates
 
 
-def bare_rate(
-    preset: str, data: Path, crop: int, batch: int, steps: int, warmup: int, bf16: bool
-) -> float:
-    from hydra import compose, initialize_config_dir
+def bare_rates(cfg: DictConfig, steps: int, warmup: int, bf16: bool) -> tuple[float, float]:
+    from omegaconf import OmegaConf
 
-    from uwpose.config import config_dir, register_resolvers
     from uwpose.data import PoseDataModule
     from uwpose.models import PoseRegressor
 
-    register_resolvers()
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=["experiment=demo", f"model={preset}", "run_dir=unused"])
-    from omegaconf import OmegaConf
+    def plain(node):
+        return OmegaConf.to_container(node, resolve=True)
 
-    dm = PoseDataModule(data, crop=crop, batch_size=batch)
+    dm = PoseDataModule(cfg.data.root, crop=cfg.data.crop, batch_size=cfg.data.batch_size)
     model = PoseRegressor(
-        model=OmegaConf.to_container(cfg.model, resolve=True),
+        model=plain(cfg.model),
         normalisation=dm.normalisation(),
-        loss=OmegaConf.to_container(cfg.loss, resolve=True),
+        loss=plain(cfg.loss),
+        optimizer=plain(cfg.optimizer),
     ).train()
-    optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
+    optimizer = model.build_optimizer()
+    clip = float(cfg.trainer.get("gradient_clip_val") or 0.0)
     batches = [
         b for _, b in zip(range(4), dm.split_dataloader("train", shuffle=True), strict=False)
     ]
     autocast = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
-    start = 0.0
+    clock = Clock()
     for step in range(warmup + steps):
         if step == warmup:
-            start = time.perf_counter()
+            clock.start()
         b = batches[step % len(batches)]
         with autocast:
             loss = model._loss(model._outputs(b["image"], with_aux=True), b)["loss"]
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        if clip > 0:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
         optimizer.step()
-    return steps * batch / (time.perf_counter() - start)
+    clock.stop()
+    return clock.rates(steps * len(batches[0]["image"]))
 
 
 def main() -> None:
@@ -173,16 +205,21 @@ def main() -> None:
     )
     parser.add_argument("--data", type=Path, help="normalised directory (default: random images)")
     parser.add_argument("--presets", nargs="+", default=list(PRESETS), choices=PRESETS)
-    parser.add_argument("--crop", type=int, default=64)
-    parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--crop", type=int, default=56, help="default: params.yaml train.crop")
+    parser.add_argument("--batch", type=int, default=32, help="default: train.batch_size")
     parser.add_argument("--steps", type=int, default=20, help="timed steps per measurement")
     parser.add_argument("--warmup", type=int, default=5)
+    parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
     parser.add_argument("--no-fp32", action="store_true", help="skip the fp32 bare loop")
     parser.add_argument(
         "--override", nargs="*", default=[], help="extra Hydra overrides for the trainer run"
     )
     args = parser.parse_args()
     torch.manual_seed(0)
+    extra = list(args.override)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+        extra.append(f"threads={args.threads}")
     with tempfile.TemporaryDirectory(prefix="uwpose-bench-") as tmp:
         scratch = Path(tmp)
         data = args.data or make_normalised(scratch / "data", size=args.crop + 8, frames=256)
@@ -190,14 +227,18 @@ def main() -> None:
             f"threads {torch.get_num_threads()}, crop {args.crop}, batch {args.batch}, "
             f"{args.steps} timed steps after {args.warmup} warm-up, data {data}"
         )
-        columns = ("trainer", "bare", "ratio", "bare fp32", "bf16/fp32")
+        columns = ("trainer", "bare", "ratio", "cpu ratio", "bare fp32", "bf16/fp32")
         print(f"{'preset':22s} " + " ".join(f"{c:>10s}" for c in columns) + "   (images/s)")
         for preset in args.presets:
-            common = (preset, data, args.crop, args.batch, args.steps, args.warmup)
-            real = trainer_rate(*common, scratch, args.override)
-            bare = bare_rate(*common, bf16=True)
-            fp32 = float("nan") if args.no_fp32 else bare_rate(*common, bf16=False)
-            row = (real, bare, real / bare, fp32, bare / fp32)
+            cfg = compose_cfg(preset, data, args, scratch, extra)
+            real, real_cpu = trainer_rates(cfg, args.warmup)
+            bare, bare_cpu = bare_rates(cfg, args.steps, args.warmup, bf16=True)
+            fp32 = (
+                float("nan")
+                if args.no_fp32
+                else bare_rates(cfg, args.steps, args.warmup, bf16=False)[0]
+            )
+            row = (real, bare, real / bare, real_cpu / bare_cpu, fp32, bare / fp32)
             print(f"{preset:22s} " + " ".join(f"{v:10.2f}" for v in row), flush=True)
 
 

@@ -248,3 +248,32 @@ def test_zero_init_residual_starts_blocks_as_identity() -> None:
     assert torch.count_nonzero(backbone.segments[0][4][0].bn3.weight) == 0
     backbone = build_backbone("resnet50")
     assert torch.all(backbone.segments[0][4][0].bn3.weight == 1)
+
+
+@pytest.mark.parametrize("algorithm", ["norm", "value"])
+def test_fused_optimiser_gradients_are_clipped_under_bf16_mixed(algorithm: str) -> None:
+    # Lightning refuses to clip for a fused optimiser under mixed precision, bf16 included
+    # (no gradient scaler there): the module clips as Lightning does for an unfused one.
+    import lightning.pytorch as pl
+
+    model = PoseRegressor(
+        model={"backbone": "resnet18"},
+        normalisation=NORMALISATION,
+        optimizer={"_target_": "torch.optim.Adam", "lr": 1e-3, "fused": True},
+    )
+    model.trainer = pl.Trainer(
+        accelerator="cpu", precision="bf16-mixed", logger=False, enable_checkpointing=False
+    )
+    optimizer = model.build_optimizer()
+    assert optimizer.defaults["fused"] and len(optimizer.param_groups) == 2
+    params = list(model.parameters())
+    for param in params:
+        param.grad = torch.ones_like(param)
+    model.configure_gradient_clipping(optimizer, 0.5, algorithm)
+    grads = torch.cat([param.grad.flatten() for param in params])
+    if algorithm == "norm":
+        # from about 3500 (12 M ones) down to 0.5; float32 norms of 12 M values: 1e-3 close
+        assert torch.linalg.vector_norm(grads.double()).item() == pytest.approx(0.5, rel=2e-3)
+        assert torch.all(grads == grads[0])  # one common factor
+    else:
+        assert torch.all(grads == 0.5)

@@ -34,6 +34,7 @@ from uwpose.data import EpochShuffleSampler, PoseDataModule
 from uwpose.dataset import DatasetError, Manifest, base_metadata, write_dataset
 from uwpose.geometry import canonical_quat
 from uwpose.models import PoseRegressor, WeightsError
+from uwpose.models.checkpoint_io import AtomicCheckpointIO
 from uwpose.normalise import load_normalised, normalise_dataset
 from uwpose.train import Prepared, fit, prepare
 
@@ -329,6 +330,7 @@ def test_training_writes_the_contract_outputs(trained: Trained) -> None:
     assert on_disk["backbone"] == "googlenet" and on_disk["head"] == "affine"
     assert on_disk["beta"] == 30.0 and on_disk["epochs"] == LEARNING_EPOCHS
     assert on_disk["checkpoint"] == "best.ckpt"
+    assert isinstance(prep.trainer.strategy.checkpoint_io, AtomicCheckpointIO)  # conf/trainer
     assert (
         on_disk["dataset_fingerprint"]
         == load_normalised(prep.datamodule.root).stats["source_fingerprint"]
@@ -359,6 +361,24 @@ def test_mlflow_run_has_tags_params_metrics_and_artifacts(trained: Trained) -> N
     assert {"config", "train_summary.json", "checkpoints"} <= artifacts
     # Artifacts of a SQLite store live beside it, never in the project.
     assert run.info.artifact_uri.startswith(str(prep.run_dir.parent / "mlartifacts"))
+
+
+class Unpicklable:
+    def __reduce__(self):
+        raise RuntimeError("cannot serialise")
+
+
+def test_checkpoints_are_replaced_whole_or_not_at_all(tmp_path: Path) -> None:
+    io = AtomicCheckpointIO()
+    path = tmp_path / "run" / "last.ckpt"
+    weights = torch.arange(24.0).view(1, 2, 3, 4).contiguous(memory_format=torch.channels_last)
+    io.save_checkpoint({"epoch": 1, "state_dict": {"w": weights}}, path)
+    loaded = io.load_checkpoint(path)
+    assert loaded["epoch"] == 1 and torch.equal(loaded["state_dict"]["w"], weights)
+    with pytest.raises(RuntimeError, match="^cannot serialise$"):
+        io.save_checkpoint({"epoch": 2, "state_dict": {"w": weights}, "x": Unpicklable()}, path)
+    assert io.load_checkpoint(path)["epoch"] == 1  # the previous checkpoint stays
+    assert [p.name for p in path.parent.iterdir()] == ["last.ckpt"]  # no temporary left
 
 
 def test_checkpoints_rebuild_the_model_with_no_other_input(trained: Trained) -> None:

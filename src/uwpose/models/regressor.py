@@ -246,7 +246,8 @@ class PoseRegressor(pl.LightningModule):
         if not self.trainer.sanity_checking and improved:
             self.best_val = {**metrics, "epoch": float(self.current_epoch)}
 
-    def configure_optimizers(self) -> Any:
+    def build_optimizer(self) -> torch.optim.Optimizer:
+        """The configured optimiser over two parameter groups (with and without decay)."""
         from hydra.utils import instantiate
 
         decay, no_decay = [], []
@@ -257,7 +258,12 @@ class PoseRegressor(pl.LightningModule):
             )
         groups = [{"params": decay}, {"params": no_decay, "weight_decay": 0.0}]
         opt_cfg = self.hparams.optimizer or {"_target_": "torch.optim.Adam", "lr": 1e-3}
-        optimizer = instantiate({**opt_cfg, "_partial_": True})(groups)
+        return instantiate({**opt_cfg, "_partial_": True})(groups)
+
+    def configure_optimizers(self) -> Any:
+        from hydra.utils import instantiate
+
+        optimizer = self.build_optimizer()
         sched_cfg = dict(self.hparams.scheduler or {})
         if not sched_cfg.get("_target_"):
             return optimizer
@@ -268,6 +274,31 @@ class PoseRegressor(pl.LightningModule):
             "optimizer": optimizer,
             "lr_scheduler": {"scheduler": scheduler, "interval": interval},
         }
+
+    def configure_gradient_clipping(
+        self,
+        optimizer: torch.optim.Optimizer,
+        gradient_clip_val: float | None = None,
+        gradient_clip_algorithm: str | None = None,
+    ) -> None:
+        """Clip as Lightning does, also for fused optimisers under bf16-mixed.
+
+        Lightning refuses to clip gradients of an optimiser that can unscale them itself
+        (``fused=True``) under any mixed precision (Lightning-AI/pytorch-lightning#21435),
+        but bf16 has no gradient scaler: the gradients are already unscaled. With a
+        scaler (16-mixed) Lightning's own check stays.
+        """
+        plugin = self.trainer.precision_plugin
+        if not gradient_clip_val or getattr(plugin, "scaler", None) is not None:
+            super().configure_gradient_clipping(
+                optimizer, gradient_clip_val, gradient_clip_algorithm
+            )
+            return
+        params = [p for group in optimizer.param_groups for p in group["params"]]
+        if gradient_clip_algorithm == "value":
+            torch.nn.utils.clip_grad_value_(params, gradient_clip_val)
+        else:
+            torch.nn.utils.clip_grad_norm_(params, gradient_clip_val)
 
     def _schedule_length(self, factory: Any, config: dict, interval: str) -> dict[str, int]:
         """Fill T_max / total_steps from the trainer when the config leaves them out."""

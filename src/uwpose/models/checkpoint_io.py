@@ -1,0 +1,34 @@
+"""``AtomicCheckpointIO``: Lightning checkpoints written in one pass, atomically.
+
+Lightning's default ``TorchCheckpointIO`` serialises the whole checkpoint into memory,
+copies that buffer and writes it through a temporary file in the system temp
+directory (a second full copy when that is another file system). ``last.ckpt`` holds
+the optimiser state, three times the weights (150 MB for posenet_googlenet, 330 MB
+for posenet_resnet50) and is written every epoch: at the demo's 8 to 12 steps per epoch
+that was the largest cost of the training loop outside forward and backward.
+This plugin has ``torch.save`` stream into a temporary sibling of the target that
+replaces it only once complete (``uwpose.atomic``), at about half the CPU time, and
+an interrupted save still leaves the previous checkpoint. Loading is unchanged.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from lightning.fabric.utilities.types import _PATH
+from lightning.pytorch.plugins.io import TorchCheckpointIO
+
+from uwpose.atomic import atomic_file
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    def save_checkpoint(
+        self, checkpoint: dict[str, Any], path: _PATH, storage_options: Any | None = None
+    ) -> None:
+        if storage_options is not None or "://" in str(path):
+            # Remote stores (s3://...) keep Lightning's fsspec path.
+            super().save_checkpoint(checkpoint, path, storage_options)
+            return
+        with atomic_file(path, "wb") as handle:
+            torch.save(checkpoint, handle)
