@@ -6,7 +6,7 @@ For each preset this prints images per second of
     MLflow). Timed from the start of the first step after warm-up to the end of the
     last timed step, so the per-epoch work between them counts (last.ckpt, epoch
     metrics, learning-rate monitor): at 256 random frames and batch 32 an epoch is 8
-    steps (tank1 at the demo settings: about 12). Validation is switched off
+    steps (tank1 at the demo settings: about 20). Validation is switched off
     (``limit_val_batches=0``) and so is the progress bar (it writes to stdout, once
     every 10 steps);
   - ``bare``: forward, loss, backward, gradient clipping and optimiser step of the same

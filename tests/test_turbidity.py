@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import yaml
 
-from uwpose import metrics, turbidity
+from test_report import _block
+from uwpose import turbidity
 from uwpose.atomic import read_json, write_json
 from uwpose.cli import main
 
@@ -25,17 +26,6 @@ ERRORS = {
     ("turbid", 2): 0.07,
     ("very_turbid", 1): 0.2,
 }
-
-
-def _block(position_m: float, orientation_deg: float) -> dict:
-    n = 3
-    errors = metrics.PoseErrors(
-        position_m=np.full(n, position_m),
-        orientation_deg=np.full(n, orientation_deg),
-        axis_m=np.full((n, 3), position_m / 2),
-        rpy_deg=np.full((n, 3), orientation_deg / 2),
-    )
-    return metrics.error_report(errors, [[0.01, 1.0]])
 
 
 @pytest.fixture()

@@ -12,7 +12,6 @@ dataset fingerprints and the git commit. A missing or unreadable evaluation is a
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +19,7 @@ from typing import Any
 
 from uwpose.atomic import atomic_file, read_json, write_json
 from uwpose.config import project_root
+from uwpose.markdown import relative_link, table
 from uwpose.tracking import git_commit
 
 # Table 1 of Peng et al. 2024: row and column keys and labels, in the paper's order.
@@ -149,12 +149,7 @@ def _label(key: str, labels: dict[str, str]) -> str:
     return labels.get(key, key)
 
 
-def _table(header: list[str], rows: list[list[str]]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    return lines + ["| " + " | ".join(row) + " |" for row in rows]
-
-
-def main_table(results: Results) -> list[str]:
+def maintable(results: Results) -> list[str]:
     header = ["Dataset", *(_label(m, MODELS) for m in results.models), *BASELINES.values()]
     rows = []
     for dataset in results.datasets:
@@ -163,7 +158,7 @@ def main_table(results: Results) -> list[str]:
         row += [cell(results.get(m, dataset)) for m in results.models]
         row += [cell(base.get(b)) for b in BASELINES]
         rows.append(row)
-    return _table(header, rows)
+    return table(header, rows)
 
 
 def learning_lines(results: Results) -> list[str]:
@@ -194,16 +189,16 @@ def learning_lines(results: Results) -> list[str]:
     return lines
 
 
-def paper_table(models: Sequence[str]) -> list[str]:
+def papertable(models: Sequence[str]) -> list[str]:
     header = ["Dataset", *(_label(m, MODELS) for m in models)]
     rows = []
     for dataset, label in DATASETS.items():
         values = [PAPER_TABLE1[dataset].get(m) for m in models]
         rows.append([label, *(f"{v[0]:g} m, {v[1]:g}°" if v else "NA" for v in values)])
-    return _table(header, rows)
+    return table(header, rows)
 
 
-def details_table(results: Results) -> list[str]:
+def detailstable(results: Results) -> list[str]:
     thresholds: list[str] = []
     for block in results.metrics.values():
         thresholds += [k for k in block.get("accuracy", {}) if k not in thresholds]
@@ -225,11 +220,7 @@ def details_table(results: Results) -> list[str]:
                 + [f"{accuracy[t]['fraction']:.1%}" if t in accuracy else "-" for t in thresholds]
                 + [f"{ms:.2f}" if isinstance(ms, float | int) else "-"]
             )
-    return _table(header, rows) if rows else [f"_No evaluation found in {results.eval_dir}._"]
-
-
-def _relative(target: Path, out: Path) -> str:
-    return Path(os.path.relpath(target.resolve(), out.resolve().parent)).as_posix()
+    return table(header, rows) if rows else [f"_No evaluation found in {results.eval_dir}._"]
 
 
 def figure_lines(results: Results, out: Path) -> list[str]:
@@ -244,10 +235,10 @@ def figure_lines(results: Results, out: Path) -> list[str]:
             row = [figure.removesuffix(".png").replace("_", " ")]
             for model in models:
                 path = results.eval_dir / f"{model}-{dataset}" / figure
-                link = f"![{model} {figure}]({_relative(path, out)})"
+                link = f"![{model} {figure}]({relative_link(path, out)})"
                 row.append(link if path.is_file() else NOT_RUN)
             rows.append(row)
-        lines += _table(["", *(_label(m, MODELS) for m in models)], rows) + [""]
+        lines += table(["", *(_label(m, MODELS) for m in models)], rows) + [""]
     return lines or ["_No figures: no evaluation found._"]
 
 
@@ -267,7 +258,7 @@ def provenance_lines(results: Results, normalised_dir: Path | None) -> list[str]
                 [dataset, model, f"`{block.get('mlflow_run_id') or '-'}`"]
                 + [f"`{block.get('checkpoint', '?')}`", f"`{found}`"]
             )
-    lines = _table(header, rows) if rows else []
+    lines = table(header, rows) if rows else []
     if normalised_dir:
         lines += ["", "Normalised datasets:", ""]
         for dataset in results.datasets:
@@ -301,7 +292,7 @@ def render(results: Results, out: Path, normalised_dir: Path | None, commit: str
         "Table 1 of Peng et al. 2024. Baselines use the training split only: the mean pose, "
         "and the pose of the nearest training image by a classic global descriptor.",
         "",
-        *main_table(results),
+        *maintable(results),
         "",
         "## Learning check",
         "",
@@ -316,11 +307,11 @@ def render(results: Results, out: Path, normalised_dir: Path | None, commit: str
         "(a real ROV in a real tank; its simulator). A reference, not a like-for-like "
         "comparison: the rows above come from uwpose's built-in synthetic recordings.",
         "",
-        *paper_table(results.models),
+        *papertable(results.models),
         "",
         "## Details",
         "",
-        *details_table(results),
+        *detailstable(results),
         "",
         "## Figures",
         "",
@@ -329,7 +320,7 @@ def render(results: Results, out: Path, normalised_dir: Path | None, commit: str
         "## Provenance",
         "",
         f"- git commit: `{commit}`",
-        f"- evaluations: `{_relative(results.eval_dir, out)}/` (relative to this file)",
+        f"- evaluations: `{relative_link(results.eval_dir, out)}/` (relative to this file)",
         *_tracking_lines(results),
         "",
         *provenance_lines(results, normalised_dir),

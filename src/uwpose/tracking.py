@@ -25,6 +25,7 @@ from typing import Any
 from hydra.experimental.callback import Callback
 
 from uwpose.config import project_root
+from uwpose.markdown import table
 
 ENV_TRACKING_URI = "MLFLOW_TRACKING_URI"
 PARENT_RUN_FILE = "mlflow_parent_run.json"
@@ -199,12 +200,12 @@ def sweep_table(trials: list[dict[str, Any]]) -> str:
         return "(no trials)\n"
     shared = set.intersection(*(set(t["overrides"]) for t in trials)) if len(trials) > 1 else set()
     header = ["trial", "overrides", *(title for _, title, _ in SWEEP_COLUMNS)]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    rows = []
     for trial in trials:
         varying = " ".join(o for o in trial["overrides"] if o not in shared) or "-"
         cells = [_cell(trial["summary"].get(key), fmt) for key, _, fmt in SWEEP_COLUMNS]
-        lines.append("| " + " | ".join([trial["trial"], varying, *cells]) + " |")
-    return "\n".join(lines) + "\n"
+        rows.append([trial["trial"], varying, *cells])
+    return "\n".join(table(header, rows)) + "\n"
 
 
 class SweepSummaryCallback(Callback):

@@ -22,7 +22,6 @@ seeds.
 from __future__ import annotations
 
 import itertools
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ import numpy as np
 
 from uwpose.atomic import atomic_file, read_json, write_json
 from uwpose.config import project_root
+from uwpose.markdown import relative_link, table
 from uwpose.tracking import git_commit
 
 GREEN = 1  # channel index of 525 nm, where the notes' Jerlov table is most complete
@@ -182,11 +182,7 @@ def table_lines(results: StudyResults, model: str) -> list[str]:
                 _cm(results.baseline(water)),
             ]
         )
-    return [
-        "| " + " | ".join(header) + " |",
-        "|" + "---|" * len(header),
-        *("| " + " | ".join(r) + " |" for r in rows),
-    ]
+    return table(header, rows)
 
 
 def render(results: StudyResults, figure: Path | None, out: Path, commit: str) -> str:
@@ -208,8 +204,7 @@ def render(results: StudyResults, figure: Path | None, out: Path, commit: str) -
         lines += ["", f"## {model}", "", *table_lines(results, model)]
     lines += ["", "## Figure"]
     if figure is not None:
-        rel = os.path.relpath(Path(figure).resolve(), Path(out).resolve().parent)
-        lines += ["", f"![error against turbidity]({Path(rel).as_posix()})"]
+        lines += ["", f"![error against turbidity]({relative_link(figure, out)})"]
     lines += ["", "## Provenance", "", f"- git commit: `{commit}`"]
     if results.problems:
         lines += ["", "## Problems", "", *(f"- {p}" for p in results.problems)]
@@ -224,9 +219,6 @@ def _example_frames(normalised_dir: Path | None, study: Study) -> list[np.ndarra
         path = None if normalised_dir is None else normalised_dir / name / "test" / "images.npy"
         frames.append(np.load(path, mmap_mode="r")[0] if path and path.is_file() else None)
     return frames
-
-
-COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 
 
 def _model_curve(ax, results: StudyResults, model: str, key: str, scale: float, c, colour):
@@ -258,8 +250,8 @@ def write_figure(
         (axes[0], "position_m", 100.0, "median position error (cm)"),
         (axes[1], "orientation_deg", 1.0, "median orientation error (°)"),
     ):
-        for model, colour in zip(results.study.models, COLOURS, strict=False):
-            _model_curve(ax, results, model, key, scale, c, colour)
+        for i, model in enumerate(results.study.models):  # matplotlib's colour cycle
+            _model_curve(ax, results, model, key, scale, c, f"C{i % 10}")
         if key == "position_m":
             base = [results.baseline(w) for w in waters]
             keep = [i for i, b in enumerate(base) if b is not None]
