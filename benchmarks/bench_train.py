@@ -4,22 +4,25 @@ For each preset this prints images per second of
   - ``trainer``: ``uwpose.train.prepare`` + Lightning ``fit`` on a normalised
     directory (the real data path, callbacks, checkpoints, logging to a scratch SQLite
     MLflow). Timed from the start of the first step after warm-up to the end of the
-    last timed step, so the per-epoch work between them counts (last.ckpt, epoch
-    metrics, learning-rate monitor): at 256 random frames and batch 32 an epoch is 8
-    steps (tank1 at the demo settings: about 20). Validation is switched off
-    (``limit_val_batches=0``) and so is the progress bar (it writes to stdout, once
-    every 10 steps);
+    last timed step, so the per-epoch work between them counts (epoch metrics,
+    learning-rate monitor; last.ckpt only where ``min_interval_s`` of
+    conf/callbacks/default.yaml has passed, which the timed steps do not reach: pass
+    ``--override callbacks.last_checkpoint.min_interval_s=0`` to write it every
+    epoch): at 256 random frames and batch 32 an epoch is 8 steps (tank1 at the demo
+    settings: about 20). Validation is switched off (``limit_val_batches=0``) and so
+    is the progress bar (it writes to stdout, once every 10 steps);
   - ``bare``: forward, loss, backward, gradient clipping and optimiser step of the same
     model, batch and precision, with the optimiser the config builds
     (``PoseRegressor.build_optimizer``: groups, ``fused``) and the trainer's
     ``gradient_clip_val``, on batches already in memory (the ceiling the loop can
     approach; its learning-rate schedule step, under 0.1 ms, is left out);
   - ``bare fp32``: the same loop without bf16 autocast,
-all measured in the same process after warm-up steps, so the ratios hold on a noisy
-shared machine. ``ratio`` compares wall time, ``cpu ratio`` process CPU time (work
-done, background threads included): on a loaded 2-core machine run ``--threads 1``,
-where two torch threads would spin-wait on each other and the CPU-time ratio hardly
-moves with the load. Reference figures: shared/notes/machine.md.
+all measured in the same process after warm-up steps, back to back, in ``--repeats``
+rounds (default 3) of which each column prints the median, so the ratios hold on a
+noisy shared machine (its speed drifts by 20-30 % within a minute). ``ratio``
+compares wall time, ``cpu ratio`` process CPU time (work done, background threads
+included): on a loaded 2-core machine run ``--threads 1``, where two torch threads
+would spin-wait on each other and the CPU-time ratio hardly moves with the load. Reference figures: shared/notes/machine.md.
 
     .venv/bin/python benchmarks/bench_train.py --steps 24
     .venv/bin/python benchmarks/bench_train.py --data data/normalised/tank1 \
@@ -199,6 +202,16 @@ def bare_rates(cfg: DictConfig, steps: int, warmup: int, bf16: bool) -> tuple[fl
     return clock.rates(steps * len(batches[0]["image"]))
 
 
+def measure(cfg: DictConfig, args: argparse.Namespace) -> tuple[float, ...]:
+    """One round: trainer, bare bf16 and bare fp32 back to back, and their ratios."""
+    real, real_cpu = trainer_rates(cfg, args.warmup)
+    bare, bare_cpu = bare_rates(cfg, args.steps, args.warmup, bf16=True)
+    fp32 = float("nan")
+    if not args.no_fp32:
+        fp32 = bare_rates(cfg, args.steps, args.warmup, bf16=False)[0]
+    return real, bare, real / bare, real_cpu / bare_cpu, fp32, bare / fp32
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -209,6 +222,9 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=32, help="default: train.batch_size")
     parser.add_argument("--steps", type=int, default=20, help="timed steps per measurement")
     parser.add_argument("--warmup", type=int, default=5)
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="rounds per preset; the median is printed"
+    )
     parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
     parser.add_argument("--no-fp32", action="store_true", help="skip the fp32 bare loop")
     parser.add_argument(
@@ -231,14 +247,7 @@ def main() -> None:
         print(f"{'preset':22s} " + " ".join(f"{c:>10s}" for c in columns) + "   (images/s)")
         for preset in args.presets:
             cfg = compose_cfg(preset, data, args, scratch, extra)
-            real, real_cpu = trainer_rates(cfg, args.warmup)
-            bare, bare_cpu = bare_rates(cfg, args.steps, args.warmup, bf16=True)
-            fp32 = (
-                float("nan")
-                if args.no_fp32
-                else bare_rates(cfg, args.steps, args.warmup, bf16=False)[0]
-            )
-            row = (real, bare, real / bare, real_cpu / bare_cpu, fp32, bare / fp32)
+            row = np.median([measure(cfg, args) for _ in range(args.repeats)], axis=0)
             print(f"{preset:22s} " + " ".join(f"{v:10.2f}" for v in row), flush=True)
 
 

@@ -21,6 +21,7 @@ seed: 42
 # directory, so sweep trials never overwrite each other; DVC passes models/<model>-<dataset>.
 run_dir: ${hydra:runtime.output_dir}
 # null: start fresh; auto: continue from run_dir/last.ckpt if present; or a checkpoint path.
+# last.ckpt is written at most once a minute (callbacks.last_checkpoint.min_interval_s).
 resume: null
 # false: delete run_dir/last.ckpt once training has completed (the DVC pipeline does:
 # only an interrupted run needs it, and it is 3x the size of best.ckpt).

@@ -500,6 +500,7 @@ def test_a_run_killed_mid_epoch_resumes_to_the_same_weights(floor: Path, tmp_pat
         "trainer.max_epochs=2",
         "+trainer.limit_train_batches=6",
         "trainer.deterministic=true",
+        "callbacks.last_checkpoint.min_interval_s=0",  # written after every epoch
     )
     whole = prepare(train_cfg(floor, tmp_path / "whole", *common, tracking=None))
     whole_summary = fit(whole)
@@ -529,6 +530,70 @@ def test_a_run_killed_mid_epoch_resumes_to_the_same_weights(floor: Path, tmp_pat
         assert torch.equal(a, b), name
     for key in ("best_val_position_median_m", "best_val_orientation_median_deg", "best_epoch"):
         assert summary[key] == whole_summary[key]
+
+
+class LastCheckpointSeen(Callback):
+    """Records, as each epoch starts, when last.ckpt was last written (None: absent)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.seen: list[int | None] = []
+
+    def on_train_epoch_start(self, trainer, *args) -> None:
+        self.seen.append(self.path.stat().st_mtime_ns if self.path.exists() else None)
+
+
+EARLY_STOP_AFTER_EPOCH_1 = (
+    "callbacks=early_stopping",
+    "callbacks.early_stopping.patience=1",
+    "callbacks.early_stopping.min_delta=1000",  # no epoch after the first one improves
+)
+
+
+@pytest.mark.parametrize(
+    ("interval", "overrides", "last_epoch"),
+    [(0, (), 2), (3600, (), 2), (3600, EARLY_STOP_AFTER_EPOCH_1, 1)],
+    ids=["every-epoch", "interval", "early-stopping"],
+)
+def test_last_checkpoint_waits_its_interval_and_holds_the_final_epoch(
+    interval: int, overrides: tuple[str, ...], last_epoch: int, floor: Path, tmp_path: Path
+) -> None:
+    prep = prepare(
+        train_cfg(
+            floor,
+            tmp_path / "run",
+            "experiment=demo",
+            "trainer.max_epochs=3",
+            "+trainer.limit_train_batches=2",
+            f"callbacks.last_checkpoint.min_interval_s={interval}",
+            *overrides,
+            tracking=None,
+        )
+    )
+    seen = LastCheckpointSeen(prep.run_dir / "last.ckpt")
+    prep.trainer.callbacks.append(seen)
+    summary = fit(prep)
+    if interval:
+        assert seen.seen == [None] * (last_epoch + 1)
+    else:
+        first, after_one, after_two = seen.seen
+        assert first is None and after_one is not None and after_two > after_one
+    state = torch.load(prep.run_dir / "last.ckpt", map_location="cpu", weights_only=False)
+    # Written at the last epoch's end, as an every-epoch checkpoint would be.
+    assert state["epoch"] == last_epoch and state["global_step"] == 2 * (last_epoch + 1)
+    assert summary["epochs"] == last_epoch + 1
+    for name, value in prep.model.state_dict().items():
+        assert torch.equal(state["state_dict"][name], value), name
+
+
+def test_last_checkpoint_rejects_a_negative_interval(floor: Path, tmp_path: Path) -> None:
+    cfg = train_cfg(floor, tmp_path / "run", "callbacks.last_checkpoint.min_interval_s=-1")
+    with pytest.raises(
+        ValueError,
+        match=exactly("callbacks.last_checkpoint.min_interval_s: expected seconds >= 0, got -1"),
+    ):
+        prepare(cfg)
+    assert not (tmp_path / "run").exists()
 
 
 def test_cli_reports_config_typos_and_input_errors(tmp_path: Path) -> None:

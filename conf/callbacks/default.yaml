@@ -12,8 +12,12 @@ best_checkpoint:
   save_weights_only: true
   auto_insert_metric_name: false
   enable_version_counter: false
-last_checkpoint:            # monitor null + top 1: the latest epoch, overwritten each epoch
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+last_checkpoint:            # monitor null + top 1: the latest epoch, overwritten
+  _target_: uwpose.models.callbacks.LastCheckpoint
+  # Written at an epoch's end once this many seconds of training have passed since
+  # the last write, and when training ends (0: every epoch). A kill loses at most this
+  # plus an epoch; writing 150-330 MB after each short demo epoch cost ~15 % of training.
+  min_interval_s: 60
   dirpath: ${run_dir}
   filename: last
   monitor: null

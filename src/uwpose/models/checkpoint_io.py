@@ -4,8 +4,9 @@ Lightning's default ``TorchCheckpointIO`` serialises the whole checkpoint into m
 copies that buffer and writes it through a temporary file in the system temp
 directory (a second full copy when that is another file system). ``last.ckpt`` holds
 the optimiser state, three times the weights (150 MB for posenet_googlenet, 330 MB
-for posenet_resnet50) and is written every epoch: at the demo's 8 to 12 steps per epoch
-that was the largest cost of the training loop outside forward and backward.
+for posenet_resnet50); written after every short demo epoch (8 to 20 steps) it was
+the largest cost of the training loop outside forward and backward (now it is written
+at most once a minute: ``uwpose.models.callbacks.LastCheckpoint``).
 This plugin has ``torch.save`` stream into a temporary sibling of the target that
 replaces it only once complete (``uwpose.atomic``), at about half the CPU time, and
 an interrupted save still leaves the previous checkpoint. Loading is unchanged.
