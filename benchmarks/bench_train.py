@@ -22,7 +22,10 @@ rounds (default 3) of which each column prints the median, so the ratios hold on
 noisy shared machine (its speed drifts by 20-30 % within a minute). ``ratio``
 compares wall time, ``cpu ratio`` process CPU time (work done, background threads
 included): on a loaded 2-core machine run ``--threads 1``, where two torch threads
-would spin-wait on each other and the CPU-time ratio hardly moves with the load. Reference figures: shared/notes/machine.md.
+would spin-wait on each other and the CPU-time ratio hardly moves with the load.
+bf16 against fp32 depends on the processor: about 2x with AMX tiles
+(shared/notes/machine.md), 1.7-1.9x at 224 px and 1.2-1.6x at the demo's 56 px with
+AVX-512-BF16 alone (AMD Zen 4). The paper's resolution: ``--crop 224 --batch 16``.
 
     .venv/bin/python benchmarks/bench_train.py --steps 24
     .venv/bin/python benchmarks/bench_train.py --data data/normalised/tank1 \
@@ -40,8 +43,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
+PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
 PRESETS = ("posenet_googlenet", "posenet_resnet50", "poselstm_resnet50", "poselstm_googlenet")
 
 
@@ -165,8 +169,6 @@ def trainer_rates(cfg: DictConfig, warmup: int) -> tuple[float, float]:
 
 
 def bare_rates(cfg: DictConfig, steps: int, warmup: int, bf16: bool) -> tuple[float, float]:
-    from omegaconf import OmegaConf
-
     from uwpose.data import PoseDataModule
     from uwpose.models import PoseRegressor
 
@@ -218,8 +220,16 @@ def main() -> None:
     )
     parser.add_argument("--data", type=Path, help="normalised directory (default: random images)")
     parser.add_argument("--presets", nargs="+", default=list(PRESETS), choices=PRESETS)
-    parser.add_argument("--crop", type=int, default=56, help="default: params.yaml train.crop")
-    parser.add_argument("--batch", type=int, default=32, help="default: train.batch_size")
+    train = OmegaConf.load(PARAMS).train  # the DVC pipeline's training settings
+    parser.add_argument(
+        "--crop", type=int, default=train.crop, help="%(default)s: params.yaml train.crop"
+    )
+    parser.add_argument(
+        "--batch",
+        type=int,
+        default=train.batch_size,
+        help="%(default)s: params.yaml train.batch_size",
+    )
     parser.add_argument("--steps", type=int, default=20, help="timed steps per measurement")
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument(
