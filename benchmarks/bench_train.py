@@ -3,31 +3,31 @@
 For each preset this prints images per second of
   - ``trainer``: ``uwpose.train.prepare`` + Lightning ``fit`` on a normalised
     directory (the real data path, callbacks, checkpoints, logging to a scratch SQLite
-    MLflow). Timed from the start of the first step after warm-up to the end of the
-    last timed step, so the per-epoch work between them counts (epoch metrics,
-    learning-rate monitor; last.ckpt only where ``min_interval_s`` of
-    conf/callbacks/default.yaml has passed, which the timed steps do not reach: pass
+    MLflow), from the first step after warm-up to the end of the last step, so the
+    per-epoch work between steps counts (epoch metrics, learning-rate monitor;
+    last.ckpt only once ``min_interval_s`` of conf/callbacks/default.yaml has passed,
+    which the timed steps do not reach: pass
     ``--override callbacks.last_checkpoint.min_interval_s=0`` to write it every
-    epoch): at 256 random frames and batch 32 an epoch is 8 steps (tank1 at the demo
+    epoch). At 256 random frames and batch 32 an epoch is 8 steps (tank1 at the demo
     settings: about 20). Validation is switched off (``limit_val_batches=0``) and so
     is the progress bar (it writes to stdout, once every 10 steps);
-  - ``bare``: forward, loss, backward, gradient clipping and optimiser step of the same
-    model, batch and precision, with the optimiser the config builds
-    (``PoseRegressor.build_optimizer``: groups, ``fused``) and the trainer's
+  - ``bare``: forward, loss, backward, gradient clipping and optimiser step of an own
+    copy of the model, same batch size and precision, with the optimiser the config
+    builds (``PoseRegressor.build_optimizer``: groups, ``fused``) and the trainer's
     ``gradient_clip_val``, on batches already in memory (the ceiling the loop can
     approach; its learning-rate schedule step, under 0.1 ms, is left out);
-  - ``bare fp32``: the same loop without bf16 autocast,
-all measured in the same process after warm-up steps, back to back, in ``--repeats``
-rounds (default 3) of which each column prints the median, so the ratios hold on a
-noisy shared machine (its speed drifts by 20-30 % within a minute). ``ratio``
-compares wall time, ``cpu ratio`` process CPU time (work done, background threads
-included): on a loaded 2-core machine run ``--threads 1``, where two torch threads
-would spin-wait on each other and the CPU-time ratio hardly moves with the load.
-bf16 against fp32 depends on the processor: about 2x with AMX tiles
-(shared/notes/machine.md), 1.7-1.9x at 224 px and 1.2-1.6x at the demo's 56 px with
-AVX-512-BF16 alone (AMD Zen 4). The paper's resolution: ``--crop 224 --batch 16``.
+  - ``bare fp32``: the same loop without bf16 autocast.
+The loops take turns step by step in one process (after each trainer step, one bare
+step of each precision, timed apart), so the ratios hold on a shared machine whose
+speed drifts by 10-30 % within a minute: run to run they vary by about 0.03, where
+timing each loop on its own varied by 0.25. ``--repeats N`` prints the median of N
+runs. ``ratio`` compares wall time, ``cpu ratio`` process CPU time (work done,
+background threads included). bf16 against fp32 depends on the processor: about 2x
+with AMX tiles (shared/notes/machine.md), 1.7-1.9x at 224 px and 1.2-1.6x at the
+demo's 56 px with AVX-512-BF16 alone (AMD Zen 4). The paper's resolution:
+``--crop 224 --batch 16``.
 
-    .venv/bin/python benchmarks/bench_train.py --steps 24
+    .venv/bin/python benchmarks/bench_train.py
     .venv/bin/python benchmarks/bench_train.py --data data/normalised/tank1 \
         --presets posenet_googlenet
 """
@@ -35,7 +35,6 @@ AVX-512-BF16 alone (AMD Zen 4). The paper's resolution: ``--crop 224 --batch 16`
 from __future__ import annotations
 
 import argparse
-import contextlib
 import tempfile
 import time
 from pathlib import Path
@@ -81,52 +80,112 @@ def make_normalised(root: Path, size: int, frames: int) -> Path:
     return normalise_dataset(root / "ds", root / "normalised", size=size).root
 
 
-class Clock:
-    """Wall and process CPU time between ``start`` and the last ``stop``. With one torch
-    thread the CPU-time rate hardly moves when other processes load the machine."""
+class Stopwatch:
+    """Wall and process CPU time summed over the segments between ``resume`` and
+    ``pause``. With one torch thread the CPU-time rate hardly moves when other
+    processes load the machine."""
 
     def __init__(self) -> None:
-        self.wall = self.cpu = (0.0, 0.0)
+        self.wall = self.cpu = 0.0
+        self._since: tuple[float, float] | None = None
 
-    def start(self) -> None:
-        self.wall = (time.perf_counter(), 0.0)
-        self.cpu = (time.process_time(), 0.0)
+    @property
+    def running(self) -> bool:
+        return self._since is not None
 
-    def stop(self) -> None:
-        self.wall = (self.wall[0], time.perf_counter())
-        self.cpu = (self.cpu[0], time.process_time())
+    def resume(self) -> None:
+        self._since = (time.perf_counter(), time.process_time())
+
+    def pause(self) -> None:
+        wall, cpu = self._since
+        self.wall += time.perf_counter() - wall
+        self.cpu += time.process_time() - cpu
+        self._since = None
 
     def rates(self, images: int) -> tuple[float, float]:
         """Images per second of wall time and per second of CPU time."""
-        return tuple(images / max(end - begin, 1e-9) for begin, end in (self.wall, self.cpu))
+        return images / max(self.wall, 1e-9), images / max(self.cpu, 1e-9)
 
 
-class StepTimer:
-    """Lightning callback: the clock over the training steps after ``warmup`` steps."""
+class BareLoop:
+    """Forward, loss, backward, clipping and optimiser step of an own copy of the
+    model, on four batches of the training split already in memory."""
 
-    def __init__(self, warmup: int):
+    def __init__(self, cfg: DictConfig):
+        from uwpose.data import PoseDataModule
+        from uwpose.models import PoseRegressor
+
+        def plain(node):
+            return OmegaConf.to_container(node, resolve=True)
+
+        dm = PoseDataModule(cfg.data.root, crop=cfg.data.crop, batch_size=cfg.data.batch_size)
+        self.model = PoseRegressor(
+            model=plain(cfg.model),
+            normalisation=dm.normalisation(),
+            loss=plain(cfg.loss),
+            optimizer=plain(cfg.optimizer),
+        ).train()
+        self.optimizer = self.model.build_optimizer()
+        self.clip = float(cfg.trainer.get("gradient_clip_val") or 0.0)
+        loader = dm.split_dataloader("train", shuffle=True)
+        self.batches = [b for _, b in zip(range(4), loader, strict=False)]
+        self.steps = 0
+
+    def step(self, bf16: bool) -> int:
+        """One step; returns the number of images."""
+        batch = self.batches[self.steps % len(self.batches)]
+        self.steps += 1
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            outputs = self.model._outputs(batch["image"], with_aux=True)
+            loss = self.model._loss(outputs, batch)["loss"]
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.clip > 0:
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.clip)
+        self.optimizer.step()
+        return len(batch["image"])
+
+
+class Interleaved:
+    """Lightning callback: after each trainer step, one bare step in each precision,
+    each timed on its own stopwatch. The loops take turns step by step, so a machine
+    whose speed drifts slows them alike; the trainer's stopwatch runs from the first
+    step after ``warmup`` to the end of the last step, less the bare steps."""
+
+    def __init__(self, bare: BareLoop, warmup: int, precisions: dict[str, bool]):
         import lightning.pytorch as pl
 
         outer = self
 
         class _Callback(pl.Callback):
             def on_train_batch_start(self, trainer, module, batch, batch_idx):
-                if trainer.global_step == outer.warmup:
-                    outer.clock.start()
-                    outer.images = 0
+                if trainer.global_step == outer.warmup and not outer.trainer.running:
+                    outer.trainer.resume()
 
             def on_train_batch_end(self, trainer, module, outputs, batch, batch_idx):
-                outer.images += len(batch["image"])
-                outer.clock.stop()
+                outer.after_step(trainer, len(batch["image"]))
 
+        self.bare = bare
         self.warmup = warmup
-        self.clock = Clock()
+        self.precisions = precisions
+        self.trainer = Stopwatch()
+        self.clocks = {name: Stopwatch() for name in precisions}
         self.images = 0
         self.callback = _Callback()
 
-    @property
-    def rates(self) -> tuple[float, float]:
-        return self.clock.rates(self.images)
+    def after_step(self, trainer, images: int) -> None:
+        timed = self.trainer.running
+        if timed:
+            self.trainer.pause()
+            self.images += images
+        for name, bf16 in self.precisions.items():
+            if timed:
+                self.clocks[name].resume()
+            self.bare.step(bf16)
+            if timed:
+                self.clocks[name].pause()
+        if timed and trainer.global_step < trainer.max_steps:
+            self.trainer.resume()  # per-epoch work up to the next step counts
 
 
 def compose_cfg(
@@ -158,59 +217,19 @@ def compose_cfg(
         return compose("train", overrides=overrides)
 
 
-def trainer_rates(cfg: DictConfig, warmup: int) -> tuple[float, float]:
+def measure(cfg: DictConfig, args: argparse.Namespace) -> tuple[float, ...]:
+    """One training run with the bare loops interleaved: the rates and their ratios."""
     from uwpose.train import prepare
 
     prep = prepare(cfg)
-    timer = StepTimer(warmup)
+    bf16 = str(prep.trainer.precision).startswith("bf16")
+    precisions = {"bare": bf16} if args.no_fp32 or not bf16 else {"bare": True, "fp32": False}
+    timer = Interleaved(BareLoop(cfg), args.warmup, precisions)
     prep.trainer.callbacks.append(timer.callback)
     prep.trainer.fit(prep.model, datamodule=prep.datamodule)
-    return timer.rates
-
-
-def bare_rates(cfg: DictConfig, steps: int, warmup: int, bf16: bool) -> tuple[float, float]:
-    from uwpose.data import PoseDataModule
-    from uwpose.models import PoseRegressor
-
-    def plain(node):
-        return OmegaConf.to_container(node, resolve=True)
-
-    dm = PoseDataModule(cfg.data.root, crop=cfg.data.crop, batch_size=cfg.data.batch_size)
-    model = PoseRegressor(
-        model=plain(cfg.model),
-        normalisation=dm.normalisation(),
-        loss=plain(cfg.loss),
-        optimizer=plain(cfg.optimizer),
-    ).train()
-    optimizer = model.build_optimizer()
-    clip = float(cfg.trainer.get("gradient_clip_val") or 0.0)
-    batches = [
-        b for _, b in zip(range(4), dm.split_dataloader("train", shuffle=True), strict=False)
-    ]
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
-    clock = Clock()
-    for step in range(warmup + steps):
-        if step == warmup:
-            clock.start()
-        b = batches[step % len(batches)]
-        with autocast:
-            loss = model._loss(model._outputs(b["image"], with_aux=True), b)["loss"]
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        if clip > 0:
-            torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
-        optimizer.step()
-    clock.stop()
-    return clock.rates(steps * len(batches[0]["image"]))
-
-
-def measure(cfg: DictConfig, args: argparse.Namespace) -> tuple[float, ...]:
-    """One round: trainer, bare bf16 and bare fp32 back to back, and their ratios."""
-    real, real_cpu = trainer_rates(cfg, args.warmup)
-    bare, bare_cpu = bare_rates(cfg, args.steps, args.warmup, bf16=True)
-    fp32 = float("nan")
-    if not args.no_fp32:
-        fp32 = bare_rates(cfg, args.steps, args.warmup, bf16=False)[0]
+    real, real_cpu = timer.trainer.rates(timer.images)
+    bare, bare_cpu = timer.clocks["bare"].rates(timer.images)
+    fp32 = timer.clocks["fp32"].rates(timer.images)[0] if "fp32" in timer.clocks else float("nan")
     return real, bare, real / bare, real_cpu / bare_cpu, fp32, bare / fp32
 
 
@@ -230,10 +249,10 @@ def main() -> None:
         default=train.batch_size,
         help="%(default)s: params.yaml train.batch_size",
     )
-    parser.add_argument("--steps", type=int, default=20, help="timed steps per measurement")
+    parser.add_argument("--steps", type=int, default=24, help="timed steps per run")
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument(
-        "--repeats", type=int, default=3, help="rounds per preset; the median is printed"
+        "--repeats", type=int, default=1, help="runs per preset; the median is printed"
     )
     parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
     parser.add_argument("--no-fp32", action="store_true", help="skip the fp32 bare loop")
