@@ -621,10 +621,11 @@ def test_ddp_on_two_cpu_processes(floor: Path, tmp_path: Path) -> None:
         "trainer.strategy=ddp_spawn",  # gloo on CPU
         "trainer.max_epochs=2",
         "+trainer.limit_train_batches=3",
+        "callbacks.last_checkpoint.min_interval_s=0",  # a collective write every epoch
         tracking=None,
     )
     summary = fit(prepare(cfg))
-    assert summary["epochs"] == 2
+    assert summary["epochs"] == 2  # read from last.ckpt: training ran in child processes
     assert np.isfinite(summary["best_val_position_median_m"])
     model = PoseRegressor.load_from_checkpoint(tmp_path / "ddp" / "best.ckpt")
     assert model.hparams.normalisation["dataset"] == "floor"

@@ -44,6 +44,9 @@ class LastCheckpoint(ModelCheckpoint):
         self, trainer: pl.Trainer, monitor_candidates: dict[str, Tensor]
     ) -> None:
         due = time.monotonic() - self._written_at >= self.min_interval_s
+        # Saving is collective under DDP (barriers): every rank follows rank 0's clock,
+        # as ModelCheckpoint's train_time_interval does.
+        due = trainer.strategy.broadcast(due)
         if due or _last_epoch(trainer):
             self._write(trainer, monitor_candidates)
 
