@@ -15,7 +15,7 @@ best_checkpoint:
 last_checkpoint:            # monitor null + top 1: the latest epoch, overwritten
   _target_: uwpose.models.callbacks.LastCheckpoint
   # Written at an epoch's end once this many seconds of training have passed since
-  # the last write, and when training ends (0: every epoch). A kill loses at most this
+  # the last write, and after the last epoch (0: every epoch). A kill loses at most this
   # plus an epoch; writing 150-330 MB after each short demo epoch cost ~15 % of training.
   min_interval_s: 60
   dirpath: ${run_dir}

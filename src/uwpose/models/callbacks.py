@@ -5,10 +5,14 @@ state: 150 MB for posenet_googlenet, 330 MB for posenet_resnet50). Written after
 epoch, as Lightning's ``ModelCheckpoint`` does, it cost 0.2 s per 8-20 step demo epoch
 (posenet_googlenet at 56 px: about 15 % of the training time). This callback writes it
 at the end of an epoch only once ``min_interval_s`` of training have passed since the
-last write, and always at the end of the last epoch. Checkpoints stay end-of-epoch, so a resumed
-run replays the same batches and ends with the same weights as an uninterrupted one;
-a run killed without warning loses at most ``min_interval_s`` plus one epoch of work.
-``min_interval_s: 0`` writes after every epoch.
+last write, and always at the end of the last epoch. Checkpoints stay end-of-epoch,
+so a resumed run replays the same batches and ends with the same weights as an
+uninterrupted one; a run killed without warning loses at most ``min_interval_s`` plus
+one epoch of work. ``min_interval_s: 0`` writes after every epoch.
+
+It overrides ``ModelCheckpoint._save_topk_checkpoint``, private but the one call every
+end-of-epoch save passes through (Lightning 2.4-2.6); tests/test_train.py checks the
+behaviour, so a Lightning release that moves it fails there.
 """
 
 from __future__ import annotations
