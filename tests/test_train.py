@@ -14,6 +14,7 @@ import re
 import subprocess
 import sys
 import urllib.error
+import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -584,6 +585,21 @@ def test_last_checkpoint_waits_its_interval_and_holds_the_final_epoch(
     assert summary["epochs"] == last_epoch + 1
     for name, value in prep.model.state_dict().items():
         assert torch.equal(state["state_dict"][name], value), name
+
+
+def test_only_checkpoints_in_the_run_dir_draw_lightnings_not_empty_warning(
+    floor: Path, tmp_path: Path
+) -> None:
+    run_dir = tmp_path / "run"
+    (run_dir / ".hydra").mkdir(parents=True)  # what Hydra writes before training starts
+    once = ("trainer.max_epochs=1", "+trainer.limit_train_batches=1")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fit(prepare(train_cfg(floor, run_dir, *once, tracking=None)))
+    assert not [w for w in caught if "is not empty" in str(w.message)]
+    assert (run_dir / "best.ckpt").is_file()
+    with pytest.warns(UserWarning, match=f"Checkpoint directory {run_dir} exists and is not empty"):
+        fit(prepare(train_cfg(floor, run_dir, *once, tracking=None)))
 
 
 def test_last_checkpoint_rejects_a_negative_interval(floor: Path, tmp_path: Path) -> None:

@@ -13,6 +13,9 @@ file) is checked in ``prepare`` before the first training step.
 from __future__ import annotations
 
 import sys
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -258,13 +261,25 @@ def log_results(prep: Prepared, summary: dict[str, Any]) -> None:
         client.log_artifact(run_id, str(best), "checkpoints")
 
 
+@contextmanager
+def _warn_only_of_checkpoints(run_dir: Path) -> Iterator[None]:
+    """Lightning warns that a checkpoint directory "exists and is not empty" whenever
+    run_dir is Hydra's output directory (``.hydra/``, ``train.log``): every plain
+    ``uwpose train`` and sweep trial. Only checkpoints already there deserve it."""
+    with warnings.catch_warnings():
+        if not any(run_dir.glob("*.ckpt")):
+            warnings.filterwarnings("ignore", message="Checkpoint directory .* is not empty")
+        yield
+
+
 def fit(prep: Prepared) -> dict[str, Any]:
     import time
 
     from uwpose.atomic import write_json
 
     start = time.perf_counter()
-    prep.trainer.fit(prep.model, datamodule=prep.datamodule, ckpt_path=prep.ckpt_path)
+    with _warn_only_of_checkpoints(prep.run_dir):
+        prep.trainer.fit(prep.model, datamodule=prep.datamodule, ckpt_path=prep.ckpt_path)
     summary = summarise(prep)
     summary["train_seconds"] = round(time.perf_counter() - start, 2)
     if prep.trainer.is_global_zero:
