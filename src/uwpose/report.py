@@ -149,7 +149,7 @@ def _label(key: str, labels: dict[str, str]) -> str:
     return labels.get(key, key)
 
 
-def maintable(results: Results) -> list[str]:
+def main_table(results: Results) -> list[str]:
     header = ["Dataset", *(_label(m, MODELS) for m in results.models), *BASELINES.values()]
     rows = []
     for dataset in results.datasets:
@@ -189,7 +189,7 @@ def learning_lines(results: Results) -> list[str]:
     return lines
 
 
-def papertable(models: Sequence[str]) -> list[str]:
+def paper_table(models: Sequence[str]) -> list[str]:
     header = ["Dataset", *(_label(m, MODELS) for m in models)]
     rows = []
     for dataset, label in DATASETS.items():
@@ -198,7 +198,7 @@ def papertable(models: Sequence[str]) -> list[str]:
     return table(header, rows)
 
 
-def detailstable(results: Results) -> list[str]:
+def details_table(results: Results) -> list[str]:
     thresholds: list[str] = []
     for block in results.metrics.values():
         thresholds += [k for k in block.get("accuracy", {}) if k not in thresholds]
@@ -292,7 +292,7 @@ def render(results: Results, out: Path, normalised_dir: Path | None, commit: str
         "Table 1 of Peng et al. 2024. Baselines use the training split only: the mean pose, "
         "and the pose of the nearest training image by a classic global descriptor.",
         "",
-        *maintable(results),
+        *main_table(results),
         "",
         "## Learning check",
         "",
@@ -307,11 +307,11 @@ def render(results: Results, out: Path, normalised_dir: Path | None, commit: str
         "(a real ROV in a real tank; its simulator). A reference, not a like-for-like "
         "comparison: the rows above come from uwpose's built-in synthetic recordings.",
         "",
-        *papertable(results.models),
+        *paper_table(results.models),
         "",
         "## Details",
         "",
-        *detailstable(results),
+        *details_table(results),
         "",
         "## Figures",
         "",
