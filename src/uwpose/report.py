@@ -19,7 +19,7 @@ from typing import Any
 
 from uwpose.atomic import atomic_file, read_json, write_json
 from uwpose.config import project_root
-from uwpose.markdown import relative_link, table
+from uwpose.markdown import NOT_RUN, relative_link, table
 from uwpose.tracking import git_commit
 
 # Table 1 of Peng et al. 2024: row and column keys and labels, in the paper's order.
@@ -60,7 +60,6 @@ PAPER_TABLE1: dict[str, dict[str, tuple[float, float] | None]] = {
     },
 }
 LEARNING_FRACTION = 1.0 / 3.0  # issue 2: a model's median must beat a third of the baseline's
-NOT_RUN = "not run"
 FIGURES = ("trajectory.png", "error_cdf.png", "error_time.png")
 
 

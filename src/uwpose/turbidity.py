@@ -30,11 +30,10 @@ import numpy as np
 
 from uwpose.atomic import atomic_file, read_json, write_json
 from uwpose.config import project_root
-from uwpose.markdown import relative_link, table
+from uwpose.markdown import NOT_RUN, relative_link, table
 from uwpose.tracking import git_commit
 
 GREEN = 1  # channel index of 525 nm, where the notes' Jerlov table is most complete
-NOT_RUN = "not run"
 
 
 @dataclass(frozen=True)
