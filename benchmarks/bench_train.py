@@ -132,8 +132,8 @@ class BareLoop:
         self.batches = [b for _, b in zip(range(4), loader, strict=False)]
         self.steps = 0
 
-    def step(self, bf16: bool) -> int:
-        """One step; returns the number of images."""
+    def step(self, bf16: bool) -> None:
+        """One step, on the next of the four batches."""
         batch = self.batches[self.steps % len(self.batches)]
         self.steps += 1
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
@@ -144,7 +144,6 @@ class BareLoop:
         if self.clip > 0:
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.clip)
         self.optimizer.step()
-        return len(batch["image"])
 
 
 class Interleaved:

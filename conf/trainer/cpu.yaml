@@ -15,6 +15,6 @@ check_val_every_n_epoch: 1
 num_sanity_val_steps: 0
 enable_model_summary: false
 # Checkpoints streamed by torch.save into a temporary file beside the target, then
-# renamed (Lightning's default copies a 150-330 MB last.ckpt in memory twice each epoch).
+# renamed (Lightning's default copies each 150-330 MB last.ckpt in memory twice).
 plugins:
   - _target_: uwpose.models.checkpoint_io.AtomicCheckpointIO
