@@ -12,6 +12,11 @@ stages:
       deps:
         - src/uwpose/synth
         - src/uwpose/generate.py
+        - src/uwpose/__init__.py
+        - src/uwpose/atomic.py
+        - src/uwpose/config.py
+        - src/uwpose/geometry.py
+        - conf/scenarios
         - conf/scenes
         - conf/water
       outs:
@@ -24,7 +29,11 @@ stages:
       deps:
         - data/raw/${key}
         - src/uwpose/ingest
+        - src/uwpose/__init__.py
+        - src/uwpose/atomic.py
+        - src/uwpose/config.py
         - src/uwpose/dataset.py
+        - src/uwpose/geometry.py
         - conf/ingest
       outs:
         - data/datasets/${key}
@@ -40,7 +49,12 @@ stages:
         - ${item.path}
         - ${item.config}
         - src/uwpose/ingest
+        - src/uwpose/__init__.py
+        - src/uwpose/atomic.py
+        - src/uwpose/config.py
         - src/uwpose/dataset.py
+        - src/uwpose/geometry.py
+        - conf/ingest/default.yaml    # the defaults the recording's config is merged onto
       outs:
         - data/datasets/${key}
 
@@ -49,7 +63,10 @@ stages:
     deps:
       - data/datasets/tank1
       - src/uwpose/augment.py
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
       - src/uwpose/dataset.py
+      - src/uwpose/geometry.py
     outs:
       - data/datasets/tank1_aug
 
@@ -60,6 +77,9 @@ stages:
       deps:
         - data/datasets/${item}
         - src/uwpose/normalise.py
+        - src/uwpose/__init__.py
+        - src/uwpose/atomic.py
+        - src/uwpose/dataset.py
       outs:
         - data/normalised/${item}
 
@@ -79,10 +99,18 @@ stages:
       - src/uwpose/models
       - src/uwpose/data
       - src/uwpose/tracking.py
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
+      - src/uwpose/config.py
+      - src/uwpose/dataset.py
+      - src/uwpose/geometry.py
+      - src/uwpose/markdown.py
+      - src/uwpose/normalise.py
       # The config groups the train app composes (not conf/ingest, conf/scenes...: a
       # change there must not retrain every model).
       - conf/train.yaml
       - conf/data
+      - conf/augmentation
       - conf/model
       - conf/loss
       - conf/optimizer
@@ -113,7 +141,14 @@ stages:
       - src/uwpose/plots.py
       - src/uwpose/models
       - src/uwpose/data
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
+      - src/uwpose/config.py
+      - src/uwpose/dataset.py
+      - src/uwpose/geometry.py
+      - src/uwpose/normalise.py
       - conf/evaluate.yaml
+      - conf/paths
     # File by file (not the folder) so that the figures and the CDF table are DVC plots.
     outs:
       - reports/eval/${item.model}-${item.dataset}/metrics.json
@@ -138,6 +173,11 @@ stages:
     deps:
       - reports/eval
       - src/uwpose/report.py
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
+      - src/uwpose/config.py
+      - src/uwpose/markdown.py
+      - src/uwpose/tracking.py
     params:
       - datasets
       - models

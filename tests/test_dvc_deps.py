@@ -1,0 +1,300 @@
+"""dvc.yaml's deps cover the code and configs each stage runs, so `dvc repro` reruns it.
+
+For every stage, the `uwpose VERB` of its cmd names an entry module (uwpose.cli.VERBS);
+the uwpose modules it imports, statically and transitively (imports inside functions
+too: the verbs import lazily), and the conf/ files they read must each lie under one of
+the stage's deps. A missing one means an edit there leaves the stage "up to date" with
+stale outputs.
+"""
+
+from __future__ import annotations
+
+import ast
+import os
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from uwpose import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src"
+CONF = ROOT / "conf"
+PACKAGE = "uwpose"
+
+# Modules not walked nor required: they cannot change a stage's outputs.
+EXEMPT_MODULES = {
+    # Argument parsing and dispatch; the stage modules import it only for UserError.
+    # Walking it would also pull in every verb through the VERBS table.
+    "uwpose.cli",
+}
+# Imports (importer, imported) that never run in a stage.
+EXEMPT_IMPORTS = {
+    # uwpose.__getattr__ imports it only for `uwpose.load`, the library entry point
+    # (onnxruntime / torch inference), which no stage uses.
+    ("uwpose", "uwpose.inference"),
+}
+# uwpose.synth.settings helpers whose first argument is a conf/ subfolder they read.
+CONF_HELPERS = {"conf_dir", "load_yaml", "available"}
+
+MODULE_NAME = re.compile(rf"{PACKAGE}(\.\w+)+")
+TARGET = re.compile(rf"^[\s-]*_target_:\s*({PACKAGE}(?:\.\w+)+)", re.MULTILINE)
+VERB = re.compile(rf"(?:^|[\s;&|(]){PACKAGE}\s+(\w+)")
+
+
+@dataclass(frozen=True)
+class Missing:
+    stage: str
+    path: str  # relative to the project root
+    chain: str  # how the entry module reaches it
+
+    def __str__(self) -> str:
+        return f"stage {self.stage}: {self.path} is not in its deps (reached by {self.chain})"
+
+
+def module_file(name: str) -> Path | None:
+    base = SRC.joinpath(*name.split("."))
+    for path in (base / "__init__.py", base.with_suffix(".py")):
+        if path.is_file():
+            return path
+    return None
+
+
+def _is_type_checking(node: ast.If) -> bool:
+    test = node.test
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
+
+
+def _nodes(tree: ast.AST) -> Iterator[ast.AST]:
+    """Every node, less `if TYPE_CHECKING:` bodies (never run)."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        yield node
+        if isinstance(node, ast.If) and _is_type_checking(node):
+            stack.extend(node.orelse)
+        else:
+            stack.extend(ast.iter_child_nodes(node))
+
+
+def _target_module(dotted: str) -> str | None:
+    """The module of a dotted object path (`uwpose.data.PoseDataModule` -> `uwpose.data`)."""
+    parts = dotted.split(".")
+    for end in range(len(parts), 0, -1):
+        if module_file(name := ".".join(parts[:end])):
+            return name
+    return None
+
+
+def _path_constants(node: ast.BinOp) -> tuple[ast.expr, list[str]]:
+    """`a / "b" / "c"` -> (a, ["b", "c"]); stops at the first part that is not a str."""
+    parts: list[str] = []
+    while isinstance(node, ast.BinOp) and isinstance(node.op, ast.Div):
+        right = node.right
+        parts = (
+            [right.value, *parts]
+            if isinstance(right, ast.Constant) and isinstance(right.value, str)
+            else []
+        )
+        node = node.left
+    return node, parts
+
+
+def _call_name(node: ast.expr) -> str | None:
+    if isinstance(node, ast.Call):
+        func = node.func
+        return func.id if isinstance(func, ast.Name) else getattr(func, "attr", None)
+    return None
+
+
+def scan(name: str) -> tuple[list[tuple[str, int]], list[tuple[str, int]], list[tuple[str, int]]]:
+    """A module's uwpose imports, conf/ paths read and Hydra config names, with lines."""
+    path = module_file(name)
+    assert path is not None, name
+    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    imports: list[tuple[str, int]] = []
+    conf: list[tuple[str, int]] = []
+    hydra_apps: list[tuple[str, int]] = []
+    inner: set[int] = set()  # the `a / "b"` inside `a / "b" / "c"`: not a path of its own
+    for node in _nodes(tree):
+        if isinstance(node, ast.Import):
+            imports += [(alias.name, node.lineno) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                base = f"{anchor}.{base}" if base else anchor
+            for alias in node.names:
+                # `from pkg import sub` imports the submodule sub; otherwise pkg itself.
+                sub = f"{base}.{alias.name}"
+                imports.append((sub if module_file(sub) else base, node.lineno))
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+            # Module names as data, imported with importlib (the ingest format readers).
+            if MODULE_NAME.fullmatch(node.value) and module_file(node.value):
+                imports.append((node.value, node.lineno))
+        elif isinstance(node, ast.BinOp) and id(node) not in inner:
+            inner.update(id(left) for left in ast.walk(node.left) if isinstance(left, ast.BinOp))
+            start, parts = _path_constants(node)
+            if _call_name(start) == "config_dir":
+                parts = ["conf", *parts]
+            if parts[:1] == ["conf"] and len(parts) > 1:
+                conf.append(("/".join(parts), node.lineno))
+        elif isinstance(node, ast.Call):
+            args = node.args
+            if _call_name(node) in CONF_HELPERS and args and isinstance(args[0], ast.Constant):
+                conf.append((f"conf/{args[0].value}", node.lineno))
+            for keyword in node.keywords:
+                if keyword.arg == "config_name" and isinstance(keyword.value, ast.Constant):
+                    hydra_apps.append((keyword.value.value, node.lineno))
+    own = [(m, line) for m, line in imports if m == PACKAGE or m.startswith(f"{PACKAGE}.")]
+    return own, conf, hydra_apps
+
+
+def _defaults(path: Path) -> list[Any]:
+    return (yaml.safe_load(path.read_text(encoding="utf-8")) or {}).get("defaults") or []
+
+
+def hydra_configs(config_name: str) -> list[tuple[str, str]]:
+    """conf/ paths a Hydra app composes: its primary config and its config group folders
+    (every option: the stage's overrides pick them), as (path, why)."""
+    primary = f"conf/{config_name}.yaml"
+    found = [(primary, "primary config")]
+    queue = [ROOT / primary]
+    while queue:
+        path = queue.pop()
+        for entry in _defaults(path):
+            if not isinstance(entry, dict):
+                continue  # _self_, or an option of the group this file belongs to
+            for key in entry:
+                group = key.removeprefix("override ").removeprefix("optional ")
+                folder = CONF / group.strip("/").split("@")[0]
+                rel = folder.relative_to(ROOT).as_posix()
+                # A group with no folder is Hydra's error, not a missing dep.
+                if folder.is_dir() and rel not in {p for p, _ in found}:
+                    found.append((rel, f"group in {path.relative_to(ROOT).as_posix()}"))
+                    queue.extend(sorted(folder.rglob("*.yaml")))
+    return found
+
+
+@dataclass(frozen=True)
+class Need:
+    path: str
+    chain: str
+
+
+def closure(entry: str) -> list[Need]:
+    """Module files and conf/ paths that `entry` runs or reads, each with its chain."""
+    chains: dict[str, str] = {entry: entry}
+    queue = [entry]
+    needs: list[Need] = []
+    seen_conf: set[str] = set()
+
+    def reach(module: str, chain: str) -> None:
+        # Importing a.b.c runs a/__init__.py and a/b/__init__.py first.
+        parts = module.split(".")
+        for end in range(1, len(parts) + 1):
+            name = ".".join(parts[:end])
+            if name not in chains and name not in EXEMPT_MODULES and module_file(name):
+                chains[name] = chain if end == len(parts) else f"{chain}, in package {name}"
+                queue.append(name)
+
+    def need_conf(path: str, chain: str) -> None:
+        if path not in seen_conf and (ROOT / path).exists():
+            seen_conf.add(path)
+            needs.append(Need(path, chain))
+
+    while queue:
+        module = queue.pop(0)
+        chain = chains[module]
+        needs.append(Need(module_file(module).relative_to(ROOT).as_posix(), chain))
+        imports, conf, apps = scan(module)
+        for imported, line in imports:
+            if (module, imported) not in EXEMPT_IMPORTS:
+                reach(imported, f"{chain}:{line} -> {imported}")
+        for path, line in conf:
+            need_conf(path, f"{chain}:{line} reads {path}")
+        for app, line in apps:
+            for path, why in hydra_configs(app):
+                here = f"{chain}:{line} Hydra app {app!r}: {why}"
+                need_conf(path, here)
+                files = [ROOT / path] if path.endswith(".yaml") else (ROOT / path).rglob("*.yaml")
+                for file in sorted(files):
+                    for target in TARGET.findall(file.read_text(encoding="utf-8")):
+                        if (name := _target_module(target)) is not None:
+                            rel = file.relative_to(ROOT).as_posix()
+                            reach(name, f"{here} -> {rel} _target_ {target} -> {name}")
+    return needs
+
+
+def stages(dvc_file: Path) -> Iterator[tuple[str, dict[str, Any]]]:
+    """(name, body) of each stage; a foreach stage's body is its `do`."""
+    for name, stage in (yaml.safe_load(dvc_file.read_text(encoding="utf-8"))["stages"]).items():
+        yield name, stage.get("do", stage)
+
+
+def stage_verbs(body: dict[str, Any]) -> list[str]:
+    cmds = body["cmd"] if isinstance(body["cmd"], list) else [body["cmd"]]
+    return [verb for cmd in cmds for verb in VERB.findall(cmd)]
+
+
+def missing_deps(dvc_file: Path, dvc_dir: Path | None = None) -> list[Missing]:
+    """What each stage of `dvc_file` runs or reads but does not list as a dep. Deps are
+    relative to `dvc_dir` (default: the file's folder) and the stage's wdir."""
+    missing = []
+    for name, body in stages(dvc_file):
+        base = (dvc_dir or dvc_file.parent) / body.get("wdir", ".")
+        deps = {Path(os.path.relpath(base / dep, ROOT)) for dep in body.get("deps", [])}
+        for verb in stage_verbs(body):
+            for need in closure(cli.VERBS[verb]):
+                path = Path(need.path)
+                if not any(dep == path or dep in path.parents for dep in deps):
+                    missing.append(Missing(name, need.path, need.chain))
+    return missing
+
+
+def test_stage_verbs_are_cli_verbs() -> None:
+    # A verb cli does not know has no entry module to check (and would not run).
+    for name, body in stages(ROOT / "dvc.yaml"):
+        verbs = stage_verbs(body)
+        assert verbs, f"stage {name}: no `uwpose VERB` in its cmd"
+        for verb in verbs:
+            assert verb in cli.VERBS, f"stage {name}: {verb!r} is not a verb of uwpose.cli"
+            assert module_file(cli.VERBS[verb]), f"stage {name}: no module {cli.VERBS[verb]}"
+
+
+def test_dvc_deps_cover_imports_and_configs() -> None:
+    missing = missing_deps(ROOT / "dvc.yaml")
+    assert not missing, "\n".join(map(str, missing))
+
+
+def test_checker_reports_a_removed_dep(tmp_path: Path) -> None:
+    dvc = yaml.safe_load((ROOT / "dvc.yaml").read_text(encoding="utf-8"))
+    deps = dvc["stages"]["train"]["deps"]
+    deps.remove("src/uwpose/geometry.py")
+    copy = tmp_path / "dvc.yaml"
+    copy.write_text(yaml.safe_dump(dvc, sort_keys=False), encoding="utf-8")
+    missing = missing_deps(copy, dvc_dir=ROOT)
+    assert [(m.stage, m.path) for m in missing] == [("train", "src/uwpose/geometry.py")]
+    assert missing[0].chain.startswith("uwpose.train:")
+    assert missing[0].chain.endswith("-> uwpose.geometry")
+
+
+def test_checker_follows_lazy_relative_and_submodule_imports() -> None:
+    needs = {need.path: need.chain for need in closure("uwpose.train")}
+    # `from uwpose.models import PoseRegressor` inside a function: the package and its imports.
+    assert "src/uwpose/models/__init__.py" in needs
+    assert "src/uwpose/models/regressor.py" in needs
+    # `from uwpose import tracking`: the submodule, and the package that runs first.
+    assert "src/uwpose/tracking.py" in needs
+    assert "src/uwpose/__init__.py" in needs
+    # Exempt: cli (imported for UserError) and inference (only for uwpose.load).
+    assert "src/uwpose/cli.py" not in needs
+    assert "src/uwpose/inference.py" not in needs
+    assert "conf/train.yaml" in needs and "conf/model" in needs
