@@ -4,13 +4,14 @@ Images are memory-mapped uint8 (N, S, S, 3) arrays; an item is the centre crop a
 uint8 (3, crop, crop) tensor, so nothing is decoded or scaled per item (the model
 normalises on the batch). Positions come out min-max scaled with the training
 statistics of stats.json. ``setup("fit")`` opens train and val only: the test split
-is read by evaluation, once.
+is read by evaluation, once. ``augmentation`` (conf/augmentation/, default off) changes
+the appearance of training batches only, on the device (uwpose.data.photometric).
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 import lightning.pytorch as pl
@@ -18,6 +19,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from uwpose.data.photometric import augmentation_generator, parse_augmentation
 from uwpose.dataset import DatasetError
 from uwpose.geometry import position_error
 from uwpose.normalise import NormalisedData, PositionScaler, load_normalised
@@ -81,6 +83,7 @@ class PoseDataModule(pl.LightningDataModule):
         pin_memory: bool = False,
         name: str | None = None,
         seed: int = 0,
+        augmentation: Mapping[str, Any] | None = None,
     ):
         super().__init__()
         self.root = root
@@ -99,7 +102,11 @@ class PoseDataModule(pl.LightningDataModule):
         self.num_workers = int(num_workers)
         self.pin_memory = bool(pin_memory)
         self.seed = int(seed)
+        self.augmentation = parse_augmentation(augmentation)
         self._datasets: dict[str, PoseSplitDataset] = {}
+        # (trainer, epoch) of the training batches counted so far, and their count.
+        self._counted: tuple[Any, int] | None = None
+        self._batches = 0
 
     def require_split(self, split: str) -> None:
         if not self.normalised.has_split(split):
@@ -143,6 +150,37 @@ class PoseDataModule(pl.LightningDataModule):
 
     def val_dataloader(self) -> DataLoader:
         return self.split_dataloader("val")
+
+    def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
+        """Augment training batches (never validation, test or prediction ones)."""
+        trainer = self.trainer
+        if self.augmentation is None or trainer is None or not trainer.training:
+            return batch
+        images = batch["image"]
+        generator = augmentation_generator(
+            self.seed,
+            trainer.current_epoch,
+            self._training_batch_index(trainer),
+            trainer.global_rank,  # ranks see different images: independent draws
+            images.device,
+        )
+        return {**batch, "image": self.augmentation(images, generator)}
+
+    def _training_batch_index(self, trainer: pl.Trainer) -> int:
+        """The index of this training batch in its epoch, counted here.
+
+        The hook has no batch index. The count restarts with each epoch and each
+        trainer, so augmentation depends only on (seed, epoch, batch index, rank), as
+        the order does on (seed, epoch): a run resumed from an epoch-end checkpoint
+        sees the same augmented batches as an uninterrupted one. It follows the
+        batches the loader yields, validation ones not counted.
+        """
+        epoch = trainer.current_epoch
+        if self._counted is None or self._counted[0] is not trainer or self._counted[1] != epoch:
+            self._counted, self._batches = (trainer, epoch), 0
+        index = self._batches
+        self._batches += 1
+        return index
 
     def normalisation(self) -> dict[str, Any]:
         """What a checkpoint needs to rebuild preprocessing and de-normalisation."""
