@@ -69,6 +69,21 @@ splits:
                            # sequence's first image; frames in no range are dropped
   fractions: {train: 0.7, val: 0.15, test: 0.15}  # contiguous blocks of each sequence's time span
   guard: 1.0               # fraction: frames within guard/2 of a block boundary are dropped
+  # Validation carved from the training sequences, for splits that give no val rows
+  # (e.g. the Cambridge / 7-Scenes train / test lists). Along each sequence's train
+  # frames, `blocks` time blocks centred at (k + 0.5) / blocks of their span, `fraction`
+  # of it in all, become val: between trained neighbours, like test frames, not at the
+  # tail. Train frames closer than `guard` to a val frame are dropped (split_guard). A
+  # sequence with fewer than 3 x blocks train frames, or that the carve would leave with
+  # under a third in train, stays all train. Where stamps are not all distinct, blocks go
+  # by frame order and a guard > 0 drops one neighbour each side. metadata.json
+  # provenance.summary.val_from_train records the settings and what was carved.
+  val_from_train:
+    enabled: auto          # auto: only when the splits give no val rows | true: also when they
+                           # do (val from both) | false: never
+    fraction: 0.15         # of the time span of each sequence's train frames; 0 < fraction < 1
+    blocks: 4              # val blocks per sequence, >= 1
+    guard: 1.0             # s, >= 0
 
 # --- Folder formats ---------------------------------------------------------------------
 euroc:

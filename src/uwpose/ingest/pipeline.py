@@ -1,4 +1,4 @@
-"""Raw recording -> dataset directory: read, synchronise, pair, split, write.
+"""Raw recording -> dataset directory: read, synchronise, pair, split, carve val, write.
 
 Everything is written inside ``uwpose.atomic.atomic_dir``: the reader places images
 in the staging directory as it streams them, frames dropped later are deleted there,
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,14 @@ from omegaconf import DictConfig
 
 from uwpose import __version__
 from uwpose.atomic import atomic_dir
-from uwpose.dataset import MANIFEST_NAME, METADATA_NAME, Manifest, base_metadata, write_dataset
+from uwpose.dataset import (
+    MANIFEST_NAME,
+    METADATA_NAME,
+    SPLITS,
+    Manifest,
+    base_metadata,
+    write_dataset,
+)
 from uwpose.geometry import compose_arrays
 from uwpose.ingest import splits as splitting
 from uwpose.ingest.calib import pose_dict, pose_from_config, read_camchain
@@ -42,6 +50,7 @@ def ingest(
     if not source.exists():
         raise ValueError(f"{source}: source not found")
     cfg = load_config(source, config, overrides)
+    carving = splitting.val_carving(cfg.splits.val_from_train)  # fail before reading
     name = fmt or cfg.format
     name = detect_format(source, cfg) if name == "auto" else name
     reader = load_reader(name)
@@ -50,7 +59,7 @@ def ingest(
         recording = reader.read(source, cfg, sink)
         sink.flush()
         summary = IngestSummary(out=out, format=name, sequences=[])
-        manifest = _assemble(recording, cfg, sink, summary)
+        manifest = _assemble(recording, cfg, sink, summary, carving)
         calibration = _calibration(recording.calibration, cfg, source, sink, summary)
         metadata = _metadata(source, out, name, cfg, recording, calibration, summary)
         write_dataset(tmp, manifest, metadata)
@@ -117,9 +126,21 @@ def _poses(
     )
 
 
-def _process(
-    seq: RawSequence, cfg: DictConfig, sink: ImageSink, split_method: str
-) -> tuple[Manifest, SequenceSummary]:
+@dataclass
+class _Labels:
+    """One sequence's frames before writing: pose, stereo pair, split, drop reason."""
+
+    positions: np.ndarray
+    quats: np.ndarray
+    reasons: np.ndarray  # '' = kept
+    offsets: Any
+    sync: str
+    matched: int
+    pairs: np.ndarray
+    split: np.ndarray
+
+
+def _label(seq: RawSequence, cfg: DictConfig, split_method: str) -> _Labels:
     left = seq.left
     positions, quats, reasons, offsets, method = _poses(seq, cfg)
     matched = int(np.sum(reasons == ""))
@@ -134,30 +155,36 @@ def _process(
         split_method, cfg.splits, seq.name, left.stamps_ns * 1e-9, seq.native_splits
     )
     reasons = np.where((reasons == "") & (split_reasons != ""), split_reasons, reasons)
-    keep = reasons == ""
-    stereo = _place_files(seq, sink, keep, pairs)
+    split = np.array(split, dtype=object)  # a copy: carving val edits it in place
+    return _Labels(positions, quats, reasons, offsets, method, matched, pairs, split)
+
+
+def _finish(seq: RawSequence, labels: _Labels, sink: ImageSink) -> tuple[Manifest, SequenceSummary]:
+    left = seq.left
+    keep = labels.reasons == ""
+    stereo = _place_files(seq, sink, keep, labels.pairs)
     ids = np.array([Path(p).stem for p in left.paths], dtype=object)
     part = Manifest(
         ids=ids[keep],
         timestamps=left.stamps_ns[keep] * 1e-9,
         cameras=np.full(int(keep.sum()), "left", dtype=object),
         images=np.array(left.paths, dtype=object)[keep],
-        positions=positions[keep],
-        quaternions=quats[keep],
-        splits=split[keep],
+        positions=labels.positions[keep],
+        quaternions=labels.quats[keep],
+        splits=labels.split[keep],
         sequences=np.full(int(keep.sum()), seq.name, dtype=object),
         stereo_images=stereo[keep],
     )
     summary = SequenceSummary(
         name=seq.name,
         source=seq.source,
-        sync=method,
+        sync=labels.sync,
         read=len(left),
-        matched=matched,
+        matched=labels.matched,
         kept=int(keep.sum()),
-        dropped=dict(Counter(r for r in reasons if r)),
-        splits={s: int(np.sum(part.splits == s)) for s in ("train", "val", "test")},
-        offsets_s=offsets,
+        dropped=dict(Counter(r for r in labels.reasons if r)),
+        splits={s: int(np.sum(part.splits == s)) for s in SPLITS},
+        offsets_s=labels.offsets,
         right_read=len(seq.right) if seq.right is not None else 0,
         paired=int(np.sum(stereo[keep] != "")),
     )
@@ -184,22 +211,96 @@ def _place_files(
 
 
 def _assemble(
-    recording: Recording, cfg: DictConfig, sink: ImageSink, summary: IngestSummary
+    recording: Recording,
+    cfg: DictConfig,
+    sink: ImageSink,
+    summary: IngestSummary,
+    carving: splitting.ValCarving,
 ) -> Manifest:
     names = [s.name for s in recording.sequences]
     if len(set(names)) != len(names):
         raise ValueError(f"sequence names must be unique, got {names}")
     has_native = all(s.native_splits is not None for s in recording.sequences)
     method = splitting.resolve_method(cfg.splits, names, has_native)
+    labels = [_label(seq, cfg, method) for seq in recording.sequences]
+    summary.val_from_train = _carve_val(recording.sequences, labels, carving, method)
     parts = []
-    for seq in recording.sequences:
-        part, seq_summary = _process(seq, cfg, sink, method)
+    for seq, seq_labels in zip(recording.sequences, labels, strict=True):
+        part, seq_summary = _finish(seq, seq_labels, sink)
         parts.append(part)
         summary.sequences.append(seq_summary)
     manifest = Manifest.concatenate(parts)
     if not len(manifest):
         raise ValueError("no frame survived synchronisation and splitting; nothing to write")
+    if not np.any(manifest.splits == "val"):
+        summary.warnings.append(_no_val_warning(summary.val_from_train))
     return manifest
+
+
+def _carve_val(
+    sequences: list[RawSequence],
+    labels: list[_Labels],
+    carving: splitting.ValCarving,
+    method: str,
+) -> dict[str, Any]:
+    """Carve val from the training sequences when wanted; what was done, for provenance."""
+    has_val = any(np.any((lab.split == "val") & (lab.reasons == "")) for lab in labels)
+    record: dict[str, Any] = {**carving.as_dict(), "applied": carving.wanted(has_val)}
+    if not record["applied"]:
+        off = carving.enabled is False
+        record["why"] = (
+            f"{splitting.VAL_KEY}.enabled is false" if off else "the splits give val rows"
+        )
+        return record
+    record["why"] = (
+        f"{splitting.VAL_KEY}.enabled is true"
+        if carving.enabled is True
+        else f"splits.method {method} gives no val rows"
+    )
+    record["sequences"] = {}
+    for seq, lab in zip(sequences, labels, strict=True):
+        if (done := _carve_sequence(seq, lab, carving)) is not None:
+            record["sequences"][seq.name] = done
+    record["val"] = sum(s["val"] for s in record["sequences"].values())
+    return record
+
+
+def _carve_sequence(
+    seq: RawSequence, lab: _Labels, carving: splitting.ValCarving
+) -> dict[str, Any] | None:
+    """Move blocks of the kept train frames to val in place; None without train frames."""
+    train = np.flatnonzero((lab.split == "train") & (lab.reasons == ""))
+    if not len(train):
+        return None
+    carve = splitting.carve_val(seq.left.stamps_ns[train] * 1e-9, carving)
+    lab.split[train[carve.val]] = "val"
+    lab.reasons[train[carve.guard]] = splitting.SPLIT_GUARD
+    done = {
+        "axis": carve.axis,
+        "val": int(carve.val.sum()),
+        "guard_dropped": int(carve.guard.sum()),
+    }
+    if carve.skipped:
+        done["skipped"] = carve.skipped
+    return done
+
+
+def _no_val_warning(record: dict[str, Any]) -> str:
+    """Why the dataset has no val rows and what to change (training needs them)."""
+    key = splitting.VAL_KEY
+    if not record["applied"]:
+        why = f"{key}.enabled is false; set it to auto"
+    elif not record["sequences"]:
+        why = "no sequence has train frames to carve val from"
+    else:
+        why = (
+            f"{key} carved none (each sequence's reason: metadata.json provenance.summary."
+            f"val_from_train); lower {key}.guard or {key}.blocks"
+        )
+    return (
+        f"no 'val' rows, which `uwpose train` needs: {why}, or give val sequences "
+        "(splits.names) or val time ranges (splits.method time / fraction)"
+    )
 
 
 # --- calibration and metadata ------------------------------------------------------------

@@ -23,6 +23,11 @@ def offset_stats(offsets_s: np.ndarray | None) -> dict[str, float] | None:
     }
 
 
+def _shown(counts: dict[str, int]) -> dict[str, int]:
+    """Rows per split: train, val and test always, any other split only where it has rows."""
+    return {sp: n for sp, n in counts.items() if n or sp in ("train", "val", "test")}
+
+
 @dataclass
 class SequenceSummary:
     name: str
@@ -46,7 +51,7 @@ class SequenceSummary:
             "matched": self.matched,
             "kept": self.kept,
             "dropped": dict(self.dropped),
-            "splits": dict(self.splits),
+            "splits": _shown(self.splits),
             "offsets_s": offset_stats(self.offsets_s),
             "right_read": self.right_read,
             "stereo_paired": self.paired,
@@ -59,6 +64,8 @@ class IngestSummary:
     format: str
     sequences: list[SequenceSummary]
     warnings: list[str] = field(default_factory=list)
+    # splits.val_from_train: its settings, whether val was carved, per sequence what.
+    val_from_train: dict[str, Any] | None = None
 
     @property
     def read(self) -> int:
@@ -81,7 +88,7 @@ class IngestSummary:
 
     @property
     def per_split(self) -> dict[str, int]:
-        return {sp: sum(s.splits.get(sp, 0) for s in self.sequences) for sp in SPLITS}
+        return _shown({sp: sum(s.splits.get(sp, 0) for s in self.sequences) for sp in SPLITS})
 
     @property
     def offsets(self) -> dict[str, float] | None:
@@ -99,6 +106,7 @@ class IngestSummary:
             "offsets_s": self.offsets,
             "sequences": [s.as_dict() for s in self.sequences],
             "warnings": list(self.warnings),
+            "val_from_train": self.val_from_train,
         }
 
     def format_text(self) -> str:
@@ -124,5 +132,20 @@ class IngestSummary:
                 f"min {o['min'] * 1e3:+.2f} ms, median {o['median'] * 1e3:+.2f} ms, "
                 f"max {o['max'] * 1e3:+.2f} ms"
             )
+        if (carved := self._carved_text()) is not None:
+            lines.append(carved)
         lines += [f"  warning: {w}" for w in self.warnings]
         return "\n".join(lines)
+
+    def _carved_text(self) -> str | None:
+        record = self.val_from_train
+        if not record or not record.get("applied"):
+            return None
+        done = ", ".join(
+            f"{name} stays train ({s['skipped']})" if "skipped" in s else f"{name} {s['val']} val"
+            for name, s in record["sequences"].items()
+        )
+        return (
+            f"  val carved from train ({record['blocks']} blocks, {record['fraction']:g} of "
+            f"each sequence, guard {record['guard']:g} s): {done or 'no train frames'}"
+        )
