@@ -8,7 +8,9 @@ defaults:
 
 checkpoint: ???            # a best.ckpt written by `uwpose train`
 train_summary: null        # default: train_summary.json beside the checkpoint
-split: test                # the test split is read here and nowhere else
+split: test                # test (inside the training envelope) or unexplored (outside it):
+                           # the held-out splits are read here and nowhere else
+skip_missing_split: false  # true: a dataset without this split gets a metrics.json with n 0
 out_dir: null              # default: ${paths.reports_dir}/eval/<model>-<dataset>
 device: auto               # auto (cuda if available) | cpu | cuda | cuda:N
 

@@ -7,8 +7,9 @@ defaults:
   - _self_
   - paths: default
   - data: normalised
+  - augmentation: none
   - model: posenet_googlenet
-  - loss: fixed
+  - loss: metric
   - optimizer: adam
   - scheduler: none
   - trainer: cpu
@@ -17,6 +18,14 @@ defaults:
   - experiment: null
 
 seed: 42
+# Which validation score picks best.ckpt (and stops early): `pose` = median position
+# error (m) + view_distance_m x median orientation error (rad): an orientation error of
+# theta shifts what the camera sees at distance d as much as a position error of d theta,
+# so both count in metres at the inspection distance (1 m in the built-in tank and around
+# the pipe). `position`: the median position error alone (earlier uwpose releases).
+selection:
+  score: pose
+  view_distance_m: 1.0
 # Where best.ckpt, last.ckpt and train_summary.json go. Default: Hydra's output
 # directory, so sweep trials never overwrite each other; DVC passes models/<model>-<dataset>.
 run_dir: ${hydra:runtime.output_dir}

@@ -28,7 +28,7 @@ def test_position_scaler_maps_training_range_to_unit_box_and_inverts_exactly():
 def test_normalise_writes_arrays_and_training_statistics(toy_dataset, tmp_path):
     source = toy_dataset()
     data = normalise_dataset(source, tmp_path / "norm", size=16)
-    assert data.stats["counts"] == {"train": 6, "val": 3, "test": 3}
+    assert data.stats["counts"] == {"train": 6, "val": 3, "test": 3, "unexplored": 0}
     train = data.split("train")
     assert train.images.shape == (6, 16, 16, 3) and train.images.dtype == np.uint8
     assert isinstance(train.images, np.memmap)

@@ -1,6 +1,6 @@
 """Predict, export and the Python API on a real tiny checkpoint of the built-in tank.
 
-One module fixture generates tank1 (40 stereo pairs at 80 x 60), ingests and
+One module fixture generates tank1 (50 stereo pairs at 80 x 60), ingests and
 normalises it (40 px, crop 32) and trains a small ResNet-18 + LSTM head for one epoch
 with the train app; a second exports it to ONNX and TorchScript with `uwpose export`.
 The parity test runs the three on the raw test-split images.
@@ -62,7 +62,7 @@ def _train(normalised: Path, run_dir: Path) -> Path:
 def tank(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     work = tmp_path_factory.mktemp("tank")
     raw, dataset, normalised = work / "raw", work / "tank1", work / "normalised" / "tank1"
-    args = ["--frames", "40", "--size", "80x60", "--no-preview", "--quiet", "--workers", "1"]
+    args = ["--frames", "50", "--size", "80x60", "--no-preview", "--quiet", "--workers", "1"]
     assert cli(["generate", "tank1", "--out", str(raw), *args]) == 0
     assert cli(["ingest", str(raw), "--out", str(dataset)]) == 0
     normalise_dataset(dataset, normalised, size=40)

@@ -23,7 +23,7 @@ from uwpose.geometry import Pose
 from uwpose.synth import build, generate, pipeline, writers
 from uwpose.synth import textures as tex
 from uwpose.synth.camera import Intrinsics, camera_rotation
-from uwpose.synth.settings import Settings, load_water, resolve
+from uwpose.synth.settings import PASSES, Settings, load_water, resolve
 from uwpose.synth.water import mix_turbidity, with_particle_load
 
 SPEC_TOPICS = {
@@ -78,7 +78,7 @@ def read_ground_truth(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_bag_holds_the_spec_topics_and_types(tank: Path) -> None:
-    for name in ("train", "val", "test"):
+    for name in PASSES:
         with AnyReader([tank / "bags" / name]) as reader:
             assert {c.topic: c.msgtype for c in reader.connections} == SPEC_TOPICS
     msgs = read_bag(tank / "bags" / "train")
@@ -86,7 +86,7 @@ def test_bag_holds_the_spec_topics_and_types(tank: Path) -> None:
         msgs["/stereo/left/image_raw/compressed"],
         msgs["/stereo/right/image_raw/compressed"],
     )
-    assert len(left) == len(right) == 14  # 70 % of 20 frames
+    assert len(left) == len(right) == 11  # 20 frames less 3 per held-out pass
     assert [stamp_ns(m) for m in left] == [stamp_ns(m) for m in right]
     assert {m.header.frame_id for m in left} == {"left_camera_optical_frame"}
     assert {m.format for m in left} == {"jpeg"}
@@ -137,17 +137,17 @@ def test_side_files(tank: Path) -> None:
     config = yaml.safe_load((tank / "ingest.yaml").read_text())
     assert config["format"] == "rosbag"
     assert config["topics"]["pose"] == "/tracking/camera_pose"
-    assert config["splits"]["names"] == {"train": ["train"], "val": ["val"], "test": ["test"]}
+    assert config["splits"]["names"] == {p: [p] for p in PASSES}
     record = json.loads((tank / "scenario.json").read_text())
     assert record["seed"] == 3 and record["size"] == [240, 180] and record["baseline_m"] == 0.08
-    assert record["frames"] == {"train": 14, "val": 3, "test": 3}
+    assert record["frames"] == {"train": 11, "val": 3, "test": 3, "unexplored": 3}
     assert record["water"]["name"] == "clear" and len(record["water"]["beta_D"]) == 3
     assert record["water"]["beta_D"] != record["water"]["beta_B"]
     assert cv2.imread(str(tank / "preview.png")).shape[1] > 4 * 150
 
 
 def test_euroc_layout(simulator: Path) -> None:
-    for name, count in (("train", 28), ("val", 6), ("test", 6)):
+    for name, count in (("train", 25), ("val", 5), ("test", 5), ("unexplored", 5)):
         mav0 = simulator / name / "mav0"
         rows = (mav0 / "cam0" / "data.csv").read_text().splitlines()
         assert rows[0] == "#timestamp [ns],filename" and len(rows) == count + 1
@@ -181,7 +181,7 @@ def test_generate_then_ingest_gives_a_valid_dataset(tank: Path, tmp_path: Path) 
 
     assert main(["ingest", str(tank), "--out", str(tmp_path / "ds")]) == 0
     dataset = load_dataset(tmp_path / "ds")
-    assert sorted(set(dataset.manifest.splits)) == ["test", "train", "val"]
+    assert sorted(set(dataset.manifest.splits)) == sorted(PASSES)
     _, gt = read_ground_truth(tank / "ground_truth" / "train.csv")
     train = dataset.manifest.select(
         (dataset.manifest.splits == "train") & (dataset.manifest.cameras == "left")
@@ -552,7 +552,7 @@ def test_each_pass_is_rendered_in_its_own_particle_load(tmp_path: Path) -> None:
     """Passes are separate recordings: each draws its particle load, seeded, recorded."""
     args = {"frames": 20, "size": "48x36", "water": "turbid"}
     loads = build.particle_loads(resolve("tank1", seed=3, **args))
-    assert len(set(loads.values())) == 3 and all(0.3 < v < 3.0 for v in loads.values())
+    assert len(set(loads.values())) == len(PASSES) and all(0.3 < v < 3.0 for v in loads.values())
     assert build.particle_loads(resolve("tank1", seed=3, **args)) == loads
     assert build.particle_loads(resolve("tank1", seed=4, **args)) != loads
     constant = resolve("tank1", seed=3, water_variation=0.0, **args)
@@ -613,7 +613,7 @@ def test_other_seed_other_textures_and_motion(tmp_path: Path) -> None:
         (["submarine"], "unknown scenario 'submarine'; known: simulator, tank1, tank2"),
         (["tank1", "--frames", "0"], "--frames must be a positive number"),
         (["tank1", "--frames", "-3"], "--frames must be a positive number"),
-        (["tank1", "--frames", "8"], "too few for 3 passes"),
+        (["tank1", "--frames", "8"], "too few for 4 passes"),
         (["tank1", "--water", "mud"], "unknown water preset 'mud'"),
         (["tank1", "--size", "640by480"], "--size must be WIDTHxHEIGHT"),
         (["tank1", "--size", "8x8"], "--size must be between"),

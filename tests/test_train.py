@@ -329,7 +329,9 @@ def test_training_writes_the_contract_outputs(trained: Trained) -> None:
     assert set(on_disk) >= SUMMARY_KEYS
     assert on_disk["model"] == "posenet_googlenet" and on_disk["dataset"] == "floor"
     assert on_disk["backbone"] == "googlenet" and on_disk["head"] == "affine"
-    assert on_disk["beta"] == 30.0 and on_disk["epochs"] == LEARNING_EPOCHS
+    # The default loss: metres and quaternion distance (conf/loss/metric.yaml).
+    assert prep.cfg.loss.position_units == "metric"
+    assert on_disk["beta"] == prep.cfg.loss.beta and on_disk["epochs"] == LEARNING_EPOCHS
     assert on_disk["checkpoint"] == "best.ckpt"
     assert isinstance(prep.trainer.strategy.checkpoint_io, AtomicCheckpointIO)  # conf/trainer
     assert (
@@ -347,7 +349,8 @@ def test_mlflow_run_has_tags_params_metrics_and_artifacts(trained: Trained) -> N
     tags = run.data.tags
     assert run.info.run_name == "posenet_googlenet-floor"
     assert tags["model"] == "posenet_googlenet" and tags["backbone"] == "googlenet"
-    assert tags["head"] == "affine" and tags["dataset"] == "floor" and tags["beta"] == "30.0"
+    assert tags["head"] == "affine" and tags["dataset"] == "floor"
+    assert tags["beta"] == str(float(prep.cfg.loss.beta)) and tags["position_units"] == "metric"
     assert tags["dataset_fingerprint"] == summary["dataset_fingerprint"] and tags["git_commit"]
     assert run.data.params["model.backbone"] == "googlenet"
     assert run.data.params["loss.beta"] == "30.0"

@@ -1,11 +1,11 @@
-# best_checkpoint is required: run_dir/best.ckpt, lowest validation median position
-# error (m), weights and hyperparameters only. last_checkpoint: run_dir/last.ckpt, the
+# best_checkpoint is required: run_dir/best.ckpt, lowest validation score (train.yaml
+# `selection`), weights and hyperparameters only. last_checkpoint: run_dir/last.ckpt, the
 # full training state for resume. Set an entry to null to drop it.
 best_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${run_dir}
   filename: best
-  monitor: val/position_median_m
+  monitor: val/score
   mode: min
   save_top_k: 1
   save_last: false

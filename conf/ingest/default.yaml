@@ -65,6 +65,7 @@ splits:
     train: ["train*"]
     val: ["val*"]
     test: ["test*"]
+    unexplored: ["unexplored*"]   # a held-out pass outside the training envelope
   time: null               # {train: [[t0, t1], ...], val: [...], test: [...]}, s since the
                            # sequence's first image; frames in no range are dropped
   fractions: {train: 0.7, val: 0.15, test: 0.15}  # contiguous blocks of each sequence's time span

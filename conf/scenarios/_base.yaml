@@ -10,7 +10,7 @@ turbidity_range: [clear, very_turbid]   # --turbidity T mixes these, log-linear 
 # An assumed spread, not a measured one; it matters in proportion to b: little in clear
 # water, much in turbid water.
 water_variation: 0.25
-splits: {train: 0.70, val: 0.15, test: 0.15}   # --frames N is the total over the passes
+splits: {train: 0.64, val: 0.12, test: 0.12, unexplored: 0.12}   # --frames N: total over the passes
 min_frames_per_pass: 3
 
 camera:

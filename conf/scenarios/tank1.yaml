@@ -27,4 +27,6 @@ trajectory:
   passes:
     train: {lanes: 9, lane_offset: 0.0, layers: [0.0, 0.5, 1.0]}
     val: {lanes: 8, lane_offset: 0.5, layers: [0.25, 0.75]}     # between the training lanes and heights
-    test: {lanes: 8, lane_offset: 0.5, layers: [0.625, 0.125]}
+    test: {lanes: 8, lane_offset: 0.5, layers: [0.625, 0.125]}  # inside: a re-inspection
+    # Outside the trained depth band (layers beyond 0 .. 1: 7 cm above and below it).
+    unexplored: {lanes: 8, lane_offset: 0.5, layers: [1.35, -0.35]}

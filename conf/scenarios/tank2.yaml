@@ -22,3 +22,5 @@ trajectory:
     train: {yaw: [-80, 80], pitch: [0, 30], roll: [-8, 8], cycles: 2.0, phase: 0.0}
     val: {yaw: [-70, 70], pitch: [8, 22], roll: [-4, 4], cycles: 1.0, phase: 0.33}
     test: {yaw: [-75, 75], pitch: [5, 25], roll: [-6, 6], cycles: 1.0, phase: 0.66}
+    # Two stations no training pass visits (between the trained ones), same sweeps.
+    unexplored: {points: [[0.06, 0.1, 0.44], [-0.07, -0.08, 0.47]], yaw: [-75, 75], pitch: [5, 25], roll: [-6, 6], cycles: 1.0, phase: 0.5}

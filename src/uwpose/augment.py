@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from uwpose.atomic import atomic_dir
-from uwpose.dataset import Dataset, DatasetError, Manifest, load_dataset, write_dataset
+from uwpose.dataset import SPLITS, Dataset, DatasetError, Manifest, load_dataset, write_dataset
 from uwpose.geometry import Pose, compose_arrays
 
 
@@ -94,6 +94,6 @@ def register(subparsers: Any) -> None:
 
 def _run(args: Any) -> int:
     dataset = augment_stereo(args.dataset, args.out, args.name)
-    counts = {s: int(np.sum(dataset.manifest.splits == s)) for s in ("train", "val", "test")}
+    counts = {s: int(np.sum(dataset.manifest.splits == s)) for s in SPLITS}
     print(f"augmented {dataset.name} -> {args.out}: {counts}")
     return 0

@@ -296,7 +296,7 @@ def _baseline_results(
 def _load_checked(cfg: DictConfig) -> tuple[Path, NormalisedData, Any, Any]:
     """Checkpoint path, normalised data, eval-mode model and device, checked to agree."""
     if cfg.split == "train":
-        raise ValueError("split=train: evaluate reports held-out splits (val or test)")
+        raise ValueError("split=train: evaluate reports held-out splits (val, test, unexplored)")
     checkpoint = Path(cfg.checkpoint)
     data = load_normalised(cfg.data.root)
     device = resolve_device(cfg.device)
@@ -328,9 +328,28 @@ def _write_outputs(
             write_json(tmp / "metrics.json", _json_safe(result))
 
 
+def _skip_missing(cfg: DictConfig, data: NormalisedData, out_dir: Path) -> dict[str, Any]:
+    """metrics.json of a split the dataset does not have (``skip_missing_split``)."""
+    result = {
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
+        "dataset": cfg.data.name,
+        "split": cfg.split,
+        "n": 0,
+        "skipped": f"{data.root / STATS_NAME} has no {cfg.split!r} rows",
+    }
+    with atomic_dir(out_dir) as tmp:
+        write_json(tmp / "metrics.json", result)
+    return result
+
+
 def run_evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Evaluate ``cfg.checkpoint`` on ``cfg.split`` of ``cfg.data.root``; returns metrics.json."""
     checkpoint, data, model, device = _load_checked(cfg)
+    if cfg.get("skip_missing_split", False) and not data.has_split(cfg.split):
+        name = _model_name(_train_summary(checkpoint, cfg), model)
+        default = Path(cfg.paths.reports_dir) / "eval" / f"{name}-{cfg.data.name}"
+        return _skip_missing(cfg, data, Path(cfg.out_dir or default))
     split = data.split(cfg.split)
     ids = [f["id"] for f in split.frames]
     pred, ms_per_image = predict_split(model, data.root, cfg.split, len(split), cfg, device)
@@ -388,6 +407,9 @@ def _json_safe(value: Any) -> Any:
 
 
 def _print_summary(result: dict[str, Any]) -> None:
+    if result.get("skipped"):
+        print(f"uwpose evaluate: {result['split']} skipped: {result['skipped']}")
+        return
     pos, ori = result["position_error_m"], result["orientation_error_deg"]
     line = (
         f"{result['model']} on {result['dataset']}/{result['split']} (n={result['n']}): "

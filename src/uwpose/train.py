@@ -3,7 +3,7 @@
 ``uwpose train [overrides]`` runs one training; ``uwpose train -m a=1,2 b=x,y`` a
 sweep (one MLflow parent run, trials nested under it). Outputs land in ``run_dir``
 (docs/architecture.md, "Training and evaluation outputs"): ``best.ckpt`` (lowest
-validation median position error, weights only), ``last.ckpt`` (full state, for
+validation selection score, weights only), ``last.ckpt`` (full state, for
 ``resume=auto``) and ``train_summary.json``.
 
 Everything that can be wrong with the input (dataset, model settings, weights
@@ -95,6 +95,7 @@ def build_model(cfg: DictConfig, datamodule: Any) -> Any:
         loss=_container(cfg.loss),
         optimizer=_container(cfg.optimizer),
         scheduler=_container(cfg.get("scheduler")) or None,
+        selection=_container(cfg.get("selection")) or None,
     )
 
 
@@ -107,6 +108,7 @@ def run_tags(cfg: DictConfig, model: Any, datamodule: Any) -> dict[str, str]:
         "head": model.config.head,
         "dataset": datamodule.name,
         "loss": str(cfg.loss.get("kind", "fixed")),
+        "position_units": str(cfg.loss.get("position_units", "metric")),
         # float() so that loss.beta=10 and loss.beta=10.0 tag (and compare) alike
         "beta": "learned" if cfg.loss.get("beta") is None else str(float(cfg.loss.beta)),
         "git_commit": tracking.git_commit(),
@@ -232,6 +234,7 @@ def summarise(prep: Prepared) -> dict[str, Any]:
         "beta": cfg.loss.get("beta"),
         "epochs": epochs,
         "best_epoch": int(best["epoch"]) if "epoch" in best else None,
+        "best_val_score": best.get("val/score"),
         "best_val_position_median_m": best.get("val/position_median_m"),
         "best_val_position_mean_m": best.get("val/position_mean_m"),
         "best_val_orientation_median_deg": best.get("val/orientation_median_deg"),
@@ -248,6 +251,7 @@ def log_results(prep: Prepared, summary: dict[str, Any]) -> None:
         return
     client, run_id = prep.logger.experiment, prep.logger.run_id
     for key in (
+        "best_val_score",
         "best_val_position_median_m",
         "best_val_orientation_median_deg",
         "val_mean_baseline_position_median_m",
@@ -307,7 +311,9 @@ def _task(cfg: DictConfig) -> float:
         raise SystemExit(2) from None
     summary = fit(prep)
     best = summary["best_val_position_median_m"]
-    if best is None:  # every validation prediction was non-finite: the model diverged
+    if (
+        best is None or summary["best_val_score"] is None
+    ):  # every validation prediction was non-finite: the model diverged
         print(
             f"uwpose train: {summary['model']} produced no finite validation error", file=sys.stderr
         )
@@ -317,8 +323,8 @@ def _task(cfg: DictConfig) -> float:
         f"{summary['best_val_orientation_median_deg']:.2f} deg (mean-position baseline "
         f"{summary['val_mean_baseline_position_median_m']:.4f} m) -> {prep.run_dir}"
     )
-    # A float return lets Hydra sweepers minimise the validation median position error.
-    return float(best)
+    # A float return lets Hydra sweepers minimise the validation selection score.
+    return float(summary["best_val_score"])
 
 
 def hydra_entry() -> int:

@@ -1,21 +1,34 @@
-"""Pose losses on normalised positions and unit quaternions.
+"""Pose losses: a position distance plus a weighted quaternion distance.
 
-- ``fixed`` (seed paper eq. 1, PoseNet): L = ||p - p_hat|| + beta ||q - q_hat||, beta 30.
+- ``fixed`` (seed paper eq. 1, PoseNet): L = ||p - p_hat|| + beta ||q - q_hat||.
 - ``learned`` (Kendall and Cipolla, CVPR 2017): L = Lp exp(-s_x) + s_x + Lq exp(-s_q) + s_q,
   with s_x, s_q trained (start 0 and -3).
 
-Positions are the network's normalised [-1, 1] targets (docs/architecture.md, "Loss
-units"), so beta trades a normalised unit (0.1 to 0.3 m in the tank) against the
-quaternion distance. q and -q are one rotation: Lq compares against the closer of the
-two (hemisphere-consistent), so a target near w = 0 does not pull the network across.
+``position_units`` says in which units ||p - p_hat|| is measured:
+
+- ``metric`` (the default, ``loss=metric``): metres. The network still regresses
+  positions min-max scaled per axis to [-1, 1]; the loss scales each axis's difference
+  back by its half range, so beta weighs one metre against the quaternion distance the
+  same way on every dataset and every axis.
+- ``normalised`` (``loss=paper``, the seed paper's literal formulation): the per-axis
+  [-1, 1] units, so one unit is a different length on every dataset and axis (0.1 to
+  0.3 m in the built-in tank, 1 to 2 m in the simulator).
+
+q and -q are one rotation: Lq compares against the closer of the two
+(hemisphere-consistent), so a target near w = 0 does not pull the network across. For
+unit quaternions ||q - q_hat|| = 2 sin(theta / 4), theta the rotation angle between
+them; ``metre_equivalent_deg`` turns beta into words.
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import nn
 
 LOSSES = ("fixed", "learned")
+POSITION_UNITS = ("metric", "normalised")
 
 
 def quaternion_distance(q_true: torch.Tensor, q_pred: torch.Tensor) -> torch.Tensor:
@@ -27,11 +40,33 @@ def quaternion_distance(q_true: torch.Tensor, q_pred: torch.Tensor) -> torch.Ten
 
 
 def pose_terms(
-    p_pred: torch.Tensor, q_pred: torch.Tensor, p_true: torch.Tensor, q_true: torch.Tensor
+    p_pred: torch.Tensor,
+    q_pred: torch.Tensor,
+    p_true: torch.Tensor,
+    q_true: torch.Tensor,
+    position_unit: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Batch means of the position distance and the hemisphere-consistent quaternion distance."""
-    lp = torch.linalg.vector_norm(p_true - p_pred, dim=-1).mean()
+    """Batch means of the position distance and the hemisphere-consistent quaternion distance.
+
+    ``position_unit`` (3,): the length of one normalised unit per axis (metres), or None
+    to measure in normalised units.
+    """
+    difference = p_true - p_pred
+    if position_unit is not None:
+        difference = difference * position_unit
+    lp = torch.linalg.vector_norm(difference, dim=-1).mean()
     return lp, quaternion_distance(q_true, q_pred).mean()
+
+
+def metre_equivalent_deg(beta: float) -> float:
+    """The rotation angle (deg) whose quaternion distance, times beta, costs as much as 1.
+
+    With metric positions: "1 m of position error costs as much as this many degrees".
+    beta * 2 sin(theta / 4) = 1; beyond beta < 0.5 no rotation costs that much (180 deg).
+    """
+    if beta <= 0.5:
+        return 180.0 if beta > 0 else math.inf
+    return math.degrees(4.0 * math.asin(1.0 / (2.0 * beta)))
 
 
 class FixedWeightLoss(nn.Module):
@@ -55,9 +90,22 @@ class LearnedWeightLoss(nn.Module):
         return lp * torch.exp(-self.s_x) + self.s_x + lq * torch.exp(-self.s_q) + self.s_q
 
 
+def position_units(config: dict) -> str:
+    """The ``loss.position_units`` setting, checked (default metric)."""
+    units = config.get("position_units", "metric")
+    if units not in POSITION_UNITS:
+        raise ValueError(
+            f"loss.position_units: expected one of {', '.join(POSITION_UNITS)}, got {units!r}"
+        )
+    return units
+
+
 def build_loss(config: dict) -> nn.Module:
-    """From the ``loss`` config: {kind: fixed, beta} or {kind: learned, s_x, s_q}."""
+    """From the ``loss`` config: {kind: fixed, beta} or {kind: learned, s_x, s_q}
+    (plus ``position_units``, read by ``position_units``)."""
     config = dict(config)
+    position_units(config)
+    config.pop("position_units", None)
     kind = config.pop("kind", "fixed")
     try:
         if kind == "fixed":

@@ -23,7 +23,7 @@ from torch import nn
 from uwpose.geometry import orientation_error_deg, position_error
 from uwpose.models.backbones import build_backbone
 from uwpose.models.heads import HEADS, AuxRegressor, build_head
-from uwpose.models.losses import build_loss, pose_terms
+from uwpose.models.losses import build_loss, pose_terms, position_units
 from uwpose.normalise import PositionScaler
 
 NORMALISATION_KEYS = (
@@ -36,7 +36,46 @@ NORMALISATION_KEYS = (
     "dataset",
     "source_fingerprint",
 )
-MONITOR = "val/position_median_m"
+# best.ckpt and early stopping follow this validation score (see ``SelectionConfig``).
+MONITOR = "val/score"
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    """The ``selection`` config: which validation score picks best.ckpt.
+
+    ``pose`` (default): median position error (m) + view_distance_m x median orientation
+    error (rad). An orientation error of theta moves what the camera sees at a distance d
+    by about d theta, as far as a position error of d theta would: with d the typical
+    distance to the inspected surface (1 m in the built-in tank and around the pipe),
+    both errors count in the same metres. ``position``: the median position error alone.
+    """
+
+    score: str = "pose"
+    view_distance_m: float = 1.0
+
+    @classmethod
+    def from_dict(cls, config: dict[str, Any] | None) -> SelectionConfig:
+        values = dict(config or {})
+        unknown = sorted(set(values) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(
+                f"selection: unknown setting(s) {unknown}; known: score, view_distance_m"
+            )
+        selection = cls(**values)
+        if selection.score not in ("pose", "position"):
+            raise ValueError(f"selection.score: expected pose or position, got {selection.score!r}")
+        if not selection.view_distance_m >= 0:
+            raise ValueError(
+                f"selection.view_distance_m: expected a distance >= 0 (m), "
+                f"got {selection.view_distance_m!r}"
+            )
+        return selection
+
+    def score_of(self, position_median_m: float, orientation_median_deg: float) -> float:
+        if self.score == "position":
+            return position_median_m
+        return position_median_m + self.view_distance_m * np.radians(orientation_median_deg)
 
 
 @dataclass(frozen=True)
@@ -107,6 +146,7 @@ class PoseRegressor(pl.LightningModule):
         optimizer: dict[str, Any] | None = None,
         scheduler: dict[str, Any] | None = None,
         load_pretrained: bool = True,
+        selection: dict[str, Any] | None = None,
     ):
         super().__init__()
         # logger=False: train.py logs the whole resolved config itself.
@@ -114,7 +154,10 @@ class PoseRegressor(pl.LightningModule):
         self.config = ModelConfig.from_dict(dict(model))
         _check_normalisation(normalisation)
         self._build_network(load_pretrained)
-        self.criterion = build_loss(loss or {"kind": "fixed", "beta": 30.0})
+        loss = loss or {"kind": "fixed", "beta": 30.0, "position_units": "metric"}
+        self.criterion = build_loss(loss)
+        self.metric_loss = position_units(loss) == "metric"
+        self.selection = SelectionConfig.from_dict(selection)
         self._register_normalisation(normalisation)
         self.best_val: dict[str, float] = {}
         self._val_outputs: list[tuple[torch.Tensor, ...]] = []
@@ -195,9 +238,11 @@ class PoseRegressor(pl.LightningModule):
     # -- training -------------------------------------------------------------------
     def _loss(self, outputs: list, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         weights = [1.0] + [self.config.aux_loss_weight] * (len(outputs) - 1)
+        # Metric loss: each normalised axis is scaled back by its half range (metres).
+        unit = self.position_scale.float() if self.metric_loss else None
         total = torch.zeros((), device=self.device)
         for i, ((p, q), w) in enumerate(zip(outputs, weights, strict=True)):
-            lp, lq = pose_terms(p, q, batch["position"], batch["quaternion"])
+            lp, lq = pose_terms(p, q, batch["position"], batch["quaternion"], unit)
             total = total + w * self.criterion(lp, lq)
             if i == 0:
                 final_lp, final_lq = lp, lq
@@ -241,6 +286,11 @@ class PoseRegressor(pl.LightningModule):
             "val/orientation_median_deg": float(np.median(ori)),
             "val/orientation_mean_deg": float(np.mean(ori)),
         }
+        metrics[MONITOR] = float(
+            self.selection.score_of(
+                metrics["val/position_median_m"], metrics["val/orientation_median_deg"]
+            )
+        )
         self.log_dict(metrics, sync_dist=False)
         improved = metrics[MONITOR] < self.best_val.get(MONITOR, np.inf)
         if not self.trainer.sanity_checking and improved:

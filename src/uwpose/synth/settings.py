@@ -20,7 +20,10 @@ import yaml
 from uwpose.config import project_root
 from uwpose.synth.water import Water, WaterError, mix_turbidity, water_from_config
 
-PASSES = ("train", "val", "test")
+# One pass per split. ``test`` re-inspects the trained route (offset lanes, phase or
+# radius inside the training envelope); ``unexplored`` flies beyond it (other heights,
+# radius or stations), to measure how a model does where the vehicle never trained.
+PASSES = ("train", "val", "test", "unexplored")
 
 
 def conf_dir(kind: str) -> Path:
@@ -94,30 +97,33 @@ def parse_size(value: str | tuple[int, int] | list[int]) -> tuple[int, int]:
 
 
 def split_frames(total: int, fractions: dict[str, float], minimum: int) -> dict[str, int]:
-    """Frames per pass: val and test by fraction (rounded), train the rest."""
+    """Frames per pass: the held-out passes by fraction (rounded, at least ``minimum``),
+    train the rest."""
     if total <= 0:
         raise ValueError(f"--frames must be a positive number of stereo pairs, got {total}")
-    counts = {p: int(round(total * float(fractions[p]))) for p in PASSES[1:]}
-    counts = {"train": total - sum(counts.values()), **counts}
+    counts = split_frames_unchecked(total, fractions, minimum)
     if min(counts.values()) < minimum:
         needed = next(
             (
                 n
                 for n in range(total, 1000 * minimum)
-                if min(split_frames_unchecked(n, fractions).values()) >= minimum
+                if min(split_frames_unchecked(n, fractions, minimum).values()) >= minimum
             ),
             "more",
         )
         raise ValueError(
-            f"--frames {total} is too few for 3 passes (train/val/test get "
-            f"{counts['train']}/{counts['val']}/{counts['test']}); each pass needs at least "
+            f"--frames {total} is too few for {len(PASSES)} passes ("
+            + ", ".join(f"{p} {n}" for p, n in counts.items())
+            + f"); each pass needs at least "
             f"{minimum} frames (use --frames {needed} or more)"
         )
     return counts
 
 
-def split_frames_unchecked(total: int, fractions: dict[str, float]) -> dict[str, int]:
-    counts = {p: int(round(total * float(fractions[p]))) for p in PASSES[1:]}
+def split_frames_unchecked(
+    total: int, fractions: dict[str, float], minimum: int = 0
+) -> dict[str, int]:
+    counts = {p: max(minimum, int(round(total * float(fractions[p])))) for p in PASSES[1:]}
     return {"train": total - sum(counts.values()), **counts}
 
 

@@ -10,7 +10,8 @@ looking down, roll positive right side down). Splits never share a pass:
   constant heading. Validation and test fly their own lanes, offset between the
   training lanes and at other heights, so no split holds near-duplicates of another.
 - ``sweeps`` (tank2): the vehicle visits 5 points and sweeps its yaw there while pitch
-  and roll oscillate; each pass has its own yaw span, pitch/roll ranges and phases.
+  and roll oscillate; each pass has its own yaw span, pitch/roll ranges and phases, and
+  may visit its own points (``points`` in the pass).
 - ``spiral`` (simulator): an elliptical spiral around the pipe axis, the camera facing
   the axis; passes differ in direction, phase, number of turns and radius.
 
@@ -134,7 +135,8 @@ def lawnmower_plan(cfg: dict[str, Any], pass_cfg: dict[str, Any], where: str) ->
 
 
 def sweeps_plan(cfg: dict[str, Any], pass_cfg: dict[str, Any], where: str) -> Plan:
-    stations = np.asarray(cfg.get("points"), float)
+    # A pass may visit its own stations (e.g. ones no training pass visits).
+    stations = np.asarray(pass_cfg.get("points", cfg.get("points")), float)
     if stations.ndim != 2 or stations.shape[1] != 3 or len(stations) < 1:
         raise TrajectoryError(f"{where}.points: expected a list of [x, y, z]")
     heading = float(cfg.get("heading_deg", 0.0))

@@ -1,0 +1,195 @@
+"""Training-recipe ablation: which settings make a pose regressor learn from scratch.
+
+Each variant is a list of `uwpose train` overrides applied on top of a base (by default
+the `experiment=demo` profile at the pipeline's demo sizes). Every variant is trained on
+every dataset through the real CLI (Hydra, Lightning, the data module; logger off), and
+the table compares the VALIDATION medians of the selected checkpoint: recipes are chosen
+on validation, never on a test pass. Beside them: the mean-pose baseline and nearest-
+neighbour retrieval (thumbnail + HOG) on the same validation frames, so a row reads as
+"how far below the trivial and the retrieval answers".
+
+    .venv/bin/python benchmarks/ablate_recipe.py                       # demo variants
+    .venv/bin/python benchmarks/ablate_recipe.py --datasets tank2 \\
+        --variant 'beta1=loss.beta=1' --variant 'beta10=loss.beta=10'
+    .venv/bin/python benchmarks/ablate_recipe.py --out docs/ablation.md --json ablation.json
+
+Variants are cumulative only where their overrides say so: each is written out in full
+below. Runs are sequential (2 cores: two trainings at once would halve both).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_DATASETS = ("simulator", "tank1", "tank2")
+# The pipeline's demo settings (params.yaml train.*) that the base reproduces.
+BASE = ("experiment=demo", "data.crop=56", "trainer.max_epochs=10", "logger=none")
+PAPER_LOSS = ("loss=paper",)
+# name -> overrides on top of BASE. The first is the recipe before this ablation.
+VARIANTS: dict[str, tuple[str, ...]] = {
+    "old_demo": (*PAPER_LOSS, "data.batch_size=16", "trainer.gradient_clip_val=5"),
+    "metric_b3": ("loss.beta=3", "data.batch_size=16", "trainer.gradient_clip_val=5"),
+    "metric_b3_noclip": ("loss.beta=3", "data.batch_size=16", "trainer.gradient_clip_val=null"),
+    "noclip_bs32": ("loss.beta=3", "data.batch_size=32", "trainer.gradient_clip_val=null"),
+    "noclip_bs32_noaux": (
+        "loss.beta=3",
+        "data.batch_size=32",
+        "trainer.gradient_clip_val=null",
+        "model.aux_heads=false",
+    ),
+}
+
+
+def cpu_name() -> str:
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return platform.processor() or "unknown CPU"
+    name = next((ln.split(":", 1)[1].strip() for ln in out.splitlines() if "Model name" in ln), "")
+    amx = "with AMX" if "amx_bf16" in out else "no AMX"
+    return f"{name or 'unknown CPU'} ({os.cpu_count()} cores, {amx})"
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+        )
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD"], cwd=ROOT).returncode != 0
+    except OSError:
+        return "unknown"
+    return out.stdout.strip() + ("+dirty" if dirty else "")
+
+
+def val_baselines(normalised: Path) -> dict[str, float]:
+    """Mean-pose and nearest-neighbour medians on the validation split (m, deg)."""
+    from uwpose import baselines
+    from uwpose.geometry import orientation_error_deg, position_error
+    from uwpose.normalise import load_normalised
+
+    data = load_normalised(normalised)
+    train, val = data.split("train"), data.split("val")
+    mean = baselines.mean_pose_predict(train.poses, len(val))
+    nearest, _ = baselines.nearest_neighbour_predict(train.images, train.poses, val.images)
+    out = {}
+    for name, pred in (("mean", mean), ("nn", nearest)):
+        out[f"{name}_pos_m"] = float(np.median(position_error(val.poses[:, :3], pred.position)))
+        out[f"{name}_ori_deg"] = float(
+            np.median(orientation_error_deg(val.poses[:, 3:7], pred.quaternion))
+        )
+    return out
+
+
+def train_once(
+    model: str, dataset: str, normalised: Path, overrides: tuple[str, ...], run_dir: Path, seed: int
+) -> dict:
+    command = [
+        sys.executable, "-m", "uwpose.cli", "train", f"model={model}", f"data.name={dataset}",
+        f"data.root={normalised}", f"run_dir={run_dir}", f"seed={seed}",
+        "keep_last_checkpoint=false", *BASE, *overrides,
+    ]  # fmt: skip
+    start = time.perf_counter()
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
+    if done.returncode != 0:
+        tail = (done.stderr or done.stdout).strip().splitlines()[-5:]
+        raise RuntimeError(f"{' '.join(command)} failed:\n" + "\n".join(tail))
+    summary = json.loads((run_dir / "train_summary.json").read_text())
+    summary["wall_s"] = round(time.perf_counter() - start, 1)
+    return summary
+
+
+def table(rows: list[dict], datasets: list[str], refs: dict[str, dict]) -> str:
+    head = ["variant"] + [f"{d} pos (m) / ori (deg)" for d in datasets] + ["train s (sum)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name in dict.fromkeys(r["variant"] for r in rows):
+        cells, seconds = [name], 0.0
+        for d in datasets:
+            hit = [r for r in rows if r["variant"] == name and r["dataset"] == d]
+            if not hit:
+                cells.append("-")
+                continue
+            pos = float(np.median([r["best_val_position_median_m"] for r in hit]))
+            ori = float(np.median([r["best_val_orientation_median_deg"] for r in hit]))
+            seconds += sum(r["train_seconds"] for r in hit)
+            cells.append(f"{pos:.3f} / {ori:.2f}")
+        cells.append(f"{seconds:.0f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    for key, label in (("mean", "mean pose (baseline)"), ("nn", "nearest neighbour (baseline)")):
+        cells = [label] + [
+            f"{refs[d][f'{key}_pos_m']:.3f} / {refs[d][f'{key}_ori_deg']:.2f}" for d in datasets
+        ]
+        lines.append("| " + " | ".join(cells + [""]) + " |")
+    return "\n".join(lines)
+
+
+def parse_variant(text: str) -> tuple[str, tuple[str, ...]]:
+    name, _, rest = text.partition("=")
+    if not name or not rest:
+        raise argparse.ArgumentTypeError(
+            f"--variant: expected NAME=OVERRIDE[,OVERRIDE...], got {text!r}"
+        )
+    return name, tuple(o for o in rest.split(";") if o)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--datasets", nargs="+", default=list(DEFAULT_DATASETS))
+    parser.add_argument("--model", default="posenet_googlenet")
+    parser.add_argument("--normalised-dir", type=Path, default=ROOT / "data" / "normalised")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[42])
+    parser.add_argument(
+        "--variant", action="append", type=parse_variant, default=[],
+        help="NAME=OVERRIDE;OVERRIDE... instead of the built-in variants (repeatable)",
+    )  # fmt: skip
+    parser.add_argument("--base", nargs="*", default=None, help="replace the base overrides")
+    parser.add_argument("--work", type=Path, default=ROOT / "outputs" / "ablation")
+    parser.add_argument("--out", type=Path, default=None, help="write the Markdown table here")
+    parser.add_argument("--json", type=Path, default=None, help="write every run's summary here")
+    args = parser.parse_args(argv)
+    global BASE
+    if args.base is not None:
+        BASE = tuple(args.base)
+    variants = dict(args.variant) or VARIANTS
+    refs = {d: val_baselines(args.normalised_dir / d) for d in args.datasets}
+    rows = []
+    for name, overrides in variants.items():
+        for dataset in args.datasets:
+            for seed in args.seeds:
+                run_dir = args.work / f"{name}-{dataset}-{seed}"
+                summary = train_once(
+                    args.model, dataset, args.normalised_dir / dataset, overrides, run_dir, seed
+                )
+                rows.append({"variant": name, "dataset": dataset, "seed": seed,
+                             "overrides": list(overrides), **summary})  # fmt: skip
+                pos = summary["best_val_position_median_m"]
+                ori = summary["best_val_orientation_median_deg"]
+                print(
+                    f"{name:24s} {dataset:10s} seed {seed}: val {pos:.4f} m / {ori:.2f} deg, "
+                    f"epoch {summary['best_epoch']}, {summary['train_seconds']:.0f} s",
+                    flush=True,
+                )
+    header = (
+        f"{args.model}, validation medians of the selected checkpoint (median over seeds "
+        f"{args.seeds}); base `{' '.join(BASE)}`; commit {git_commit()}; {cpu_name()}"
+    )
+    text = header + "\n\n" + table(rows, args.datasets, refs) + "\n"
+    print("\n" + text)
+    if args.out:
+        args.out.write_text(text, encoding="utf-8")
+    if args.json:
+        args.json.write_text(json.dumps({"refs": refs, "rows": rows}, indent=1), encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
