@@ -166,12 +166,45 @@ stages:
       - reports/eval/${item.model}-${item.dataset}/error_cdf.png
       - reports/eval/${item.model}-${item.dataset}/error_time.png
 
+  # The same checkpoints on the `unexplored` pass (outside the training envelope); a
+  # dataset without one (your own recording) gets a metrics.json that says so.
+  evaluate_unexplored:
+    matrix:
+      model: ${models}
+      dataset: ${datasets}
+    cmd: >-
+      uwpose evaluate checkpoint=models/${item.model}-${item.dataset}/best.ckpt
+      data.name=${item.dataset} data.root=data/normalised/${item.dataset}
+      data.batch_size=${evaluate.batch_size} split=unexplored skip_missing_split=true
+      out_dir=reports/eval-unexplored/${item.model}-${item.dataset}
+    deps:
+      - models/${item.model}-${item.dataset}
+      - data/normalised/${item.dataset}
+      - src/uwpose/evaluate.py
+      - src/uwpose/metrics.py
+      - src/uwpose/baselines.py
+      - src/uwpose/plots.py
+      - src/uwpose/models
+      - src/uwpose/data
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
+      - src/uwpose/config.py
+      - src/uwpose/dataset.py
+      - src/uwpose/geometry.py
+      - src/uwpose/normalise.py
+      - conf/evaluate.yaml
+      - conf/paths
+    outs:
+      - reports/eval-unexplored/${item.model}-${item.dataset}
+
   report:
     cmd: >-
-      uwpose report --eval-dir reports/eval --normalised-dir data/normalised
-      --params params.yaml --out reports/results.md --metrics-out reports/metrics.json
+      uwpose report --eval-dir reports/eval --unexplored-dir reports/eval-unexplored
+      --normalised-dir data/normalised --params params.yaml --out reports/results.md
+      --metrics-out reports/metrics.json
     deps:
       - reports/eval
+      - reports/eval-unexplored
       - src/uwpose/report.py
       - src/uwpose/__init__.py
       - src/uwpose/atomic.py

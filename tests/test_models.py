@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 import torch
 import torchvision
+from omegaconf import OmegaConf
 
+from uwpose.config import config_dir
 from uwpose.models import (
     BACKBONES,
     HEADS,
@@ -277,3 +279,60 @@ def test_fused_optimiser_gradients_are_clipped_under_bf16_mixed(algorithm: str) 
         assert torch.all(grads == grads[0])  # one common factor
     else:
         assert torch.all(grads == 0.5)
+
+
+CONF = config_dir()
+
+
+def test_metric_loss_measures_positions_in_metres_per_axis() -> None:
+    # One normalised unit is 0.2 m along x, 0.1 m along y and 0.05 m along z.
+    unit = torch.tensor([0.2, 0.1, 0.05])
+    p_true = torch.zeros(1, 3)
+    q = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
+    for axis, metres in enumerate(unit.tolist()):
+        p_pred = torch.zeros(1, 3)
+        p_pred[0, axis] = 1.0  # one normalised unit off along this axis
+        lp, _ = pose_terms(p_pred, q, p_true, q, unit)
+        assert lp.item() == pytest.approx(metres)
+        lp_paper, _ = pose_terms(p_pred, q, p_true, q)
+        assert lp_paper.item() == pytest.approx(1.0)  # loss=paper: the same length everywhere
+
+
+def test_beta_in_words() -> None:
+    from uwpose.geometry import metre_equivalent_deg
+
+    # beta 30 on metres: 1 m weighs like 3.82 deg (not 30 deg); beta 3: 38.4 deg.
+    assert metre_equivalent_deg(30.0) == pytest.approx(3.82, abs=0.01)
+    assert metre_equivalent_deg(3.0) == pytest.approx(38.38, abs=0.01)
+    q = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
+    angle = np.radians(metre_equivalent_deg(3.0))
+    turned = torch.tensor([[np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)]], dtype=torch.float32)
+    _, lq = pose_terms(q[:, :3], turned, q[:, :3], q)
+    assert 3.0 * lq.item() == pytest.approx(1.0, rel=1e-5)  # costs as much as 1 m
+    assert metre_equivalent_deg(0.25) == 180.0
+
+
+def test_loss_configs_compose_and_position_units_are_checked() -> None:
+    from uwpose.models.losses import position_units
+
+    paper = OmegaConf.load(CONF / "loss" / "paper.yaml")
+    metric = OmegaConf.load(CONF / "loss" / "metric.yaml")
+    assert position_units(dict(paper)) == "normalised" and paper.beta == 30.0
+    assert position_units(dict(metric)) == "metric"
+    with pytest.raises(ValueError, match="loss.position_units: expected one of metric, norm"):
+        build_loss({"kind": "fixed", "beta": 1.0, "position_units": "feet"})
+
+
+def test_selection_score_counts_position_and_orientation() -> None:
+    from uwpose.models.regressor import SelectionConfig
+
+    pose = SelectionConfig.from_dict({"score": "pose", "view_distance_m": 1.0})
+    assert pose.score_of(0.05, 2.0) == pytest.approx(0.05 + np.radians(2.0))
+    position = SelectionConfig.from_dict({"score": "position"})
+    assert position.score_of(0.05, 2.0) == 0.05
+    with pytest.raises(ValueError, match="selection.score: expected pose or position"):
+        SelectionConfig.from_dict({"score": "loss"})
+    with pytest.raises(ValueError, match="selection.view_distance_m: expected a distance"):
+        SelectionConfig.from_dict({"view_distance_m": -1})
+    with pytest.raises(ValueError, match="selection: unknown setting"):
+        SelectionConfig.from_dict({"monitor": "x"})

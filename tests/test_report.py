@@ -175,3 +175,58 @@ def test_compare_prints_runs_side_by_side_by_id_or_name(tmp_path: Path):
     assert "test_accuracy" not in text
     with pytest.raises(ValueError, match="no run with that id or run name"):
         compare.compare(["missing-run"], uri, ["*"])
+
+
+def _write_unexplored(eval_dir: Path, model: str, dataset: str, position_m: float) -> None:
+    _write_eval(eval_dir, model, dataset, position_m)
+    path = eval_dir / f"{model}-{dataset}" / "metrics.json"
+    write_json(path, {**read_json(path), "split": "unexplored"})
+
+
+def test_unexplored_pass_gets_its_own_table_and_metrics(evals: Path, tmp_path: Path):
+    unexplored = tmp_path / "reports" / "eval-unexplored"
+    _write_unexplored(unexplored, "posenet_googlenet", "tank1", 0.15)
+    skipped = unexplored / "posenet_resnet50-tank1"
+    skipped.mkdir(parents=True)
+    write_json(skipped / "metrics.json", {"split": "unexplored", "n": 0, "skipped": "no rows"})
+    out = tmp_path / "reports" / "results.md"
+    report.write_report(evals, out, metrics_out=tmp_path / "m.json", unexplored_dir=unexplored)
+    text = out.read_text()
+    section = text.split("## Unexplored pass")[1].split("## Learning check")[0]
+    row = _row(section, "Tank 1")
+    assert row[1].startswith("0.15 m") and row[2] == "not run"  # a skipped pass is no cell
+    assert _row(text, "Tank 1")[1].startswith("0.05 m")  # the test table is unchanged
+    summary = read_json(tmp_path / "m.json")
+    assert summary["tank1_unexplored"]["posenet_googlenet"]["position_median_m"] == 0.15
+
+
+def test_orientation_check_retrieval_and_beta_in_words(evals: Path, tmp_path: Path):
+    path = evals / "posenet_googlenet-tank1" / "metrics.json"
+    write_json(path, {**read_json(path), "beta": 3.0, "position_units": "metric"})
+    out = tmp_path / "results.md"
+    report.write_report(evals, out)
+    text = out.read_text()
+    lines = text.splitlines()
+    at = lines.index(next(ln for ln in lines if ln.startswith("- **Tank 1**, position")))
+    # mean orientation 20 deg: a rotating dataset, half is 10; the models' 1.5 deg is below
+    assert "half is 10°" in lines[at + 1] and "posenet_googlenet 1.5° below" in lines[at + 1]
+    retrieval = text.split("## Against retrieval")[1].split("## Loss weight")[0]
+    assert "best model posenet_googlenet 0.05 m against retrieval's 0.08 m" in retrieval
+    assert "beats it by 1.60x" in retrieval
+    assert "- **Simulator**: best model poselstm_resnet50 0.02 m" in retrieval
+    assert "beta 3 on metres: 1 m of position error costs as much as 38.4°" in text
+
+
+def test_orientation_is_not_checked_where_the_dataset_hardly_rotates(tmp_path: Path):
+    eval_dir = tmp_path / "eval"
+    _write_eval(eval_dir, "posenet_googlenet", "tank1", 0.05)
+    path = eval_dir / "posenet_googlenet-tank1" / "metrics.json"
+    data = read_json(path)
+    data["baselines"]["mean_pose"] = _block(0.3, 0.8)  # translation only: tracker noise
+    data["baselines"]["nearest_neighbour"] = _block(0.01, 0.5)
+    write_json(path, data)
+    out = tmp_path / "results.md"
+    report.write_report(eval_dir, out, datasets=["tank1"])
+    text = out.read_text()
+    assert "Orientation: not checked, the dataset hardly rotates" in text
+    assert "does NOT beat it" in text

@@ -271,12 +271,16 @@ def log_to_mlflow(result: dict[str, Any], files: Path, summary: dict, cfg: DictC
 def _model_info(model, summary: dict | None) -> dict[str, Any]:
     """backbone, head and beta: from the train summary, else the checkpoint's hparams."""
     hparams = model.hparams
+    loss = hparams.get("loss") or {}
     fallback = {
         "backbone": hparams["model"].get("backbone"),
         "head": hparams["model"].get("head"),
-        "beta": (hparams.get("loss") or {}).get("beta"),
+        "beta": loss.get("beta"),
     }
-    return {k: (summary or {}).get(k, fallback[k]) for k in fallback}
+    info = {k: (summary or {}).get(k, fallback[k]) for k in fallback}
+    # Checkpoints from before the metric loss trained on normalised positions.
+    info["position_units"] = loss.get("position_units", "normalised")
+    return info
 
 
 def _baseline_results(

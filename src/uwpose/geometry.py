@@ -12,6 +12,7 @@ scalar-first order and the hemisphere at the boundary, where libraries disagree.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -184,3 +185,14 @@ def interpolate_poses(
 def euler_rpy_deg(q_wxyz: ArrayLike) -> np.ndarray:
     """Roll, pitch, yaw (extrinsic x-y-z, degrees) of w-first quaternions, for plots."""
     return rotation_from_quat(q_wxyz).as_euler("xyz", degrees=True)
+
+
+def metre_equivalent_deg(beta: float) -> float:
+    """The rotation angle (deg) whose quaternion distance, times beta, costs as much as 1.
+
+    With metric positions: "1 m of position error costs as much as this many degrees".
+    beta * 2 sin(theta / 4) = 1; beyond beta < 0.5 no rotation costs that much (180 deg).
+    """
+    if beta <= 0.5:
+        return 180.0 if beta > 0 else math.inf
+    return math.degrees(4.0 * math.asin(1.0 / (2.0 * beta)))

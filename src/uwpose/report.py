@@ -1,10 +1,14 @@
 """The report stage: every evaluation's metrics.json -> reports/results.md.
 
-``uwpose report --eval-dir reports/eval --normalised-dir data/normalised
---out reports/results.md`` reads ``<eval-dir>/<model>-<dataset>/metrics.json`` and
-writes, atomically, the seed paper's Table 1 layout (datasets x models, plus the
-mean-pose and nearest-neighbour baselines), the learning check against the
-mean-position baseline, the paper's own Table 1 as a reference, details
+``uwpose report --eval-dir reports/eval --unexplored-dir reports/eval-unexplored
+--normalised-dir data/normalised --out reports/results.md`` reads
+``<eval-dir>/<model>-<dataset>/metrics.json`` (the test pass, inside the training
+envelope) and the same under ``--unexplored-dir`` (the pass outside it), and writes,
+atomically, the seed paper's Table 1 layout for each pass (datasets x models, plus the
+mean-pose and nearest-neighbour baselines), the learning check (position against the
+mean-position baseline; orientation against the mean orientation where the dataset
+rotates), whether the best model beats retrieval, what the loss's beta means, the
+paper's own Table 1 as a reference, details
 (percentiles, accuracy, inference time), the figures, the MLflow run ids, the
 dataset fingerprints and the git commit. A missing or unreadable evaluation is a
 "not run" cell, never a crash.
@@ -19,6 +23,7 @@ from typing import Any
 
 from uwpose.atomic import atomic_file, read_json, write_json
 from uwpose.config import project_root
+from uwpose.geometry import metre_equivalent_deg
 from uwpose.markdown import NOT_RUN, relative_link, table
 from uwpose.tracking import git_commit
 
@@ -59,7 +64,13 @@ PAPER_TABLE1: dict[str, dict[str, tuple[float, float] | None]] = {
         "poselstm_resnet50": (0.0406, 0.568),
     },
 }
-LEARNING_FRACTION = 1.0 / 3.0  # issue 2: a model's median must beat a third of the baseline's
+# A model has learned its position when its median is below a third of the mean-position
+# baseline's, and its orientation when below half of the mean orientation's, checked where
+# the dataset rotates: where the mean orientation is already within a few degrees (the
+# tracker's noise in a translation-only pass), there is little rotation to learn.
+LEARNING_FRACTION = 1.0 / 3.0
+ORIENTATION_FRACTION = 0.5
+ROTATING_MIN_DEG = 5.0  # mean-orientation baseline median from which a dataset rotates
 FIGURES = ("trajectory.png", "error_cdf.png", "error_time.png")
 
 
@@ -73,6 +84,7 @@ class Results:
     metrics: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
     labels: dict[str, str] = field(default_factory=lambda: dict(DATASETS))
+    unexplored: Results | None = None  # the same models on the unexplored pass
 
     def label(self, dataset: str) -> str:
         return self.labels.get(dataset, dataset)
@@ -104,6 +116,7 @@ def load_results(
     datasets: Sequence[str],
     models: Sequence[str],
     labels: dict[str, str] | None = None,
+    unexplored_dir: Path | None = None,
 ) -> Results:
     results = Results(Path(eval_dir), list(datasets), list(models))
     results.labels.update(labels or {})
@@ -117,6 +130,8 @@ def load_results(
             except (OSError, ValueError) as exc:
                 results.problems.append(f"{path}: unreadable ({exc}); shown as {NOT_RUN}")
                 continue
+            if data.get("skipped"):  # the dataset has no such pass (evaluate said so)
+                continue
             if not _valid_metrics(data):
                 results.problems.append(
                     f"{path}: no numeric position_error_m / orientation_error_deg mean and "
@@ -124,6 +139,9 @@ def load_results(
                 )
                 continue
             results.metrics[(model, dataset)] = data
+    if unexplored_dir is not None:
+        results.unexplored = load_results(unexplored_dir, datasets, models, labels)
+        results.problems += results.unexplored.problems
     return results
 
 
@@ -148,6 +166,14 @@ def _label(key: str, labels: dict[str, str]) -> str:
     return labels.get(key, key)
 
 
+def unexplored_lines(results: Results) -> list[str]:
+    """The unexplored pass's table, or why there is none."""
+    extra = results.unexplored
+    if extra is None or not extra.metrics:
+        return ["_No unexplored-pass evaluation found._"]
+    return main_table(extra)
+
+
 def main_table(results: Results) -> list[str]:
     header = ["Dataset", *(_label(m, MODELS) for m in results.models), *BASELINES.values()]
     rows = []
@@ -160,31 +186,89 @@ def main_table(results: Results) -> list[str]:
     return table(header, rows)
 
 
+def _verdicts(results: Results, dataset: str, key: str, limit: float, unit: str) -> str:
+    parts = []
+    for model in results.models:
+        block = results.get(model, dataset)
+        if block is None:
+            parts.append(f"{model} {NOT_RUN}")
+            continue
+        median = block[key]["median"]
+        parts.append(f"{model} {fmt(median, unit)} {'below' if median < limit else 'NOT below'}")
+    return "; ".join(parts)
+
+
 def learning_lines(results: Results) -> list[str]:
-    """Per dataset: the mean-position baseline median and each model's verdict."""
+    """Per dataset: the position and orientation checks, and each model's verdict."""
     lines = []
     for dataset in results.datasets:
         base = results.baselines(dataset).get("mean_pose")
         label = results.label(dataset)
         if not base:
-            lines.append(f"- **{label}**: mean-position baseline {NOT_RUN}.")
+            lines.append(f"- **{label}**: mean-pose baseline {NOT_RUN}.")
             continue
-        limit = base["position_error_m"]["median"] * LEARNING_FRACTION
-        verdicts = []
-        for model in results.models:
-            block = results.get(model, dataset)
-            if block is None:
-                verdicts.append(f"{model} {NOT_RUN}")
-                continue
-            median = block["position_error_m"]["median"]
-            verdict = "below" if median < limit else "NOT below"
-            verdicts.append(f"{model} {fmt(median, 'm')} {verdict}")
+        pos_base = base["position_error_m"]["median"]
+        ori_base = base["orientation_error_deg"]["median"]
+        pos_limit, ori_limit = pos_base * LEARNING_FRACTION, ori_base * ORIENTATION_FRACTION
         lines.append(
-            f"- **{label}**: mean-position baseline median "
-            f"{fmt(base['position_error_m']['median'], 'm')}, a third is {fmt(limit, 'm')}; "
-            + "; ".join(verdicts)
+            f"- **{label}**, position: mean-position baseline median {fmt(pos_base, 'm')}, a "
+            f"third is {fmt(pos_limit, 'm')}; "
+            + _verdicts(results, dataset, "position_error_m", pos_limit, "m")
             + "."
         )
+        if ori_base >= ROTATING_MIN_DEG:
+            lines.append(
+                f"  Orientation: mean-orientation baseline median {fmt(ori_base, 'deg')}, half "
+                f"is {fmt(ori_limit, 'deg')}; "
+                + _verdicts(results, dataset, "orientation_error_deg", ori_limit, "deg")
+                + "."
+            )
+        else:
+            lines.append(
+                f"  Orientation: not checked, the dataset hardly rotates (mean-orientation "
+                f"baseline median {fmt(ori_base, 'deg')}, under {ROTATING_MIN_DEG:g}°)."
+            )
+    return lines
+
+
+def retrieval_lines(results: Results) -> list[str]:
+    """Per dataset: does the best model (lowest median position) beat nearest neighbour?"""
+    lines = []
+    for dataset in results.datasets:
+        nearest = results.baselines(dataset).get("nearest_neighbour")
+        ran = [(m, b) for m in results.models if (b := results.get(m, dataset))]
+        if not nearest or not ran:
+            continue
+        model, block = min(ran, key=lambda mb: mb[1]["position_error_m"]["median"])
+        ours, theirs = block["position_error_m"]["median"], nearest["position_error_m"]["median"]
+        verdict = f"beats it by {theirs / ours:.2f}x" if ours < theirs else "does NOT beat it"
+        lines.append(
+            f"- **{results.label(dataset)}**: best model {model} {fmt(ours, 'm')} against "
+            f"retrieval's {fmt(theirs, 'm')} (median position): {verdict}."
+        )
+    return lines
+
+
+def beta_lines(results: Results) -> list[str]:
+    """What the loss weight meant for the models in the table."""
+    seen = sorted({(str(b.get("position_units", "normalised")), b.get("beta"))
+                   for b in results.metrics.values()}, key=str)  # fmt: skip
+    lines = []
+    for units, beta in seen:
+        if beta is None:
+            lines.append("- learned weights (Kendall and Cipolla): no fixed beta.")
+        elif units == "metric":
+            lines.append(
+                f"- beta {float(beta):g} on metres: 1 m of position error costs as much as "
+                f"{metre_equivalent_deg(float(beta)):.3g}° of orientation error "
+                f"(1 cm as much as {metre_equivalent_deg(float(beta)) / 100:.2g}°)."
+            )
+        else:
+            lines.append(
+                f"- beta {float(beta):g} on normalised positions (`loss=paper`): one unit is "
+                f"half of each axis's training range, so 1 m means a different angle on every "
+                f"dataset and axis."
+            )
     return lines
 
 
@@ -293,12 +377,36 @@ def render(results: Results, out: Path, normalised_dir: Path | None, commit: str
         "",
         *main_table(results),
         "",
-        "## Learning check",
+        "## Unexplored pass",
         "",
-        "A model has learned more than the mean when its median position error is below a "
-        "third of the mean-position baseline's median.",
+        "The same models on each scenario's `unexplored` pass: flown outside the training "
+        "envelope (other heights in tank 1, stations never trained on in tank 2, a 20 % "
+        "larger radius around the pipe). Read by evaluation only, like the test pass.",
+        "",
+        *unexplored_lines(results),
+        "",
+        "## Learning check (test pass)",
+        "",
+        "A model has learned its position when its median position error is below a "
+        f"third of the mean-position baseline's median, and its orientation when its median "
+        f"is below half of the mean orientation's (checked where the dataset rotates: a "
+        f"mean-orientation median of {ROTATING_MIN_DEG:g}° or more).",
         "",
         *learning_lines(results),
+        "",
+        "## Against retrieval",
+        "",
+        "A regressor that does not beat nearest-neighbour image retrieval has learned a "
+        "lookup table of its training images, not more (Sattler et al., CVPR 2019).",
+        "",
+        *(retrieval_lines(results) or ["_No model and baseline to compare._"]),
+        "",
+        "## Loss weight",
+        "",
+        "L = ||p - p_hat|| + beta ||q - q_hat||; for unit quaternions ||q - q_hat|| = "
+        "2 sin(theta / 4), theta the angle between them.",
+        "",
+        *(beta_lines(results) or ["_No evaluation found._"]),
         "",
         "## Seed paper, Table 1 (reference)",
         "",
@@ -340,13 +448,17 @@ def _headline(block: dict[str, Any]) -> dict[str, float]:
 
 
 def summary_metrics(results: Results) -> dict[str, dict[str, dict[str, float]]]:
-    """{dataset: {model or baseline: headline errors}} of the cells that ran (DVC metrics)."""
+    """{dataset: {model or baseline: headline errors}} of the cells that ran (DVC metrics);
+    the unexplored pass under ``<dataset>_unexplored``."""
     summary: dict[str, dict[str, dict[str, float]]] = {}
     for dataset in results.datasets:
         cells = {m: _headline(b) for m in results.models if (b := results.get(m, dataset))}
         cells |= {f"baseline_{k}": _headline(b) for k, b in results.baselines(dataset).items()}
         if cells:
             summary[dataset] = cells
+    if results.unexplored is not None:
+        extra = summary_metrics(results.unexplored)
+        summary |= {f"{dataset}_unexplored": cells for dataset, cells in extra.items()}
     return summary
 
 
@@ -358,9 +470,10 @@ def write_report(
     models: Sequence[str] = tuple(MODELS),
     metrics_out: Path | None = None,
     labels: dict[str, str] | None = None,
+    unexplored_dir: Path | None = None,
 ) -> Results:
     """Write results.md (and, if asked, the headline numbers as JSON for `dvc metrics`)."""
-    results = load_results(eval_dir, datasets, models, labels)
+    results = load_results(eval_dir, datasets, models, labels, unexplored_dir)
     text = render(results, out, normalised_dir, git_commit(project_root()))
     if metrics_out is not None:
         write_json(metrics_out, summary_metrics(results))
@@ -408,6 +521,12 @@ def register(subparsers: Any) -> None:
     )
     root = project_root()
     parser.add_argument("--eval-dir", type=Path, default=root / "reports" / "eval")
+    parser.add_argument(
+        "--unexplored-dir",
+        type=Path,
+        default=None,
+        help="evaluations of the unexplored pass (dvc.yaml: reports/eval-unexplored)",
+    )
     parser.add_argument("--normalised-dir", type=Path, default=root / "data" / "normalised")
     parser.add_argument("--out", type=Path, default=root / "reports" / "results.md")
     parser.add_argument("--datasets", nargs="+", default=list(DATASETS), metavar="DATASET")
@@ -440,6 +559,7 @@ def _run(args: Any) -> int:
         args.models,
         args.metrics_out,
         labels,
+        args.unexplored_dir,
     )
     cells = len(results.datasets) * len(results.models)
     print(f"wrote {args.out}: {len(results.metrics)} of {cells} cells")

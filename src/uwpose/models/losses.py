@@ -22,10 +22,10 @@ them; ``metre_equivalent_deg`` turns beta into words.
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import nn
+
+from uwpose.geometry import metre_equivalent_deg  # noqa: F401  (re-exported)
 
 LOSSES = ("fixed", "learned")
 POSITION_UNITS = ("metric", "normalised")
@@ -56,17 +56,6 @@ def pose_terms(
         difference = difference * position_unit
     lp = torch.linalg.vector_norm(difference, dim=-1).mean()
     return lp, quaternion_distance(q_true, q_pred).mean()
-
-
-def metre_equivalent_deg(beta: float) -> float:
-    """The rotation angle (deg) whose quaternion distance, times beta, costs as much as 1.
-
-    With metric positions: "1 m of position error costs as much as this many degrees".
-    beta * 2 sin(theta / 4) = 1; beyond beta < 0.5 no rotation costs that much (180 deg).
-    """
-    if beta <= 0.5:
-        return 180.0 if beta > 0 else math.inf
-    return math.degrees(4.0 * math.asin(1.0 / (2.0 * beta)))
 
 
 class FixedWeightLoss(nn.Module):
