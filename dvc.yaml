@@ -209,6 +209,7 @@ stages:
       - src/uwpose/__init__.py
       - src/uwpose/atomic.py
       - src/uwpose/config.py
+      - src/uwpose/geometry.py
       - src/uwpose/markdown.py
       - src/uwpose/tracking.py
     params:
