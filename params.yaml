@@ -24,7 +24,7 @@ train:
   crop: 56                 # centre crop (paper: 224)
   batch_size: 32
   max_epochs: 10
-  beta: 30
+  beta: 1                  # metric loss (conf/loss/metric.yaml): 1 m costs like 120 deg
   seed: 42
   experiment: demo         # conf/experiment/<name>.yaml: optimiser, schedule, precision
 

@@ -7,7 +7,7 @@ Random-initialised weights (latency does not depend on them). Eager paths time
 graph on a raw uint8 S x S RGB image (S = R * 256 / 224: the resize, crop,
 normalisation and de-normalisation included). Printed beside the bare torchvision
 ResNet-50 at the same resolution, eager fp32 and bf16, measured in the same run
-(shared/notes/machine.md: 37 ms fp32, 23 ms bf16 p50 at 224 on this 2-core CPU).
+(measured earlier on the 2-core Intel Xeon with AMX: 37 ms fp32, 23 ms bf16 p50 at 224).
 ``--int8`` adds ONNX Runtime with static int8 quantisation (uwpose export --quantize int8,
 conf/export/int8.yaml; calibrated here on random images, which sets the speed, not the
 accuracy). ``--profile`` prints, per ONNX Runtime path, where its time goes: the share

@@ -23,7 +23,7 @@ speed drifts by 10-30 % within a minute: run to run they vary by about 0.03, whe
 timing each loop on its own varied by 0.25. ``--repeats N`` prints the median of N
 runs. ``ratio`` compares wall time, ``cpu ratio`` process CPU time (work done,
 background threads included). bf16 against fp32 depends on the processor: about 2x
-with AMX tiles (shared/notes/machine.md); with AVX-512-BF16 alone (AMD Zen 4)
+with AMX tiles (Intel Xeon); with AVX-512-BF16 alone (AMD Zen 4)
 1.8-2.1x at 224 px and 1.2-1.5x at the demo's 56 px, whose small convolutions leave
 more of the step to memory-bound work. The paper's resolution:
 ``--crop 224 --batch 16``.

@@ -8,10 +8,14 @@ defaults:
   - override /scheduler: onecycle   # warm-up then anneal: fast, stable from scratch
   - override /trainer: cpu
 
+# The recipe is the winner of benchmarks/ablate_recipe.py (docs/recipe.md), chosen on
+# validation medians: metric loss with beta 1 (conf/loss/metric.yaml), batch 32, no
+# gradient clipping, no auxiliary heads.
 data:
-  batch_size: 16         # more updates per epoch; throughput drops < 20 % from 32
+  batch_size: 32         # 16 was unstable under the one-cycle peak (tank 2: 4.6 -> 25 cm)
 model:
   pretrained: none
+  aux_heads: false       # PoseNet's auxiliary regressors: no better here, and slower
   dropout: 0.1           # 0.5 (paper) slows learning a lot in a handful of epochs
   zero_init_residual: true  # ResNets start as identity blocks: trains from scratch in few epochs
 optimizer:
@@ -19,4 +23,5 @@ optimizer:
   weight_decay: 0.0
 trainer:
   max_epochs: 10
-  gradient_clip_val: 5.0
+  # No clipping: at 5 it cut most steps short (simulator 0.24 -> 0.79 m, tank 2 4.6 -> 18 cm).
+  gradient_clip_val: null

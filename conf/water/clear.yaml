@@ -1,4 +1,4 @@
-# Clear tank water, between pure water and Jerlov IB (shared/notes/underwater-imaging.md).
+# Clear tank water, between pure water and Jerlov IB, after Jerlov's tables.
 # Channels R, G, B = 600, 525, 450 nm; coefficients in 1/m.
 # beta_D (direct signal) defaults to c = a + b; beta_B (backscatter) to
 # a + backscatter_retained * b; set either explicitly to override (uwpose.synth.water).

@@ -1,4 +1,4 @@
-# Jerlov 3C coastal water, measured a and b (shared/notes/underwater-imaging.md). R, G, B; 1/m.
+# Jerlov 3C coastal water, measured a and b, from Jerlov's tables. R, G, B; 1/m.
 name: coastal
 description: Jerlov 3C coastal water, measured coefficients
 a: [0.268, 0.132, 0.200]

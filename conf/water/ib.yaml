@@ -1,4 +1,4 @@
-# Jerlov IB, measured a and b (shared/notes/underwater-imaging.md). R, G, B; 1/m.
+# Jerlov IB, measured a and b, from Jerlov's tables. R, G, B; 1/m.
 name: ib
 description: Jerlov IB open ocean, measured coefficients
 a: [0.227, 0.052, 0.041]

@@ -41,7 +41,7 @@ MODELS = {
 }
 BASELINES = {"mean_pose": "Mean pose (train)", "nearest_neighbour": "Nearest neighbour"}
 # The paper's Table 1 (mean position m, mean orientation deg), transcribed from
-# shared/paper/peng-2024-improved-pose-regressors-underwater.tex; None = "NA" there.
+# the paper's results table; None = "NA" there.
 PAPER_TABLE1: dict[str, dict[str, tuple[float, float] | None]] = {
     "simulator": {
         "posenet_googlenet": (0.0891, 2.91),
