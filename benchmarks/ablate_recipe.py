@@ -13,8 +13,8 @@ neighbour retrieval (thumbnail + HOG) on the same validation frames, so a row re
         --variant 'beta1=loss.beta=1' --variant 'beta10=loss.beta=10'
     .venv/bin/python benchmarks/ablate_recipe.py --out docs/ablation.md --json ablation.json
 
-Variants are cumulative only where their overrides say so: each is written out in full
-below. Runs are sequential (2 cores: two trainings at once would halve both).
+Each variant's overrides are written out in full below. Runs are sequential (2 cores:
+two trainings at once would halve both, and the seconds column would mean nothing).
 """
 
 from __future__ import annotations
@@ -34,19 +34,22 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATASETS = ("simulator", "tank1", "tank2")
 # The pipeline's demo settings (params.yaml train.*) that the base reproduces.
 BASE = ("experiment=demo", "data.crop=56", "trainer.max_epochs=10", "logger=none")
-PAPER_LOSS = ("loss=paper",)
-# name -> overrides on top of BASE. The first is the recipe before this ablation.
+# The recipe before the ablation (conf/experiment/demo.yaml then) and the candidate.
+OLD = ("loss=paper", "data.batch_size=16", "trainer.gradient_clip_val=5", "model.aux_heads=true")
+NEW = ("loss.beta=3", "data.batch_size=32", "trainer.gradient_clip_val=null",
+       "model.aux_heads=false")  # fmt: skip
+# name -> overrides on top of BASE: the old recipe, the candidate, the candidate with one
+# old setting added back, and the candidate at other betas or lengths (docs/recipe.md).
 VARIANTS: dict[str, tuple[str, ...]] = {
-    "old_demo": (*PAPER_LOSS, "data.batch_size=16", "trainer.gradient_clip_val=5"),
-    "metric_b3": ("loss.beta=3", "data.batch_size=16", "trainer.gradient_clip_val=5"),
-    "metric_b3_noclip": ("loss.beta=3", "data.batch_size=16", "trainer.gradient_clip_val=null"),
-    "noclip_bs32": ("loss.beta=3", "data.batch_size=32", "trainer.gradient_clip_val=null"),
-    "noclip_bs32_noaux": (
-        "loss.beta=3",
-        "data.batch_size=32",
-        "trainer.gradient_clip_val=null",
-        "model.aux_heads=false",
-    ),
+    "old_demo": OLD,
+    "new": NEW,
+    "new+paper_loss": (*NEW, "loss=paper"),
+    "new+clip5": (*NEW, "trainer.gradient_clip_val=5"),
+    "new+bs16": (*NEW, "data.batch_size=16"),
+    "new+aux": (*NEW, "model.aux_heads=true"),
+    "new_beta1": (*NEW, "loss.beta=1"),
+    "new_beta10": (*NEW, "loss.beta=10"),
+    "new_20ep": (*NEW, "trainer.max_epochs=20"),
 }
 
 
