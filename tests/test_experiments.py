@@ -62,6 +62,7 @@ def test_paper_profile_from_the_readme_sets_paper_sizes_on_every_stage(tmp_path:
         cfg = compose("train", overrides=train[2:])
     assert cfg.data.crop == 224 and cfg.data.batch_size == 64
     assert cfg.model.pretrained == "imagenet" and cfg.loss.beta == 30
+    assert cfg.loss.position_units == "normalised"  # the paper's loss (loss=paper)
     assert cfg.trainer.accelerator == "gpu" and cfg.trainer.max_epochs == 300
 
 

@@ -5,6 +5,7 @@
 defaults:
   - override /trainer: gpu
   - override /scheduler: none
+  - override /loss: paper    # eq. 1 on normalised positions, as the paper writes it
 
 data:
   crop: 224
