@@ -158,7 +158,9 @@ def test_own_recording_from_params_to_a_row_of_the_results(project):
     assert len(cells) == 4  # dataset, the one model, two baselines
     assert all(re.match(r"\d[\d.e-]* m, \d[\d.e-]*° \(median ", c) for c in cells[1:]), row
     summary = json.loads((work / "reports" / "metrics.json").read_text())
-    assert set(summary) == {"tank1", "tank1_aug", "my_dive"}
+    # Each dataset's test pass, and its unexplored pass (outside the training envelope).
+    datasets = {"tank1", "tank1_aug", "my_dive"}
+    assert set(summary) == datasets | {f"{d}_unexplored" for d in datasets}
     assert summary["my_dive"]["posenet_googlenet"]["position_median_m"] >= 0
 
 

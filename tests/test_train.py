@@ -353,7 +353,7 @@ def test_mlflow_run_has_tags_params_metrics_and_artifacts(trained: Trained) -> N
     assert tags["beta"] == str(float(prep.cfg.loss.beta)) and tags["position_units"] == "metric"
     assert tags["dataset_fingerprint"] == summary["dataset_fingerprint"] and tags["git_commit"]
     assert run.data.params["model.backbone"] == "googlenet"
-    assert run.data.params["loss.beta"] == "30.0"
+    assert run.data.params["loss.beta"] == str(float(prep.cfg.loss.beta))
     assert all(len(v) <= 250 for v in run.data.params.values())
     history = client.get_metric_history(run.info.run_id, "val/position_median_m")
     assert len(history) == LEARNING_EPOCHS
