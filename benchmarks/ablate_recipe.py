@@ -94,12 +94,18 @@ def val_baselines(normalised: Path) -> dict[str, float]:
 
 
 def train_once(
-    model: str, dataset: str, normalised: Path, overrides: tuple[str, ...], run_dir: Path, seed: int
+    model: str,
+    dataset: str,
+    normalised: Path,
+    overrides: tuple[str, ...],
+    run_dir: Path,
+    seed: int,
+    base: tuple[str, ...] = BASE,
 ) -> dict:
     command = [
         sys.executable, "-m", "uwpose.cli", "train", f"model={model}", f"data.name={dataset}",
         f"data.root={normalised}", f"run_dir={run_dir}", f"seed={seed}",
-        "keep_last_checkpoint=false", *BASE, *overrides,
+        "keep_last_checkpoint=false", *base, *overrides,
     ]  # fmt: skip
     start = time.perf_counter()
     done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
@@ -159,9 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="write the Markdown table here")
     parser.add_argument("--json", type=Path, default=None, help="write every run's summary here")
     args = parser.parse_args(argv)
-    global BASE
-    if args.base is not None:
-        BASE = tuple(args.base)
+    base = BASE if args.base is None else tuple(args.base)
     variants = dict(args.variant) or VARIANTS
     refs = {d: val_baselines(args.normalised_dir / d) for d in args.datasets}
     rows = []
@@ -170,7 +174,13 @@ def main(argv: list[str] | None = None) -> int:
             for seed in args.seeds:
                 run_dir = args.work / f"{name}-{dataset}-{seed}"
                 summary = train_once(
-                    args.model, dataset, args.normalised_dir / dataset, overrides, run_dir, seed
+                    args.model,
+                    dataset,
+                    args.normalised_dir / dataset,
+                    overrides,
+                    run_dir,
+                    seed,
+                    base,
                 )
                 rows.append({"variant": name, "dataset": dataset, "seed": seed,
                              "overrides": list(overrides), **summary})  # fmt: skip
@@ -183,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
                 )
     header = (
         f"{args.model}, validation medians of the selected checkpoint (median over seeds "
-        f"{args.seeds}); base `{' '.join(BASE)}`; commit {git_commit()}; {cpu_name()}"
+        f"{args.seeds}); base `{' '.join(base)}`; commit {git_commit()}; {cpu_name()}"
     )
     text = header + "\n\n" + table(rows, args.datasets, refs) + "\n"
     print("\n" + text)

@@ -67,3 +67,26 @@ def toy_dataset(tmp_path: Path) -> Callable[..., Path]:
         return write_toy_dataset(tmp_path / name, **kwargs)
 
     return make
+
+
+# A ResNet-18 with a tiny LSTM head: trains one epoch on 32 px crops in seconds.
+TINY_LSTM = ("model.backbone=resnet18", "model.head=lstm", "model.lstm_hidden=8",
+             "model.lstm_grid=[4,8]")  # fmt: skip
+
+
+def train_tiny(normalised: Path, name: str, run_dir: Path, *overrides: str) -> Path:
+    """One quiet epoch of the train app (no MLflow) on a normalised directory; best.ckpt."""
+    from hydra import compose, initialize_config_dir
+
+    from uwpose.config import config_dir, register_resolvers
+    from uwpose.train import fit, prepare
+
+    register_resolvers()
+    base = [f"data.root={normalised}", f"data.name={name}", "data.crop=32",
+            f"run_dir={run_dir}", "trainer.max_epochs=1", "logger=none",
+            "+trainer.enable_progress_bar=false", "callbacks.progress_bar=null",
+            *TINY_LSTM]  # fmt: skip
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=[*base, *overrides])
+    fit(prepare(cfg))
+    return run_dir / "best.ckpt"

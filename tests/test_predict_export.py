@@ -18,44 +18,25 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 import uwpose
 from uwpose.cli import main as cli
-from uwpose.config import config_dir, register_resolvers
 from uwpose.dataset import load_dataset
 from uwpose.evaluate import predict_split
 from uwpose.export import build_pipeline, int8_settings, scoped_nodes
 from uwpose.geometry import orientation_error_deg
 from uwpose.inference import Pose, model_crop
 from uwpose.normalise import normalise_dataset
-from uwpose.train import fit, prepare
 
 LEFT_TOPIC = "/stereo/left/image_raw/compressed"
-TINY = ["model.backbone=resnet18", "model.head=lstm", "model.lstm_hidden=8"]
-TINY += ["model.lstm_grid=[4,8]", "model.dropout=0.1"]
 
 
 def _train(normalised: Path, run_dir: Path) -> Path:
-    register_resolvers()
-    overrides = [
-        f"data.root={normalised}",
-        "data.name=tank1",
-        "data.crop=32",
-        "data.batch_size=8",
-        f"run_dir={run_dir}",
-        "experiment=demo",
-        "trainer.max_epochs=1",
-        "logger=none",
-        "+trainer.enable_progress_bar=false",
-        "callbacks.progress_bar=null",
-        *TINY,
-    ]
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=overrides)
-    fit(prepare(cfg))
-    return run_dir / "best.ckpt"
+    from conftest import train_tiny
+
+    extra = ("data.batch_size=8", "experiment=demo", "model.dropout=0.1")
+    return train_tiny(normalised, "tank1", run_dir, *extra)
 
 
 @pytest.fixture(scope="module")

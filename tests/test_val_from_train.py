@@ -13,10 +13,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
 from uwpose.cli import main as cli
-from uwpose.config import config_dir, register_resolvers
 from uwpose.dataset import load_dataset
 from uwpose.geometry import Pose, quat_from_rotation
 from uwpose.ingest import ingest
@@ -134,30 +132,10 @@ def test_cambridge_with_only_train_and_test_lists_ingests_normalises_and_trains(
     normalised = work / "normalised"
     argv = ["normalise", str(cambridge["ds"]), "--out", str(normalised), "--size", "40"]
     assert cli([*argv, "--workers", "1"]) == 0
-    register_resolvers()
-    overrides = [
-        f"data.root={normalised}",
-        "data.name=KingsCollege",
-        "data.crop=32",
-        "data.batch_size=16",
-        f"run_dir={work / 'run'}",
-        "model=poselstm_resnet50",
-        "trainer.max_epochs=1",
-        "logger=none",
-        "threads=1",
-        "+trainer.enable_progress_bar=false",
-        "callbacks.progress_bar=null",
-        "model.backbone=resnet18",
-        "model.pretrained=none",
-        "model.lstm_hidden=8",
-        "model.lstm_grid=[4,8]",
-    ]
-    from uwpose.train import fit, prepare
+    from conftest import train_tiny
 
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=overrides)
-    fit(prepare(cfg))
-    assert (work / "run" / "best.ckpt").is_file()
+    extra = ("data.batch_size=16", "model=poselstm_resnet50", "threads=1", "model.pretrained=none")
+    assert train_tiny(normalised, "KingsCollege", work / "run", *extra).is_file()
 
 
 def test_enabled_false_keeps_the_native_split_without_val(tmp_path: Path) -> None:

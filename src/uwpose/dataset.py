@@ -47,7 +47,6 @@ MANIFEST_COLUMNS = (
 # ``test`` lies inside the training envelope (a re-inspection), ``unexplored`` outside it;
 # both are held out like ``test``: read by evaluation only.
 SPLITS = ("train", "val", "test", "unexplored")
-HELD_OUT_SPLITS = ("test", "unexplored")
 CAMERAS = ("left", "right")
 POSE_CONVENTION = (
     "T_wc camera-to-world: position = camera centre in the world frame (m); "

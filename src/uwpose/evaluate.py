@@ -347,21 +347,23 @@ def _skip_missing(cfg: DictConfig, data: NormalisedData, out_dir: Path) -> dict[
     return result
 
 
+def _out_dir(cfg: DictConfig, name: str) -> Path:
+    return Path(cfg.out_dir or Path(cfg.paths.reports_dir) / "eval" / f"{name}-{cfg.data.name}")
+
+
 def run_evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Evaluate ``cfg.checkpoint`` on ``cfg.split`` of ``cfg.data.root``; returns metrics.json."""
     checkpoint, data, model, device = _load_checked(cfg)
+    summary = _train_summary(checkpoint, cfg)
+    name = _model_name(summary, model)
     if cfg.get("skip_missing_split", False) and not data.has_split(cfg.split):
-        name = _model_name(_train_summary(checkpoint, cfg), model)
-        default = Path(cfg.paths.reports_dir) / "eval" / f"{name}-{cfg.data.name}"
-        return _skip_missing(cfg, data, Path(cfg.out_dir or default))
+        return _skip_missing(cfg, data, _out_dir(cfg, name))
     split = data.split(cfg.split)
     ids = [f["id"] for f in split.frames]
     pred, ms_per_image = predict_split(model, data.root, cfg.split, len(split), cfg, device)
     errors = _errors(split.poses, pred, ids)  # raises on a NaN or zero prediction
     pred[:, 3:7] = canonical_quat(pred[:, 3:7])
-    summary = _train_summary(checkpoint, cfg)
     thresholds = OmegaConf.to_container(cfg.metrics.thresholds)
-    name = _model_name(summary, model)
     result: dict[str, Any] = {
         "format": FORMAT_NAME,
         "format_version": FORMAT_VERSION,
@@ -380,8 +382,7 @@ def run_evaluate(cfg: DictConfig) -> dict[str, Any]:
     nn_ids = None
     if cfg.baselines.enabled:
         result["baselines"], nn_ids = _baseline_results(data, split, cfg, thresholds, curves)
-    out_dir = Path(cfg.out_dir or Path(cfg.paths.reports_dir) / "eval" / f"{name}-{cfg.data.name}")
-    _write_outputs(out_dir, cfg, result, split, pred, errors, curves, nn_ids, summary)
+    _write_outputs(_out_dir(cfg, name), cfg, result, split, pred, errors, curves, nn_ids, summary)
     if cfg.mlflow.enabled and not _run_id(summary):
         print(f"uwpose evaluate: no MLflow run in a train_summary.json beside {checkpoint}; "
               "metrics not logged to MLflow")  # fmt: skip

@@ -311,9 +311,7 @@ def _task(cfg: DictConfig) -> float:
         raise SystemExit(2) from None
     summary = fit(prep)
     best = summary["best_val_position_median_m"]
-    if (
-        best is None or summary["best_val_score"] is None
-    ):  # every validation prediction was non-finite: the model diverged
+    if summary["best_val_score"] is None:  # no finite validation error: the model diverged
         print(
             f"uwpose train: {summary['model']} produced no finite validation error", file=sys.stderr
         )

@@ -17,15 +17,13 @@
 q and -q are one rotation: Lq compares against the closer of the two
 (hemisphere-consistent), so a target near w = 0 does not pull the network across. For
 unit quaternions ||q - q_hat|| = 2 sin(theta / 4), theta the rotation angle between
-them; ``metre_equivalent_deg`` turns beta into words.
+them; ``uwpose.geometry.metre_equivalent_deg`` turns beta into words.
 """
 
 from __future__ import annotations
 
 import torch
 from torch import nn
-
-from uwpose.geometry import metre_equivalent_deg  # noqa: F401  (re-exported)
 
 LOSSES = ("fixed", "learned")
 POSITION_UNITS = ("metric", "normalised")
