@@ -85,6 +85,7 @@ def test_multirun_nests_each_trial_under_a_parent_run(tiny: Path, tmp_path: Path
         assert cells[:2] == [str(trial), f"loss.beta={(10, 30)[trial]}"]
         assert cells[2] == f"{summary['best_val_position_median_m']:.4f}"
         assert cells[3] == f"{summary['best_val_orientation_median_deg']:.2f}"
+        assert cells[6] == f"{summary['best_val_score']:.4f}"
     artifacts = MlflowClient(tracking_uri=uri).list_artifacts(parent.info.run_id)
     assert SWEEP_SUMMARY_NAME in {a.path for a in artifacts}
 
@@ -96,13 +97,14 @@ def test_sweep_table_shows_what_varies_and_marks_missing_results(tmp_path: Path)
         (tmp_path / str(trial) / ".hydra" / "overrides.yaml").write_text(overrides)
     summary = {"best_val_position_median_m": 0.123456, "best_val_orientation_median_deg": 4.5}
     summary |= {"val_mean_baseline_position_median_m": 0.5, "best_epoch": 3}
+    summary |= {"best_val_score": 0.2020}
     (tmp_path / "0" / "train_summary.json").write_text(json.dumps(summary))
     assert sweep_table(sweep_trials(tmp_path)).splitlines() == [
         "| trial | overrides | val position median (m) | val orientation median (deg) "
-        "| mean-position baseline (m) | best epoch |",
-        "|---|---|---|---|---|---|",
-        "| 0 | loss.beta=10 | 0.1235 | 4.50 | 0.5000 | 3 |",
-        "| 1 | loss.beta=30 | - | - | - | - |",  # failed or unfinished
+        "| mean-position baseline (m) | best epoch | val score (m) |",
+        "|---|---|---|---|---|---|---|",
+        "| 0 | loss.beta=10 | 0.1235 | 4.50 | 0.5000 | 3 | 0.2020 |",
+        "| 1 | loss.beta=30 | - | - | - | - | - |",  # failed or unfinished
     ]
 
 

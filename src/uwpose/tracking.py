@@ -165,6 +165,7 @@ SWEEP_COLUMNS = (
     ("best_val_orientation_median_deg", "val orientation median (deg)", ".2f"),
     ("val_mean_baseline_position_median_m", "mean-position baseline (m)", ".4f"),
     ("best_epoch", "best epoch", "d"),
+    ("best_val_score", "val score (m)", ".4f"),  # what best.ckpt and the sweepers minimise
 )
 
 
