@@ -96,6 +96,7 @@ stages:
     deps:
       - data/normalised/${item.dataset}
       - src/uwpose/train.py
+      - src/uwpose/rundir.py
       - src/uwpose/models
       - src/uwpose/data
       - src/uwpose/tracking.py
@@ -136,6 +137,7 @@ stages:
       - models/${item.model}-${item.dataset}
       - data/normalised/${item.dataset}
       - src/uwpose/evaluate.py
+      - src/uwpose/rundir.py
       - src/uwpose/metrics.py
       - src/uwpose/baselines.py
       - src/uwpose/plots.py
@@ -181,6 +183,7 @@ stages:
       - models/${item.model}-${item.dataset}
       - data/normalised/${item.dataset}
       - src/uwpose/evaluate.py
+      - src/uwpose/rundir.py
       - src/uwpose/metrics.py
       - src/uwpose/baselines.py
       - src/uwpose/plots.py

@@ -189,7 +189,12 @@ class Interleaved:
 
 
 def compose_cfg(
-    preset: str, data: Path, args: argparse.Namespace, scratch: Path, extra: list[str]
+    preset: str,
+    data: Path,
+    args: argparse.Namespace,
+    scratch: Path,
+    extra: list[str],
+    repeat: int = 0,
 ) -> DictConfig:
     """The train app's config for one preset; the bare loop reads model, optimiser and
     clipping from the same config."""
@@ -204,7 +209,7 @@ def compose_cfg(
         f"data.root={data}",
         f"data.crop={args.crop}",
         f"data.batch_size={args.batch}",
-        f"run_dir={scratch / preset}",
+        f"run_dir={scratch / preset / str(repeat)}",  # a run_dir holds one run
         f"logger.tracking_uri=sqlite:///{scratch / 'mlflow.db'}",
         "logger.log_checkpoint=false",
         f"+trainer.max_steps={args.warmup + args.steps}",
@@ -275,8 +280,11 @@ def main() -> None:
         columns = ("trainer", "bare", "ratio", "cpu ratio", "bare fp32", "bf16/fp32")
         print(f"{'preset':22s} " + " ".join(f"{c:>10s}" for c in columns) + "   (images/s)")
         for preset in args.presets:
-            cfg = compose_cfg(preset, data, args, scratch, extra)
-            row = np.median([measure(cfg, args) for _ in range(args.repeats)], axis=0)
+            runs = [
+                measure(compose_cfg(preset, data, args, scratch, extra, repeat), args)
+                for repeat in range(args.repeats)
+            ]
+            row = np.median(runs, axis=0)
             print(f"{preset:22s} " + " ".join(f"{v:10.2f}" for v in row), flush=True)
 
 

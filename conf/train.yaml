@@ -27,11 +27,37 @@ selection:
   score: pose
   view_distance_m: 1.0
 # Where best.ckpt, last.ckpt and train_summary.json go. Default: Hydra's output
-# directory, so sweep trials never overwrite each other; DVC passes models/<model>-<dataset>.
+# directory, so sweep trials never overwrite each other; DVC passes models/<model>-<dataset>
+# (and empties it first). A run_dir holding another run's files is refused unless resuming.
 run_dir: ${hydra:runtime.output_dir}
-# null: start fresh; auto: continue from run_dir/last.ckpt if present; or a checkpoint path.
-# last.ckpt is written at most once a minute (callbacks.last_checkpoint.min_interval_s).
+# null: start fresh; auto: continue from run_dir/last.ckpt if present (else from epoch 0);
+# or a checkpoint path. last.ckpt is written at most once a minute
+# (callbacks.last_checkpoint.min_interval_s).
 resume: null
+# Resuming is refused when the checkpoint's seed, dataset fingerprint, image size or
+# resolved configuration differ from this run's, naming the first differing key. These
+# keys are not compared: where files and logs go and how often they are written, never
+# what is trained. trainer.max_epochs is compared: the one-cycle and cosine schedules
+# take their length from it, so a longer training is a new run.
+resume_ignore:
+  - resume
+  - resume_ignore
+  - run_dir
+  - keep_last_checkpoint
+  - threads
+  - paths
+  - logger
+  - data.root              # the data itself is compared by its fingerprint
+  - data.num_workers
+  - data.pin_memory
+  - callbacks.best_checkpoint.dirpath
+  - callbacks.last_checkpoint.dirpath
+  - callbacks.last_checkpoint.min_interval_s
+  - callbacks.progress_bar
+  - callbacks.lr_monitor
+  - trainer.enable_progress_bar
+  - trainer.enable_model_summary
+  - trainer.log_every_n_steps
 # false: delete run_dir/last.ckpt once training has completed (the DVC pipeline does:
 # only an interrupted run needs it, and it is 3x the size of best.ckpt).
 keep_last_checkpoint: true

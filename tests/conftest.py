@@ -74,12 +74,11 @@ TINY_LSTM = ("model.backbone=resnet18", "model.head=lstm", "model.lstm_hidden=8"
              "model.lstm_grid=[4,8]")  # fmt: skip
 
 
-def train_tiny(normalised: Path, name: str, run_dir: Path, *overrides: str) -> Path:
-    """One quiet epoch of the train app (no MLflow) on a normalised directory; best.ckpt."""
+def tiny_cfg(normalised: Path, name: str, run_dir: Path, *overrides: str):
+    """The train app's config for one quiet epoch of the tiny model (no MLflow)."""
     from hydra import compose, initialize_config_dir
 
     from uwpose.config import config_dir, register_resolvers
-    from uwpose.train import fit, prepare
 
     register_resolvers()
     base = [f"data.root={normalised}", f"data.name={name}", "data.crop=32",
@@ -87,6 +86,12 @@ def train_tiny(normalised: Path, name: str, run_dir: Path, *overrides: str) -> P
             "+trainer.enable_progress_bar=false", "callbacks.progress_bar=null",
             *TINY_LSTM]  # fmt: skip
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=[*base, *overrides])
-    fit(prepare(cfg))
+        return compose("train", overrides=[*base, *overrides])
+
+
+def train_tiny(normalised: Path, name: str, run_dir: Path, *overrides: str) -> Path:
+    """One quiet epoch of the train app (no MLflow) on a normalised directory; best.ckpt."""
+    from uwpose.train import fit, prepare
+
+    fit(prepare(tiny_cfg(normalised, name, run_dir, *overrides)))
     return run_dir / "best.ckpt"

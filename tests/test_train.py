@@ -590,19 +590,20 @@ def test_last_checkpoint_waits_its_interval_and_holds_the_final_epoch(
         assert torch.equal(state["state_dict"][name], value), name
 
 
-def test_only_checkpoints_in_the_run_dir_draw_lightnings_not_empty_warning(
+def test_lightnings_checkpoint_dir_not_empty_warning_is_silenced(
     floor: Path, tmp_path: Path
 ) -> None:
+    """Hydra's files are in every run_dir and a resume's checkpoints in its own; another
+    run's checkpoints are refused before Lightning could warn (tests/test_run_dir.py)."""
     run_dir = tmp_path / "run"
     (run_dir / ".hydra").mkdir(parents=True)  # what Hydra writes before training starts
     once = ("trainer.max_epochs=1", "+trainer.limit_train_batches=1")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         fit(prepare(train_cfg(floor, run_dir, *once, tracking=None)))
+        assert (run_dir / "best.ckpt").is_file()
+        fit(prepare(train_cfg(floor, run_dir, *once, "resume=auto", tracking=None)))
     assert not [w for w in caught if "is not empty" in str(w.message)]
-    assert (run_dir / "best.ckpt").is_file()
-    with pytest.warns(UserWarning, match=f"Checkpoint directory {run_dir} exists and is not empty"):
-        fit(prepare(train_cfg(floor, run_dir, *once, tracking=None)))
 
 
 def test_last_checkpoint_rejects_a_negative_interval(floor: Path, tmp_path: Path) -> None:

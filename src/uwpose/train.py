@@ -4,10 +4,13 @@
 sweep (one MLflow parent run, trials nested under it). Outputs land in ``run_dir``
 (docs/architecture.md, "Training and evaluation outputs"): ``best.ckpt`` (lowest
 validation selection score, weights only), ``last.ckpt`` (full state, for
-``resume=auto``) and ``train_summary.json``.
+``resume=auto``) and ``train_summary.json``. A run directory belongs to one run
+(uwpose.rundir): a fresh run refuses one that holds another run's files, and a resume
+refuses a checkpoint of another seed, dataset or configuration.
 
 Everything that can be wrong with the input (dataset, model settings, weights
-file) is checked in ``prepare`` before the first training step.
+file, run directory, stopping rule) is checked in ``prepare`` before the first
+training step; a run that ends without a finite validation result fails.
 """
 
 from __future__ import annotations
@@ -22,9 +25,8 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-SUMMARY_NAME = "train_summary.json"
-BEST_NAME = "best.ckpt"
-LAST_NAME = "last.ckpt"
+from uwpose import rundir
+from uwpose.rundir import BEST_NAME, LAST_NAME, SUMMARY_NAME
 
 
 @dataclass
@@ -168,17 +170,73 @@ def build_trainer(cfg: DictConfig, callbacks: list[Any], logger: Any) -> Any:
     )
 
 
-def resume_path(cfg: DictConfig, run_dir: Path) -> str | None:
-    """``resume``: null (fresh), ``auto`` (run_dir/last.ckpt if present) or a checkpoint path."""
+def check_stopping(cfg: DictConfig) -> None:
+    """Training must end: ``max_epochs`` positive, or -1 / null with a step or time limit.
+
+    Lightning reads max_epochs -1 as "forever" and 0 as "nothing"; neither is a run."""
+    trainer = cfg.trainer
+    epochs, steps = trainer.get("max_epochs"), trainer.get("max_steps", -1)
+    if steps is not None and steps != -1 and not int(steps) > 0:
+        raise ValueError(f"trainer.max_steps: expected a positive number or -1, got {steps}")
+    other_rule = (steps is not None and int(steps) > 0) or trainer.get("max_time")
+    if epochs is None or int(epochs) == -1:
+        if other_rule:
+            return
+        raise ValueError(
+            f"trainer.max_epochs={epochs}: training would never stop; set a positive "
+            "trainer.max_epochs, or +trainer.max_steps / +trainer.max_time"
+        )
+    if not int(epochs) > 0:
+        raise ValueError(f"trainer.max_epochs: expected a positive number of epochs, got {epochs}")
+
+
+def check_run_dir(cfg: DictConfig, run_dir: Path) -> None:
+    """Before any work: run_dir writable, and not another run's unless resuming."""
+    from uwpose.atomic import check_output_dir, remove_stale_temps
+
+    check_output_dir(run_dir, "run_dir")
+    for name in (BEST_NAME, LAST_NAME, SUMMARY_NAME):
+        remove_stale_temps(run_dir / name)  # left by a killed run: up to 330 MB each
+    resume = cfg.get("resume")
+    elsewhere = (
+        resume not in (None, "auto") and Path(str(resume)).resolve().parent != run_dir.resolve()
+    )
+    if not resume or elsewhere:
+        rundir.check_fresh(run_dir)  # a checkpoint from elsewhere starts this run_dir's run
+        return
+    completed = (run_dir / SUMMARY_NAME).is_file()
+    if resume == "auto" and completed and not (run_dir / LAST_NAME).is_file():
+        raise ValueError(
+            f"run_dir {run_dir}: holds a completed run ({SUMMARY_NAME}) and no {LAST_NAME} "
+            "to resume; choose another run_dir (or delete this one) to train again"
+        )
+
+
+def resume_path(cfg: DictConfig, run_dir: Path, identity: dict[str, Any]) -> str | None:
+    """``resume``: null (fresh), ``auto`` (run_dir/last.ckpt if present) or a checkpoint path.
+
+    A checkpoint resumed must be of this run (``identity``): same seed, data and config.
+    """
     resume = cfg.get("resume")
     if not resume:
         return None
     path = run_dir / LAST_NAME if resume == "auto" else Path(str(resume))
     if resume == "auto" and not path.is_file():
+        best = run_dir / BEST_NAME
+        if best.is_file():  # a run killed before its first last.ckpt: is it this one?
+            rundir.check_resume(best, identity)
+        print(f"uwpose train: resume=auto: no {path}; starting from epoch 0", file=sys.stderr)
         return None
     if not path.is_file():
         raise ValueError(f"resume: checkpoint {path} not found")
+    rundir.check_resume(path, identity)
     return str(path)
+
+
+def identity_of(cfg: DictConfig, datamodule: Any) -> dict[str, Any]:
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    ignore = list(cfg.get("resume_ignore") or [])
+    return rundir.run_identity(resolved, ignore, datamodule.normalised.stats)
 
 
 def prepare(cfg: DictConfig) -> Prepared:
@@ -186,14 +244,17 @@ def prepare(cfg: DictConfig) -> Prepared:
     import lightning.pytorch as pl
     import torch
 
+    check_stopping(cfg)
+    run_dir = Path(str(cfg.run_dir))
+    check_run_dir(cfg, run_dir)
     if cfg.get("threads"):
         torch.set_num_threads(int(cfg.threads))
     pl.seed_everything(int(cfg.seed), workers=True, verbose=False)
-    run_dir = Path(str(cfg.run_dir))
     datamodule = build_datamodule(cfg)
     baseline = datamodule.mean_position_baseline("val")
     model = build_model(cfg, datamodule)
-    ckpt_path = resume_path(cfg, run_dir)
+    model.run_identity = identity_of(cfg, datamodule)
+    ckpt_path = resume_path(cfg, run_dir, model.run_identity)
     logger = build_logger(cfg, model, datamodule)
     callbacks, best = build_callbacks(cfg, logger is not None)
     trainer = build_trainer(cfg, callbacks, logger)
@@ -241,9 +302,24 @@ def summarise(prep: Prepared) -> dict[str, Any]:
         "best_val_orientation_mean_deg": best.get("val/orientation_mean_deg"),
         "val_mean_baseline_position_median_m": prep.baseline_m,
         "dataset_fingerprint": prep.datamodule.normalised.stats.get("source_fingerprint"),
-        "checkpoint": BEST_NAME,
+        "seed": int(cfg.seed),
+        "config_sha256": prep.model.run_identity.get("config_sha256"),
+        "checkpoint": BEST_NAME if (prep.run_dir / BEST_NAME).is_file() else None,
         "train_seconds": None,
+        "failure": None,
     }
+
+
+def failure(prep: Prepared, summary: dict[str, Any]) -> str | None:
+    """Why a finished training produced no usable model; None when it did."""
+    if summary["best_val_score"] is None:
+        return (
+            f"no finite validation error in {summary['epochs']} epochs (the model diverged "
+            "or validation never ran): lower optimizer.lr, check the data"
+        )
+    if summary["checkpoint"] is None:
+        return f"no {BEST_NAME} was written (is callbacks.best_checkpoint.dirpath the run_dir?)"
+    return None
 
 
 def log_results(prep: Prepared, summary: dict[str, Any]) -> None:
@@ -266,13 +342,13 @@ def log_results(prep: Prepared, summary: dict[str, Any]) -> None:
 
 
 @contextmanager
-def _warn_only_of_checkpoints(run_dir: Path) -> Iterator[None]:
-    """Lightning warns that a checkpoint directory "exists and is not empty" whenever
-    run_dir is Hydra's output directory (``.hydra/``, ``train.log``): every plain
-    ``uwpose train`` and sweep trial. Only checkpoints already there deserve it."""
+def _no_checkpoint_dir_warning() -> Iterator[None]:
+    """Lightning warns that a checkpoint directory "exists and is not empty" whenever it
+    holds any file: Hydra's (``.hydra/``, ``train.log``) in every plain ``uwpose train``
+    and sweep trial, or the checkpoints a resume continues. ``check_run_dir`` has
+    already refused another run's files, so the warning says nothing."""
     with warnings.catch_warnings():
-        if not any(run_dir.glob("*.ckpt")):
-            warnings.filterwarnings("ignore", message="Checkpoint directory .* is not empty")
+        warnings.filterwarnings("ignore", message="Checkpoint directory .* is not empty")
         yield
 
 
@@ -282,10 +358,11 @@ def fit(prep: Prepared) -> dict[str, Any]:
     from uwpose.atomic import write_json
 
     start = time.perf_counter()
-    with _warn_only_of_checkpoints(prep.run_dir):
+    with _no_checkpoint_dir_warning():
         prep.trainer.fit(prep.model, datamodule=prep.datamodule, ckpt_path=prep.ckpt_path)
     summary = summarise(prep)
     summary["train_seconds"] = round(time.perf_counter() - start, 2)
+    summary["failure"] = failure(prep, summary)
     if prep.trainer.is_global_zero:
         write_json(prep.run_dir / SUMMARY_NAME, summary)
         log_results(prep, summary)
@@ -301,21 +378,32 @@ def run_train(cfg: DictConfig) -> dict[str, Any]:
     return fit(prepare(cfg))
 
 
+def _is_sweep_trial() -> bool:
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
 def _task(cfg: DictConfig) -> float:
+    import os
+
     from uwpose.cli import UserError
 
     try:
         prep = prepare(cfg)
     except (UserError, ValueError, OSError) as exc:
+        if os.environ.get("UWPOSE_DEBUG"):
+            raise
         print(f"uwpose train: error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
     summary = fit(prep)
+    if summary["failure"]:
+        print(f"uwpose train: error: {prep.run_dir}: {summary['failure']}", file=sys.stderr)
+        if _is_sweep_trial():
+            return float("inf")  # the sweeper records a failed trial and goes on
+        raise SystemExit(2)
     best = summary["best_val_position_median_m"]
-    if summary["best_val_score"] is None:  # no finite validation error: the model diverged
-        print(
-            f"uwpose train: {summary['model']} produced no finite validation error", file=sys.stderr
-        )
-        return float("inf")
     print(
         f"trained {summary['model']} on {summary['dataset']}: val median {best:.4f} m / "
         f"{summary['best_val_orientation_median_deg']:.2f} deg (mean-position baseline "

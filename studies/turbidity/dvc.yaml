@@ -73,6 +73,7 @@ stages:
     deps:
       - data/turbidity/normalised/${item.water}-seed${item.seed}
       - src/uwpose/train.py
+      - src/uwpose/rundir.py
       - src/uwpose/models
       - src/uwpose/data
       - src/uwpose/tracking.py
@@ -105,6 +106,7 @@ stages:
       - models/turbidity/${item.model}-${item.water}-seed${item.seed}
       - data/turbidity/normalised/${item.water}-seed${item.seed}
       - src/uwpose/evaluate.py
+      - src/uwpose/rundir.py
       - src/uwpose/metrics.py
       - src/uwpose/baselines.py
       - src/uwpose/models

@@ -160,6 +160,11 @@ class PoseRegressor(pl.LightningModule):
         self.selection = SelectionConfig.from_dict(selection)
         self._register_normalisation(normalisation)
         self.best_val: dict[str, float] = {}
+        # The training run's seed, data and configuration (uwpose.rundir.run_identity),
+        # set by train.prepare and saved in every checkpoint; empty for older checkpoints.
+        self.run_identity: dict[str, Any] = {}
+        # The epoch of the checkpoint this module was loaded from (None: not loaded).
+        self.checkpoint_epoch: int | None = None
         self._val_outputs: list[tuple[torch.Tensor, ...]] = []
         if self.config.channels_last:
             self.to(memory_format=torch.channels_last)
@@ -372,6 +377,7 @@ class PoseRegressor(pl.LightningModule):
         }
         checkpoint["uwpose"] = {
             "best_val": dict(self.best_val),
+            "run": dict(self.run_identity),
             # RNG states make a resumed run continue exactly like an uninterrupted one.
             "rng": {
                 "torch": torch.get_rng_state(),
@@ -383,6 +389,8 @@ class PoseRegressor(pl.LightningModule):
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         state = checkpoint.get("uwpose", {})
         self.best_val = dict(state.get("best_val", {}))
+        self.run_identity = dict(state.get("run") or {})
+        self.checkpoint_epoch = checkpoint.get("epoch")
         if getattr(self, "_trainer", None) is not None and "rng" in state:
             torch.set_rng_state(state["rng"]["torch"])
             _set_numpy_rng_state(state["rng"]["numpy"])

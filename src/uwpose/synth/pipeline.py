@@ -24,7 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from uwpose.atomic import OutputError, atomic_dir
+from uwpose.atomic import OutputError, atomic_dir, check_output_target
 from uwpose.geometry import matrix_from_quat
 from uwpose.synth import plots, sidecar, writers
 from uwpose.synth.build import (
@@ -169,15 +169,7 @@ def render_pairs(jobs: list, workers: int) -> Iterator[tuple[bytes, bytes]]:
 
 def check_output(out: Path) -> None:
     """Fail before rendering if ``out`` cannot be written (nothing is created here)."""
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: exists and is not a directory")
-    ancestor = out.parent
-    while not ancestor.exists():
-        ancestor = ancestor.parent
-    if not ancestor.is_dir() or not os.access(ancestor, os.W_OK | os.X_OK):
-        raise ValueError(f"--out {out}: cannot create it, {ancestor} is not a writable directory")
-    if out.exists() and not os.access(out.parent, os.W_OK):
-        raise ValueError(f"--out {out}: its parent {out.parent} is not writable")
+    check_output_target(out, "--out")
 
 
 def _created_parents(out: Path) -> list[Path]:
@@ -343,7 +335,6 @@ def generate(
     )
     try:
         with atomic_dir(out) as tmp:
-            tmp.chmod(0o755)  # mkdtemp makes it private; a recording is for everyone to read
             render_seconds = _write_recording(
                 tmp, settings, scene, rig, renderer, pass_renderers, passes, workers, preview, log
             )
