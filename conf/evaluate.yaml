@@ -8,6 +8,9 @@ defaults:
 
 checkpoint: ???            # a best.ckpt written by `uwpose train`
 train_summary: null        # default: train_summary.json beside the checkpoint
+allow_missing_summary: false  # true: evaluate a checkpoint without its training summary
+                           # (missing, as a killed run leaves it, or of another run: its best
+                           # epoch or dataset fingerprint differs); nothing is logged to MLflow
 split: test                # test (inside the training envelope) or unexplored (outside it):
                            # the held-out splits are read here and nowhere else
 skip_missing_split: false  # true: a dataset without this split gets a metrics.json with n 0
@@ -51,7 +54,8 @@ hydra:
       with the mean-pose and nearest-neighbour baselines, logged into its MLflow run.
         uwpose evaluate checkpoint=models/M-D/best.ckpt data.name=D out_dir=reports/eval/M-D
     footer: |
-      Required: checkpoint, data.name. Keys of this app: checkpoint, train_summary, split,
+      Required: checkpoint, data.name. Keys of this app: checkpoint, train_summary,
+      allow_missing_summary, split,
       out_dir, device, data.*, metrics.thresholds, timing.*, baselines.*, plots.*, mlflow.*
   run:
     dir: ${paths.log_dir}/evaluate/${now:%Y-%m-%d_%H-%M-%S}

@@ -100,7 +100,22 @@ def setup(tmp_path_factory) -> dict[str, Path]:
     models = work / "models" / "posenet_resnet18-toy"
     models.mkdir(parents=True)
     _checkpoint(models / "best.ckpt", normalised, "toy")
-    return {"work": work, "normalised": normalised, "checkpoint": models / "best.ckpt"}
+    summary = models / "train_summary.json"
+    write_json(summary, _summary_of(models / "best.ckpt"))
+    return {"work": work, "normalised": normalised, "checkpoint": models / "best.ckpt",
+            "summary": summary}  # fmt: skip
+
+
+def _summary_of(checkpoint: Path, **fields) -> dict:
+    """What `uwpose train` writes beside a best.ckpt, as far as evaluate checks it."""
+    saved = torch.load(checkpoint, weights_only=False)
+    return {
+        "mlflow_run_id": None,
+        "model": "posenet_resnet18",
+        "best_epoch": saved["epoch"],
+        "dataset_fingerprint": saved["hyper_parameters"]["normalisation"]["source_fingerprint"],
+        **fields,
+    }
 
 
 def _cfg(setup: dict[str, Path], out: Path, *extra: str) -> DictConfig:
@@ -208,7 +223,7 @@ def test_nan_prediction_is_an_error_and_leaves_no_output(setup, tmp_path: Path):
     torch.save(checkpoint, broken)
     out = tmp_path / "eval"
     with pytest.raises(ValueError, match=r"7 of 7 predictions are not finite \(first at id test_"):
-        run_evaluate(_cfg(setup, out, f"checkpoint={broken}"))
+        run_evaluate(_cfg(setup, out, f"checkpoint={broken}", f"train_summary={setup['summary']}"))
     assert not out.exists()
 
 
@@ -226,7 +241,7 @@ def test_metrics_and_artifacts_go_into_the_training_run(setup, tmp_path: Path, m
     models = tmp_path / "models" / "posenet_resnet18-toy"
     models.mkdir(parents=True)
     shutil.copy2(setup["checkpoint"], models / "best.ckpt")
-    summary = {"mlflow_run_id": run.info.run_id, "tracking_uri": uri, "model": "posenet_resnet18"}
+    summary = _summary_of(models / "best.ckpt", mlflow_run_id=run.info.run_id, tracking_uri=uri)
     write_json(models / "train_summary.json", {**summary, "dataset": "toy", "beta": 30})
     out = tmp_path / "eval"
     result = run_evaluate(_cfg(setup, out, f"checkpoint={models / 'best.ckpt'}"))
@@ -249,6 +264,52 @@ def test_metrics_and_artifacts_go_into_the_training_run(setup, tmp_path: Path, m
     with pytest.raises(ValueError, match="field 'mlflow_run_id': run '0+' not found"):
         run_evaluate(_cfg(setup, tmp_path / "eval2", f"checkpoint={models / 'best.ckpt'}"))
     assert not (tmp_path / "eval2").exists()
+
+
+def test_a_checkpoint_without_its_summary_is_refused_unless_allowed(setup, tmp_path, capsys):
+    alone = tmp_path / "killed" / "best.ckpt"  # what a run killed before its end leaves
+    alone.parent.mkdir()
+    shutil.copy2(setup["checkpoint"], alone)
+    out = tmp_path / "eval"
+    with pytest.raises(ValueError) as info:
+        run_evaluate(_cfg(setup, out, f"checkpoint={alone}"))
+    assert str(info.value) == (
+        f"{alone.parent / 'train_summary.json'}: file not found; {alone} has no training summary "
+        "(a run stopped before it finished leaves none): finish it with `uwpose train ... "
+        "resume=auto`, or pass allow_missing_summary=true to evaluate it anyway (not logged to "
+        "MLflow)"
+    )
+    assert not out.exists()
+    result = run_evaluate(_cfg(setup, out, f"checkpoint={alone}", "allow_missing_summary=true"))
+    assert result["n"] == 7 and result["mlflow_run_id"] is None
+    assert "allow_missing_summary" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("fields", "problem"),
+    [
+        (
+            {"best_epoch": 7},
+            "best_epoch is 7 but the checkpoint was saved at epoch 1: they come "
+            "from different runs",
+        ),
+        (
+            {"dataset_fingerprint": "0123456789abcdef"},
+            "dataset_fingerprint is 0123456789abcdef but the checkpoint was trained on ",
+        ),
+    ],  # fmt: skip
+    ids=["epoch", "dataset"],
+)
+def test_a_summary_of_another_run_is_refused(setup, tmp_path, fields, problem):
+    models = tmp_path / "models"
+    models.mkdir()
+    shutil.copy2(setup["checkpoint"], models / "best.ckpt")
+    write_json(models / "train_summary.json", _summary_of(models / "best.ckpt", **fields))
+    out = tmp_path / "eval"
+    with pytest.raises(ValueError) as info:
+        run_evaluate(_cfg(setup, out, f"checkpoint={models / 'best.ckpt'}"))
+    assert str(info.value).startswith(f"{models / 'train_summary.json'}: {problem}")
+    assert "allow_missing_summary=true" in str(info.value) and not out.exists()
 
 
 def test_cli_evaluate_is_a_hydra_app_with_one_line_errors(setup, tmp_path, monkeypatch, capsys):

@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from uwpose.atomic import read_json, write_json
 from uwpose.augment import augment_stereo
 from uwpose.cli import main
 from uwpose.dataset import DatasetError, load_dataset
@@ -108,3 +109,17 @@ def test_cli_reports_bad_input_in_one_line(toy_dataset, tmp_path, capsys):
     assert code == 2
     err = capsys.readouterr().err
     assert err.startswith("uwpose normalise: error:") and "no 'train' rows" in err
+
+
+@pytest.mark.parametrize("field", ["image_mean", "image_std", "position_min", "position_max"])
+def test_non_finite_statistics_are_refused_on_load(field, toy_dataset, tmp_path):
+    out = normalise_dataset(toy_dataset(), tmp_path / "norm", size=16).root
+    stats = read_json(out / "stats.json")
+    stats[field] = [0.5, float("nan"), 0.5]
+    write_json(out / "stats.json", stats)  # json writes NaN as a bare NaN, as a bug would
+    with pytest.raises(DatasetError) as info:
+        load_normalised(out)
+    assert str(info.value) == (
+        f"{out / 'stats.json'}, field {field!r}: expected three finite numbers, got "
+        "[0.5, nan, 0.5]; re-run `uwpose normalise`"
+    )

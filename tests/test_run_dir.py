@@ -241,3 +241,21 @@ def test_a_diverged_run_exits_2_saying_why(toy: Path, tmp_path: Path, capsys) ->
 
     summary = json.loads((run_dir / "train_summary.json").read_text())
     assert summary["best_val_score"] is None and summary["failure"].startswith("no finite")
+
+
+def test_nan_statistics_stop_training_before_it_starts(toy: Path, tmp_path: Path) -> None:
+    import shutil
+
+    from uwpose.atomic import read_json, write_json
+    from uwpose.dataset import DatasetError
+
+    data = tmp_path / "toy"
+    shutil.copytree(toy, data)
+    stats = read_json(data / "stats.json")
+    stats["image_std"] = [float("nan")] * 3
+    write_json(data / "stats.json", stats)
+    with pytest.raises(
+        DatasetError, match=r"stats\.json, field 'image_std': expected three finite"
+    ):
+        prepare(tiny_cfg(data, "toy", tmp_path / "run", ONE_THREAD))
+    assert not (tmp_path / "run").exists()

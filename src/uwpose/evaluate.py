@@ -25,12 +25,13 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from uwpose import baselines, metrics, plots
+from uwpose import baselines, metrics, plots, rundir
 from uwpose.atomic import atomic_dir, atomic_file, read_json, write_json
 from uwpose.config import project_root
 from uwpose.dataset import DatasetError
 from uwpose.geometry import canonical_quat, quat_wxyz_to_xyzw
 from uwpose.normalise import STATS_NAME, NormalisedData, NormalisedSplit, load_normalised
+from uwpose.rundir import SUMMARY_NAME
 
 FORMAT_NAME = "uwpose-metrics"
 FORMAT_VERSION = 1
@@ -202,11 +203,34 @@ def write_tum(path: Path, timestamps: np.ndarray, poses: np.ndarray) -> None:
             handle.write(f"{t:.9f} " + " ".join(f"{v:.9f}" for v in (*p, *q)) + "\n")
 
 
-def _train_summary(checkpoint: Path, cfg: DictConfig) -> dict[str, Any] | None:
-    path = (
-        Path(cfg.train_summary) if cfg.train_summary else checkpoint.parent / "train_summary.json"
-    )
-    return read_json(path) if path.is_file() else None
+def _train_summary(checkpoint: Path, cfg: DictConfig, model) -> dict[str, Any] | None:
+    """The training summary of the checkpoint's run; None only under allow_missing_summary.
+
+    A best.ckpt alone is what a killed run leaves, and a summary beside another run's
+    best.ckpt was how two runs mixed: the summary must name the checkpoint's epoch and
+    dataset (and configuration, where both record it)."""
+    path = Path(cfg.train_summary) if cfg.train_summary else checkpoint.parent / SUMMARY_NAME
+    allow = bool(cfg.get("allow_missing_summary", False))
+    hint = "or pass allow_missing_summary=true to evaluate it anyway (not logged to MLflow)"
+    if not path.is_file():
+        problem = (
+            f"{path}: file not found; {checkpoint} has no training summary (a run stopped "
+            f"before it finished leaves none): finish it with `uwpose train ... resume=auto`, "
+            f"{hint}"
+        )
+    else:
+        summary = read_json(path)
+        norm = model.hparams["normalisation"]
+        mismatch = rundir.summary_mismatch(
+            summary, model.checkpoint_epoch, norm.get("source_fingerprint"), model.run_identity
+        )
+        if mismatch is None:
+            return summary
+        problem = f"{path}: {mismatch} (checkpoint {checkpoint}); {hint}"
+    if not allow:
+        raise ValueError(problem)
+    print(f"uwpose evaluate: allow_missing_summary: {problem.split(';')[0]}", file=sys.stderr)
+    return None
 
 
 def _run_id(summary: dict | None) -> str | None:
@@ -354,7 +378,7 @@ def _out_dir(cfg: DictConfig, name: str) -> Path:
 def run_evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Evaluate ``cfg.checkpoint`` on ``cfg.split`` of ``cfg.data.root``; returns metrics.json."""
     checkpoint, data, model, device = _load_checked(cfg)
-    summary = _train_summary(checkpoint, cfg)
+    summary = _train_summary(checkpoint, cfg, model)
     name = _model_name(summary, model)
     if cfg.get("skip_missing_split", False) and not data.has_split(cfg.split):
         return _skip_missing(cfg, data, _out_dir(cfg, name))

@@ -126,7 +126,38 @@ def load_normalised(root: str | os.PathLike) -> NormalisedData:
         raise DatasetError(
             f"{stats_path}, field 'format': expected {FORMAT_NAME!r} version {FORMAT_VERSION}"
         )
+    check_statistics(stats, stats_path)
     return NormalisedData(root=root, stats=stats)
+
+
+# stats.json fields that scale every image and pose: three finite numbers each.
+STAT_FIELDS = ("image_mean", "image_std", "position_min", "position_max")
+
+
+def check_statistics(stats: dict[str, Any], stats_path: Path) -> None:
+    """Raise DatasetError unless the statistics are finite (a NaN trains nothing, silently:
+    every loss and validation error is NaN)."""
+    for field in STAT_FIELDS:
+        value = stats.get(field)
+        try:
+            array = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            array = np.empty(0)
+        if array.shape != (3,) or not np.isfinite(array).all():
+            raise DatasetError(
+                f"{stats_path}, field {field!r}: expected three finite numbers, got {value!r}; "
+                "re-run `uwpose normalise`"
+            )
+    if not (np.asarray(stats["image_std"]) > 0).all():
+        raise DatasetError(
+            f"{stats_path}, field 'image_std': expected positive numbers, got "
+            f"{stats['image_std']!r}; re-run `uwpose normalise`"
+        )
+    if not (np.asarray(stats["position_min"]) <= np.asarray(stats["position_max"])).all():
+        raise DatasetError(
+            f"{stats_path}, fields 'position_min' / 'position_max': a minimum exceeds its "
+            "maximum; re-run `uwpose normalise`"
+        )
 
 
 def _read_resized(path: Path, size: int) -> np.ndarray:
