@@ -313,11 +313,12 @@ def test_predict_video_and_a_video_that_ends_early(tank, tmp_path: Path, capsys)
     status, err = _run(capsys, "predict", "--checkpoint", ckpt, str(truncated), "--out",
                        str(cut_out))  # fmt: skip
     assert status == 2
-    kept = len(_read_csv(cut_out))
-    assert 0 < kept < 18
+    partial = tmp_path / "cut.partial.csv"
+    kept = len(_read_csv(partial))
+    assert 0 < kept < 18 and not cut_out.exists()
     assert f"{truncated}: video ended early at frame {kept} of 18 in its header" in err
-    assert f"the {kept} poses before it are in {cut_out}" in err
-    _assert_same_poses(_csv_poses(cut_out), expected[:kept])
+    assert f"the {kept} poses before it are in {partial} and {partial.with_suffix('.tum')}" in err
+    _assert_same_poses(_csv_poses(partial), expected[:kept])
 
 
 # -- bad input --------------------------------------------------------------------------
@@ -346,7 +347,33 @@ def test_bad_images_stop_the_run_and_keep_the_poses_before(tank, tmp_path: Path,
                            str(folder), "--out", str(out), "--batch-size", "1")  # fmt: skip
         assert status == 2
         assert f"uwpose predict: error: {folder / name}: {message}" in err
-        assert [r["id"] for r in _read_csv(out)] == ["a0", "a1"]
+        assert [r["id"] for r in _read_csv(tmp_path / f"{name}.partial.csv")] == ["a0", "a1"]
+        assert f"; {out} not written" in err and not out.exists()
+
+
+def test_a_failed_run_leaves_a_complete_output_untouched(tank, tmp_path: Path, capsys) -> None:
+    paths, images = _test_images(tank)
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(folder / f"a{i}.png"), cv2.cvtColor(images[i], cv2.COLOR_RGB2BGR))
+    out = tmp_path / "poses.csv"
+    argv = ["predict", "--checkpoint", str(tank["checkpoint"]), str(folder), "--out", str(out)]
+    assert cli(argv) == 0
+    complete = {p: p.read_bytes() for p in (out, out.with_suffix(".tum"))}
+    (folder / "a1.png").write_bytes(b"truncated")  # the second frame is now bad
+    status, err = _run(capsys, *argv, "--batch-size", "1")
+    assert status == 2
+    partial = tmp_path / "poses.partial.csv"
+    assert err.strip().endswith(
+        f"the 1 poses before it are in {partial} and {partial.with_suffix('.tum')}; "
+        f"{out} left as it was"
+    )
+    assert {p: p.read_bytes() for p in complete} == complete
+    assert [r["id"] for r in _read_csv(partial)] == ["a0"]
+    cv2.imwrite(str(folder / "a1.png"), cv2.cvtColor(images[1], cv2.COLOR_RGB2BGR))
+    assert cli(argv) == 0  # a complete run again: the stale partial result goes
+    assert not partial.exists() and not partial.with_suffix(".tum").exists()
 
 
 def test_api_rejects_grey_and_four_channel_arrays(tank) -> None:

@@ -5,9 +5,11 @@ export (uwpose.load) on every frame of INPUT and writes FILE (CSV:
 ``id,timestamp,px,py,pz,qw,qx,qy,qz``; metres, w-first quaternion with w >= 0, T_wc)
 and FILE with the suffix ``.tum`` (``timestamp tx ty tz qx qy qz qw``). Timestamps:
 the video position, or the header stamp of a bag message; image files have none
-(empty in the CSV, the frame index in the TUM file). A bad frame or a video that
-ends early stops the run: the poses of the frames before it are written, the
-problem is reported, and the exit status is non-zero.
+(empty in the CSV, the frame index in the TUM file). Both files are written whole
+or not at all. A bad frame or a video that ends early stops the run: FILE is left
+as it was (a complete result from an earlier run stays), the poses of the frames
+before the problem go to FILE with ``.partial`` before its suffix (and its TUM
+file), the problem is reported, and the exit status is non-zero.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from uwpose.atomic import atomic_file
+from uwpose.atomic import atomic_file, check_output_target
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg")
@@ -181,39 +183,52 @@ def predict_frames(predictor, source: FrameSource, batch_size: int = 8, progress
 
 
 def write_poses(out: Path, ids: list[str], poses: list) -> Path:
-    """The CSV at ``out`` and the TUM trajectory beside it; returns the TUM path."""
+    """The CSV at ``out`` and the TUM trajectory beside it, both replaced only once both
+    are complete; returns the TUM path."""
     from uwpose.evaluate import write_tum
 
+    tum = out.with_suffix(".tum")
+    stamps = np.array([i if p.timestamp is None else p.timestamp for i, p in enumerate(poses)])
     with atomic_file(out) as handle:
         writer = csv.writer(handle, lineterminator="\n")
         writer.writerow(CSV_HEADER)
         for ident, pose in zip(ids, poses, strict=True):
             stamp = "" if pose.timestamp is None else f"{pose.timestamp:.9f}"
             writer.writerow([ident, stamp, *(f"{v:.9g}" for v in pose.as_vector())])
-    tum = out.with_suffix(".tum")
-    stamps = np.array([i if p.timestamp is None else p.timestamp for i, p in enumerate(poses)])
-    write_tum(tum, stamps, np.array([p.as_vector() for p in poses]).reshape(-1, 7))
+        write_tum(tum, stamps, np.array([p.as_vector() for p in poses]).reshape(-1, 7))
     return tum
+
+
+def partial_path(out: Path) -> Path:
+    """Where an interrupted run's poses go: ``poses.csv`` -> ``poses.partial.csv``."""
+    return out.with_name(f"{out.stem}.partial{out.suffix}")
 
 
 def run_predict(
     model: Path, source: Path, out: Path, topic: str | None = None, batch_size: int = 8
 ) -> int:
-    """Predict and write; raises ValueError after writing when a frame was bad."""
+    """Predict and write; raises ValueError, ``out`` untouched, when a frame was bad."""
     from uwpose.inference import load
 
     if batch_size < 1:
         raise ValueError(f"--batch-size: expected a positive integer, got {batch_size}")
+    check_output_target(out, "--out", directory=False)
     predictor = load(model)
     frames = open_frames(source, topic)
     ids, poses, error = predict_frames(predictor, frames, batch_size)
-    if poses:
+    partial = partial_path(out)
+    if error is None:
         tum = write_poses(out, ids, poses)
+        for stale in (partial, partial.with_suffix(".tum")):  # an earlier failed run's
+            stale.unlink(missing_ok=True)
         print(f"wrote {len(poses)} poses to {out} and {tum}")
-    if error is not None:
-        kept = f"the {len(poses)} poses before it are in {out}" if poses else "no poses written"
-        raise ValueError(f"{error}; {kept}")
-    return len(poses)
+        return len(poses)
+    kept = "no poses written"
+    if poses:
+        tum = write_poses(partial, ids, poses)
+        kept = f"the {len(poses)} poses before it are in {partial} and {tum}"
+    left = f"{out} left as it was" if out.exists() else f"{out} not written"
+    raise ValueError(f"{error}; {kept}; {left}")
 
 
 def register(subparsers: Any) -> None:
@@ -223,7 +238,8 @@ def register(subparsers: Any) -> None:
         description="Run a checkpoint or an export on every frame of INPUT (an image, a "
         "folder of images, a video file, or a ROS 1/ROS 2 bag with an image topic) and write "
         "the camera-to-world poses (metres; quaternion w-first, w >= 0) as CSV and TUM. A bad "
-        "frame stops the run after writing the poses before it (exit status 2).",
+        "frame stops the run (exit status 2): the output is left as it was and the poses "
+        "before the bad frame go to OUT.partial.csv / .partial.tum.",
     )
     parser.add_argument(
         "--checkpoint", type=Path, required=True, help="a checkpoint, .onnx or TorchScript file"
