@@ -123,3 +123,33 @@ def test_read_only_folders_are_refused(tmp_path: Path) -> None:
             check_output_target(locked / "out", "--out")
     finally:
         locked.chmod(0o755)
+
+
+@pytest.mark.parametrize(
+    ("verb", "args"),
+    [
+        ("ingest", ["{src}"]),
+        ("augment", ["{src}"]),
+        ("normalise", ["{src}"]),
+        ("predict", ["--checkpoint", "{src}/model.ckpt", "{src}"]),
+        ("export", ["--checkpoint", "{src}/model.ckpt", "--format", "onnx"]),
+    ],
+)
+def test_verbs_refuse_an_unwritable_output_before_any_work(
+    verb: str, args: list[str], tmp_path: Path, capsys
+) -> None:
+    """Checked before the input is read: the input here is not even valid."""
+    from uwpose.cli import main
+
+    source = tmp_path / "source"
+    source.mkdir()
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    out = blocker / "out"
+    argv = [verb, *(a.format(src=source) for a in args), "--out", str(out)]
+    assert main(argv) == 2
+    assert capsys.readouterr().err == (
+        f"uwpose {verb}: error: --out {out}: cannot create it, {blocker} is not a writable "
+        "directory\n"
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "source"]

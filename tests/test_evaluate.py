@@ -312,6 +312,22 @@ def test_a_summary_of_another_run_is_refused(setup, tmp_path, fields, problem):
     assert "allow_missing_summary=true" in str(info.value) and not out.exists()
 
 
+def test_an_unwritable_out_dir_is_refused_before_any_metric(setup, tmp_path, monkeypatch):
+    import uwpose.evaluate
+
+    def never(*args, **kwargs):
+        raise AssertionError("predicted before checking out_dir")
+
+    monkeypatch.setattr(uwpose.evaluate, "predict_split", never)
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    with pytest.raises(OSError) as info:
+        run_evaluate(_cfg(setup, blocker / "eval"))
+    assert str(info.value) == (
+        f"out_dir {blocker / 'eval'}: cannot create it, {blocker} is not a writable directory"
+    )
+
+
 def test_cli_evaluate_is_a_hydra_app_with_one_line_errors(setup, tmp_path, monkeypatch, capsys):
     from uwpose.cli import main
 

@@ -259,3 +259,16 @@ def test_nan_statistics_stop_training_before_it_starts(toy: Path, tmp_path: Path
     ):
         prepare(tiny_cfg(data, "toy", tmp_path / "run", ONE_THREAD))
     assert not (tmp_path / "run").exists()
+
+
+def test_an_unwritable_run_dir_is_refused_before_any_work(toy: Path, tmp_path: Path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    run_dir = blocker / "run"
+    with pytest.raises(SystemExit) as info:
+        _task(tiny_cfg(toy, "toy", run_dir, ONE_THREAD))
+    assert info.value.code == 2
+    assert capsys.readouterr().err == (
+        f"uwpose train: error: run_dir {run_dir}: cannot create it, {blocker} is not a writable "
+        "directory\n"
+    )

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from uwpose.atomic import atomic_dir
+from uwpose.atomic import atomic_dir, check_output_target
 from uwpose.dataset import SPLITS, Dataset, DatasetError, Manifest, load_dataset, write_dataset
 from uwpose.geometry import Pose, compose_arrays
 
@@ -60,6 +60,7 @@ def right_camera_rows(dataset: Dataset) -> Manifest:
 
 
 def augment_stereo(source: str | Path, out: str | Path, name: str | None = None) -> Dataset:
+    check_output_target(out, "--out")
     dataset = load_dataset(source)
     extra = right_camera_rows(dataset)
     manifest = Manifest.concatenate([dataset.manifest, extra])

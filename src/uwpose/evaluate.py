@@ -26,7 +26,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from uwpose import baselines, metrics, plots, rundir
-from uwpose.atomic import atomic_dir, atomic_file, read_json, write_json
+from uwpose.atomic import atomic_dir, atomic_file, check_output_target, read_json, write_json
 from uwpose.config import project_root
 from uwpose.dataset import DatasetError
 from uwpose.geometry import canonical_quat, quat_wxyz_to_xyzw
@@ -380,6 +380,7 @@ def run_evaluate(cfg: DictConfig) -> dict[str, Any]:
     checkpoint, data, model, device = _load_checked(cfg)
     summary = _train_summary(checkpoint, cfg, model)
     name = _model_name(summary, model)
+    check_output_target(_out_dir(cfg, name), "out_dir")  # before computing any metric
     if cfg.get("skip_missing_split", False) and not data.has_split(cfg.split):
         return _skip_missing(cfg, data, _out_dir(cfg, name))
     split = data.split(cfg.split)

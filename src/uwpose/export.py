@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from uwpose import __version__
-from uwpose.atomic import atomic_file
+from uwpose.atomic import atomic_file, check_output_target
 from uwpose.config import config_dir
 
 FORMAT_NAME = "uwpose-export"
@@ -340,6 +340,7 @@ def export_model(
     if quantize is None and overrides:
         raise ValueError("--set: int8 settings need --quantize int8")
     settings = int8_settings(overrides) if quantize is not None else None
+    check_output_target(out, "--out", directory=False)
     model = load_model(Path(checkpoint), "cpu")
     metadata = export_metadata(model, fmt)
     if fmt == "torchscript":

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from uwpose.atomic import atomic_dir, read_json, write_json
+from uwpose.atomic import atomic_dir, check_output_target, read_json, write_json
 from uwpose.dataset import SPLITS, Dataset, DatasetError, dataset_fingerprint, load_dataset
 
 FORMAT_NAME = "uwpose-normalised"
@@ -224,6 +224,7 @@ def normalise_dataset(
     """Resize every image to ``size`` x ``size``, fit statistics on the training split."""
     if size < 8:
         raise ValueError(f"--size must be at least 8 pixels, got {size}")
+    check_output_target(out, "--out")
     dataset = load_dataset(source)
     train = dataset.split("train")
     if len(train) == 0:

@@ -18,7 +18,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from uwpose import __version__
-from uwpose.atomic import atomic_dir
+from uwpose.atomic import atomic_dir, check_output_target
 from uwpose.dataset import (
     MANIFEST_NAME,
     METADATA_NAME,
@@ -49,6 +49,7 @@ def ingest(
     source, out = Path(source).expanduser(), Path(out).expanduser()
     if not source.exists():
         raise ValueError(f"{source}: source not found")
+    check_output_target(out, "--out")  # before reading a frame
     cfg = load_config(source, config, overrides)
     carving = splitting.val_carving(cfg.splits.val_from_train)  # fail before reading
     name = fmt or cfg.format
