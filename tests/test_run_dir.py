@@ -176,9 +176,9 @@ def test_resume_auto_without_last_checkpoint_says_it_starts_from_epoch_0(
     run_dir = tmp_path / "run"
     prep = prepare(tiny_cfg(toy, "toy", run_dir, ONE_THREAD, "resume=auto"))
     assert prep.ckpt_path is None
-    assert capsys.readouterr().err == (
-        f"uwpose train: resume=auto: no {run_dir / 'last.ckpt'}; starting from epoch 0\n"
-    )
+    # A line of its own (other lines may come from loggers that earlier tests set up).
+    lines = capsys.readouterr().err.splitlines()
+    assert f"uwpose train: resume=auto: no {run_dir / 'last.ckpt'}; starting from epoch 0" in lines
 
 
 def test_resume_auto_of_a_completed_run_without_last_checkpoint_is_refused(
