@@ -93,7 +93,7 @@ stages:
       data.crop=${train.crop} data.batch_size=${train.batch_size}
       trainer.max_epochs=${train.max_epochs} loss.beta=${train.beta} seed=${train.seed}
       run_dir=models/${item.model}-${item.dataset} keep_last_checkpoint=false
-    deps:
+    deps: &train_deps
       - data/normalised/${item.dataset}
       - src/uwpose/train.py
       - src/uwpose/models
@@ -123,6 +123,23 @@ stages:
       - conf/hydra
     outs:
       - models/${item.model}-${item.dataset}
+
+  # Every model again with each further seed of params.yaml train.seeds (none in the demo):
+  # the report's seed spread. Same recipe and deps as `train`; only the seed differs.
+  train_seed:
+    matrix:
+      model: ${models}
+      dataset: ${datasets}
+      seed: ${train.seeds}
+    cmd: >-
+      uwpose train model=${item.model} data.name=${item.dataset}
+      data.root=data/normalised/${item.dataset} experiment=${train.experiment}
+      data.crop=${train.crop} data.batch_size=${train.batch_size}
+      trainer.max_epochs=${train.max_epochs} loss.beta=${train.beta} seed=${item.seed}
+      run_dir=models/${item.model}-${item.dataset}-seed${item.seed} keep_last_checkpoint=false
+    deps: *train_deps
+    outs:
+      - models/${item.model}-${item.dataset}-seed${item.seed}
 
   evaluate:
     matrix:
@@ -197,6 +214,37 @@ stages:
     outs:
       - reports/eval-unexplored/${item.model}-${item.dataset}
 
+  # The further seeds' models on the test pass: metrics for the report's seed spread.
+  evaluate_seed:
+    matrix:
+      model: ${models}
+      dataset: ${datasets}
+      seed: ${train.seeds}
+    cmd: >-
+      uwpose evaluate checkpoint=models/${item.model}-${item.dataset}-seed${item.seed}/best.ckpt
+      data.name=${item.dataset} data.root=data/normalised/${item.dataset}
+      data.batch_size=${evaluate.batch_size}
+      out_dir=reports/eval/${item.model}-${item.dataset}-seed${item.seed}
+    deps:
+      - models/${item.model}-${item.dataset}-seed${item.seed}
+      - data/normalised/${item.dataset}
+      - src/uwpose/evaluate.py
+      - src/uwpose/metrics.py
+      - src/uwpose/baselines.py
+      - src/uwpose/plots.py
+      - src/uwpose/models
+      - src/uwpose/data
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
+      - src/uwpose/config.py
+      - src/uwpose/dataset.py
+      - src/uwpose/geometry.py
+      - src/uwpose/normalise.py
+      - conf/evaluate.yaml
+      - conf/paths
+    outs:
+      - reports/eval/${item.model}-${item.dataset}-seed${item.seed}
+
   report:
     cmd: >-
       uwpose report --eval-dir reports/eval --unexplored-dir reports/eval-unexplored
@@ -216,6 +264,8 @@ stages:
       - datasets
       - models
       - recordings
+      - train.seed
+      - train.seeds
     outs:
       - reports/results.md:
           cache: false

@@ -25,7 +25,9 @@ train:
   batch_size: 32
   max_epochs: 10
   beta: 1                  # metric loss (conf/loss/metric.yaml): 1 m costs like 120 deg
-  seed: 42
+  seed: 42                 # the results table's training seed
+  seeds: []                # further seeds: every model is trained and tested again with
+                           # each (dvc.yaml train_seed); the report shows the spread
   experiment: demo         # conf/experiment/<name>.yaml: optimiser, schedule, precision
 
 evaluate:

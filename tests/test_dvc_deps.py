@@ -276,8 +276,9 @@ def test_dvc_deps_cover_imports_and_configs() -> None:
 
 def test_checker_reports_a_removed_dep(tmp_path: Path) -> None:
     dvc = yaml.safe_load((ROOT / "dvc.yaml").read_text(encoding="utf-8"))
-    deps = dvc["stages"]["train"]["deps"]
-    deps.remove("src/uwpose/geometry.py")
+    # A new list: train_seed shares train's list through a YAML anchor and keeps it whole.
+    train = dvc["stages"]["train"]
+    train["deps"] = [d for d in train["deps"] if d != "src/uwpose/geometry.py"]
     copy = tmp_path / "dvc.yaml"
     copy.write_text(yaml.safe_dump(dvc, sort_keys=False), encoding="utf-8")
     missing = missing_deps(copy, dvc_dir=ROOT)

@@ -46,6 +46,7 @@ TINY_PARAMS = {
         "max_epochs": 1,
         "beta": 30,
         "seed": 1,
+        "seeds": [],
         "experiment": "demo",
     },
     "evaluate": {"batch_size": 32},
@@ -235,3 +236,18 @@ def test_exp_run_with_new_beta_reruns_only_train_evaluate_report(project):
     assert metrics["my_dive"]["posenet_googlenet"]["position_median_m"] >= 0
     table = run([DVC, "exp", "show", "--csv"], work, env).stdout
     assert "beta10" in table and "tank1.posenet_googlenet.position_median_m" in table
+
+
+@pytest.mark.slow
+def test_further_seeds_train_evaluate_and_show_their_spread(project):
+    work, env = project
+    out = run([DVC, "exp", "run", "--temp", "-n", "seeds", "-S", "train.seeds=[7]"], work, env)
+    expected = {f"train_seed@{c}-7" for c in CELLS} | {f"evaluate_seed@{c}-7" for c in CELLS}
+    assert ran_stages(out.stdout) == expected | {"report"}  # the seed-1 models stay
+    rows = json.loads(run([DVC, "exp", "show", "--json"], work, env).stdout)
+    exps = [e for row in rows for e in row.get("experiments") or []]
+    revision = next(e for e in exps if e["name"] == "seeds")["revs"][0]["rev"]
+    results = run(["git", "show", f"{revision}:reports/results.md"], work, env).stdout
+    section = results.split("## Seed spread")[1].split("\n## ")[0]
+    assert "training seeds (1, 7)" in section
+    assert re.search(r"\| Tank 1 \| [\d.]+ m \([\d.]+ m to [\d.]+ m\)", section), section

@@ -230,3 +230,35 @@ def test_orientation_is_not_checked_where_the_dataset_hardly_rotates(tmp_path: P
     text = out.read_text()
     assert "Orientation: not checked, the dataset hardly rotates" in text
     assert "does NOT beat it" in text
+
+
+def test_seed_spread_over_the_main_and_further_seeds(evals: Path, tmp_path: Path):
+    # Further seeds of posenet_googlenet on tank 1: 0.03 m and 0.12 m (the limit is 0.1 m).
+    for seed, position in ((7, 0.03), (8, 0.12)):
+        _write_eval(evals, "posenet_googlenet", f"tank1-seed{seed}", position)
+    out = tmp_path / "results.md"
+    results = report.write_report(evals, out, seed=42, extra_seeds=[7, 8, 42])
+    assert results.extra_seeds == [7, 8]  # the main seed is not counted twice
+    section = out.read_text().split("## Seed spread")[1].split("\n## ")[0]
+    assert "training seeds (42, 7, 8)" in section
+    row = _row(section, "Tank 1")
+    # median of 0.05 (seed 42), 0.03 and 0.12; one seed misses the position check
+    assert row[1] == "0.05 m (0.03 m to 0.12 m), 1.5° (1.5° to 1.5°); learned 2/3"
+    assert row[2] == "0.2 m (0.2 m to 0.2 m), 1.5° (1.5° to 1.5°); learned 0/1"
+    assert _row(out.read_text(), "Tank 1")[1].startswith("0.05 m")  # main table: seed 42
+
+
+def test_one_seed_says_how_to_get_a_spread(evals: Path, tmp_path: Path):
+    out = tmp_path / "results.md"
+    report.write_report(evals, out, seed=42)
+    section = out.read_text().split("## Seed spread")[1].split("\n## ")[0]
+    assert "One training seed (seed 42)" in section and "`train.seeds`" in section
+
+
+def test_params_seeds_are_read_and_checked(tmp_path: Path):
+    params = tmp_path / "params.yaml"
+    params.write_text("train:\n  seed: 42\n  seeds: [1, 2]\n")
+    assert report.read_seeds(params) == (42, [1, 2])
+    params.write_text("train:\n  seed: 42\n  seeds: one\n")
+    with pytest.raises(ValueError, match=r"params.yaml, field 'train.seeds': expected a list"):
+        report.read_seeds(params)

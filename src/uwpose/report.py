@@ -12,6 +12,10 @@ paper's own Table 1 as a reference, details
 (percentiles, accuracy, inference time), the figures, the MLflow run ids, the
 dataset fingerprints and the git commit. A missing or unreadable evaluation is a
 "not run" cell, never a crash.
+
+Models trained with further seeds (params.yaml ``train.seeds``) are evaluated into
+``<eval-dir>/<model>-<dataset>-seed<seed>/``; the report shows their spread beside the
+main table's seed (``train.seed``).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from statistics import median
 from typing import Any
 
 from uwpose.atomic import atomic_file, read_json, write_json
@@ -85,6 +90,9 @@ class Results:
     problems: list[str] = field(default_factory=list)
     labels: dict[str, str] = field(default_factory=lambda: dict(DATASETS))
     unexplored: Results | None = None  # the same models on the unexplored pass
+    seed: int | None = None  # the main table's training seed (params.yaml train.seed)
+    extra_seeds: list[int] = field(default_factory=list)  # train.seeds
+    by_seed: dict[tuple[str, str, int], dict[str, Any]] = field(default_factory=dict)
 
     def label(self, dataset: str) -> str:
         return self.labels.get(dataset, dataset)
@@ -111,34 +119,52 @@ def _valid_metrics(data: Any) -> bool:
         return False
 
 
+def seed_run_name(model: str, dataset: str, seed: int) -> str:
+    """The folder of a further-seed run under models/ and the eval dir (as in dvc.yaml)."""
+    return f"{model}-{dataset}-seed{seed}"
+
+
+def _read_metrics(path: Path, problems: list[str]) -> dict[str, Any] | None:
+    """One evaluation's metrics, or None (missing, skipped, or unreadable: said in problems)."""
+    if not path.is_file():
+        return None
+    try:
+        data = read_json(path)
+    except (OSError, ValueError) as exc:
+        problems.append(f"{path}: unreadable ({exc}); shown as {NOT_RUN}")
+        return None
+    if data.get("skipped"):  # the dataset has no such pass (evaluate said so)
+        return None
+    if not _valid_metrics(data):
+        problems.append(
+            f"{path}: no numeric position_error_m / orientation_error_deg mean and "
+            f"median; shown as {NOT_RUN}"
+        )
+        return None
+    return data
+
+
 def load_results(
     eval_dir: Path,
     datasets: Sequence[str],
     models: Sequence[str],
     labels: dict[str, str] | None = None,
     unexplored_dir: Path | None = None,
+    seed: int | None = None,
+    extra_seeds: Sequence[int] = (),
 ) -> Results:
-    results = Results(Path(eval_dir), list(datasets), list(models))
+    results = Results(Path(eval_dir), list(datasets), list(models), seed=seed)
+    results.extra_seeds = [s for s in dict.fromkeys(extra_seeds) if s != seed]
     results.labels.update(labels or {})
     for dataset in datasets:
         for model in models:
             path = results.eval_dir / f"{model}-{dataset}" / "metrics.json"
-            if not path.is_file():
-                continue
-            try:
-                data = read_json(path)
-            except (OSError, ValueError) as exc:
-                results.problems.append(f"{path}: unreadable ({exc}); shown as {NOT_RUN}")
-                continue
-            if data.get("skipped"):  # the dataset has no such pass (evaluate said so)
-                continue
-            if not _valid_metrics(data):
-                results.problems.append(
-                    f"{path}: no numeric position_error_m / orientation_error_deg mean and "
-                    f"median; shown as {NOT_RUN}"
-                )
-                continue
-            results.metrics[(model, dataset)] = data
+            if (data := _read_metrics(path, results.problems)) is not None:
+                results.metrics[(model, dataset)] = data
+            for extra in results.extra_seeds:
+                path = results.eval_dir / seed_run_name(model, dataset, extra) / "metrics.json"
+                if (data := _read_metrics(path, results.problems)) is not None:
+                    results.by_seed[(model, dataset, extra)] = data
     if unexplored_dir is not None:
         results.unexplored = load_results(unexplored_dir, datasets, models, labels)
         results.problems += results.unexplored.problems
@@ -229,6 +255,66 @@ def learning_lines(results: Results) -> list[str]:
                 f"baseline median {fmt(ori_base, 'deg')}, under {ROTATING_MIN_DEG:g}°)."
             )
     return lines
+
+
+def _limits(results: Results, dataset: str) -> tuple[float, float | None] | None:
+    """(position limit m, orientation limit deg or None where the dataset hardly rotates)."""
+    base = results.baselines(dataset).get("mean_pose")
+    if not base:
+        return None
+    ori_base = base["orientation_error_deg"]["median"]
+    ori_limit = ori_base * ORIENTATION_FRACTION if ori_base >= ROTATING_MIN_DEG else None
+    return base["position_error_m"]["median"] * LEARNING_FRACTION, ori_limit
+
+
+def _learned(block: dict[str, Any], limits: tuple[float, float | None]) -> bool:
+    pos_limit, ori_limit = limits
+    if block["position_error_m"]["median"] >= pos_limit:
+        return False
+    return ori_limit is None or block["orientation_error_deg"]["median"] < ori_limit
+
+
+def _spread_cell(blocks: list[dict[str, Any]], limits: tuple[float, float | None] | None) -> str:
+    """'median pos (lowest-highest), median ori (lowest-highest); learned k/n' over seeds."""
+    if not blocks:
+        return NOT_RUN
+    pos = [b["position_error_m"]["median"] for b in blocks]
+    ori = [b["orientation_error_deg"]["median"] for b in blocks]
+    text = (
+        f"{fmt(median(pos), 'm')} ({fmt(min(pos), 'm')} to {fmt(max(pos), 'm')}), "
+        f"{fmt(median(ori), 'deg')} ({fmt(min(ori), 'deg')} to {fmt(max(ori), 'deg')})"
+    )
+    if limits is not None:
+        text += f"; learned {sum(_learned(b, limits) for b in blocks)}/{len(blocks)}"
+    return text
+
+
+def spread_lines(results: Results) -> list[str]:
+    """Per model and dataset: the test medians over every training seed (main + further)."""
+    if not results.extra_seeds:
+        main = "the main table's" if results.seed is None else f"seed {results.seed}"
+        return [
+            f"_One training seed ({main}); list further seeds under `train.seeds` in "
+            "params.yaml to see the spread._"
+        ]
+    header = ["Dataset", *(_label(m, MODELS) for m in results.models)]
+    rows = []
+    for dataset in results.datasets:
+        limits = _limits(results, dataset)
+        row = [results.label(dataset)]
+        for model in results.models:
+            blocks = [b for b in [results.get(model, dataset)] if b]
+            blocks += [
+                b for s in results.extra_seeds if (b := results.by_seed.get((model, dataset, s)))
+            ]
+            row.append(_spread_cell(blocks, limits))
+        rows.append(row)
+    return table(header, rows)
+
+
+def _seed_names(results: Results) -> str:
+    names = ["the main table's"] if results.seed is None else [str(results.seed)]
+    return ", ".join(names + [str(s) for s in results.extra_seeds])
 
 
 def retrieval_lines(results: Results) -> list[str]:
@@ -401,6 +487,14 @@ def render(results: Results, out: Path, normalised_dir: Path | None, commit: str
         "",
         *(retrieval_lines(results) or ["_No model and baseline to compare._"]),
         "",
+        "## Seed spread (test pass)",
+        "",
+        f"Median errors over the training seeds ({_seed_names(results)}): the median over "
+        "seeds, the lowest and highest in brackets, and how many seeds pass the learning "
+        "check above.",
+        "",
+        *spread_lines(results),
+        "",
         "## Loss weight",
         "",
         "L = ||p - p_hat|| + beta ||q - q_hat||; for unit quaternions ||q - q_hat|| = "
@@ -471,9 +565,13 @@ def write_report(
     metrics_out: Path | None = None,
     labels: dict[str, str] | None = None,
     unexplored_dir: Path | None = None,
+    seed: int | None = None,
+    extra_seeds: Sequence[int] = (),
 ) -> Results:
     """Write results.md (and, if asked, the headline numbers as JSON for `dvc metrics`)."""
-    results = load_results(eval_dir, datasets, models, labels, unexplored_dir)
+    results = load_results(
+        eval_dir, datasets, models, labels, unexplored_dir, seed=seed, extra_seeds=extra_seeds
+    )
     text = render(results, out, normalised_dir, git_commit(project_root()))
     if metrics_out is not None:
         write_json(metrics_out, summary_metrics(results))
@@ -510,6 +608,19 @@ def read_params(path: Path) -> tuple[list[str], list[str], dict[str, str]]:
     return datasets, _names(params.get("models"), path, "models"), labels
 
 
+def read_seeds(path: Path) -> tuple[int | None, list[int]]:
+    """params.yaml's ``train.seed`` (the main table's) and ``train.seeds`` (further ones)."""
+    import yaml
+
+    train = (yaml.safe_load(Path(path).read_text()) or {}).get("train") or {}
+    seed, extra = train.get("seed"), train.get("seeds") or []
+    if seed is not None and not isinstance(seed, int):
+        raise ValueError(f"{path}, field 'train.seed': expected an integer, got {seed!r}")
+    if not isinstance(extra, list) or not all(isinstance(s, int) for s in extra):
+        raise ValueError(f"{path}, field 'train.seeds': expected a list of integers, got {extra!r}")
+    return seed, extra
+
+
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "report",
@@ -535,8 +646,9 @@ def register(subparsers: Any) -> None:
         "--params",
         type=Path,
         default=None,
-        help="take the datasets, models and own recordings' labels (recordings.<name>.label) "
-        "from this DVC params file instead of --datasets / --models",
+        help="take the datasets, models, own recordings' labels (recordings.<name>.label) "
+        "and training seeds (train.seed, train.seeds) from this DVC params file instead of "
+        "--datasets / --models",
     )
     parser.add_argument(
         "--metrics-out",
@@ -549,8 +661,10 @@ def register(subparsers: Any) -> None:
 
 def _run(args: Any) -> int:
     labels: dict[str, str] = {}
+    seed, extra_seeds = None, []
     if args.params is not None:
         args.datasets, args.models, labels = read_params(args.params)
+        seed, extra_seeds = read_seeds(args.params)
     results = write_report(
         args.eval_dir,
         args.out,
@@ -560,6 +674,8 @@ def _run(args: Any) -> int:
         args.metrics_out,
         labels,
         args.unexplored_dir,
+        seed,
+        extra_seeds,
     )
     cells = len(results.datasets) * len(results.models)
     print(f"wrote {args.out}: {len(results.metrics)} of {cells} cells")
