@@ -1,4 +1,7 @@
-"""dvc.yaml's deps cover the code and configs each stage runs, so `dvc repro` reruns it.
+"""The DVC files' deps cover the code and configs each stage runs, so `dvc repro` reruns it.
+
+Checked: the main dvc.yaml and the turbidity study's studies/turbidity/dvc.yaml, whose
+stages run in the project root (wdir ../..), so their deps are relative to it.
 
 For every stage, the `uwpose VERB` of its cmd names an entry module (uwpose.cli.VERBS);
 the uwpose modules it imports, statically and transitively (imports inside functions
@@ -17,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import pytest
 import yaml
 
 from uwpose import cli
@@ -44,6 +48,9 @@ CONF_HELPERS = {"conf_dir", "load_yaml", "available"}
 MODULE_NAME = re.compile(rf"{PACKAGE}(\.\w+)+")
 TARGET = re.compile(rf"^[\s-]*_target_:\s*({PACKAGE}(?:\.\w+)+)", re.MULTILINE)
 VERB = re.compile(rf"(?:^|[\s;&|(]){PACKAGE}\s+(\w+)")
+# Every DVC file of the project: the pipeline and the studies beside it.
+DVC_FILES = [ROOT / "dvc.yaml", ROOT / "studies" / "turbidity" / "dvc.yaml"]
+STUDY = DVC_FILES[1]
 
 
 @dataclass(frozen=True)
@@ -259,9 +266,14 @@ def missing_deps(dvc_file: Path, dvc_dir: Path | None = None) -> list[Missing]:
     return missing
 
 
-def test_stage_verbs_are_cli_verbs() -> None:
+def _ids(path: Path) -> str:
+    return path.relative_to(ROOT).as_posix()
+
+
+@pytest.mark.parametrize("dvc_file", DVC_FILES, ids=_ids)
+def test_stage_verbs_are_cli_verbs(dvc_file: Path) -> None:
     # A verb cli does not know has no entry module to check (and would not run).
-    for name, body in stages(ROOT / "dvc.yaml"):
+    for name, body in stages(dvc_file):
         verbs = stage_verbs(body)
         assert verbs, f"stage {name}: no `uwpose VERB` in its cmd"
         for verb in verbs:
@@ -269,8 +281,9 @@ def test_stage_verbs_are_cli_verbs() -> None:
             assert module_file(cli.VERBS[verb]), f"stage {name}: no module {cli.VERBS[verb]}"
 
 
-def test_dvc_deps_cover_imports_and_configs() -> None:
-    missing = missing_deps(ROOT / "dvc.yaml")
+@pytest.mark.parametrize("dvc_file", DVC_FILES, ids=_ids)
+def test_dvc_deps_cover_imports_and_configs(dvc_file: Path) -> None:
+    missing = missing_deps(dvc_file)
     assert not missing, "\n".join(map(str, missing))
 
 
@@ -284,6 +297,35 @@ def test_checker_reports_a_removed_dep(tmp_path: Path) -> None:
     assert [(m.stage, m.path) for m in missing] == [("train", "src/uwpose/geometry.py")]
     assert missing[0].chain.startswith("uwpose.train:")
     assert missing[0].chain.endswith("-> uwpose.geometry")
+
+
+def _study_copy(tmp_path: Path, edit) -> Path:
+    """The study's dvc.yaml, edited by ``edit(stages)``, in tmp_path."""
+    dvc = yaml.safe_load(STUDY.read_text(encoding="utf-8"))
+    edit(dvc["stages"])
+    copy = tmp_path / "dvc.yaml"
+    copy.write_text(yaml.safe_dump(dvc, sort_keys=False), encoding="utf-8")
+    return copy
+
+
+def test_checker_reports_a_dep_removed_from_the_study(tmp_path: Path) -> None:
+    copy = _study_copy(tmp_path, lambda s: s["train"]["deps"].remove("conf/augmentation"))
+    missing = missing_deps(copy, dvc_dir=STUDY.parent)  # resolved as if in studies/turbidity
+    assert [(m.stage, m.path) for m in missing] == [("train", "conf/augmentation")]
+    assert "Hydra app 'train'" in missing[0].chain
+
+
+def test_checker_resolves_study_deps_from_the_stage_wdir(tmp_path: Path) -> None:
+    # Without wdir ../.. the same deps would name studies/turbidity/src/...: none counts.
+    def drop_wdir(stages: dict) -> None:
+        for body in stages.values():
+            del body["wdir"]
+
+    copy = _study_copy(tmp_path, drop_wdir)
+    missing = {(m.stage, m.path) for m in missing_deps(copy, dvc_dir=STUDY.parent)}
+    assert ("generate", "src/uwpose/generate.py") in missing
+    assert ("train", "conf/augmentation") in missing
+    assert not missing_deps(STUDY)
 
 
 def test_checker_follows_lazy_relative_and_submodule_imports() -> None:

@@ -3,8 +3,10 @@
 # is its own recording (textures, motion, noise, each pass's particle load) and its own
 # training run of each model; sizes, epochs and beta are the main pipeline's. From the project root:
 #   dvc repro studies/turbidity/dvc.yaml
-# Every stage runs in the project root (wdir), so paths read like the main dvc.yaml's;
-# MLflow: one run per model x water x seed in the experiment `uwpose-turbidity`.
+# Every stage runs in the project root (wdir), so paths read like the main dvc.yaml's, and
+# its src/ and conf/ deps are the main dvc.yaml's for the same verb (tests/test_dvc_deps.py
+# checks both files). MLflow: one run per model x water x seed in the experiment
+# `uwpose-turbidity`.
 vars:
   - ../../params.yaml
 
@@ -21,9 +23,15 @@ stages:
     deps:
       - src/uwpose/synth
       - src/uwpose/generate.py
-      - conf/scenes
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
+      - src/uwpose/config.py
+      - src/uwpose/geometry.py
       - conf/scenarios
-      - conf/water/${item.water}.yaml
+      - conf/scenes
+      # All presets, not only this recording's: every water's sensor gain is set against
+      # the scenario's reference water (conf/scenarios/_base.yaml sensor.gain_reference).
+      - conf/water
     outs:
       - data/turbidity/raw/${item.water}-seed${item.seed}
 
@@ -38,7 +46,11 @@ stages:
     deps:
       - data/turbidity/raw/${item.water}-seed${item.seed}
       - src/uwpose/ingest
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
+      - src/uwpose/config.py
       - src/uwpose/dataset.py
+      - src/uwpose/geometry.py
       - conf/ingest
     outs:
       - data/turbidity/datasets/${item.water}-seed${item.seed}
@@ -54,6 +66,9 @@ stages:
     deps:
       - data/turbidity/datasets/${item.water}-seed${item.seed}
       - src/uwpose/normalise.py
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
+      - src/uwpose/dataset.py
     outs:
       - data/turbidity/normalised/${item.water}-seed${item.seed}
 
@@ -68,16 +83,24 @@ stages:
       data.root=data/turbidity/normalised/${item.water}-seed${item.seed} experiment=${train.experiment}
       data.crop=${train.crop} data.batch_size=${train.batch_size}
       trainer.max_epochs=${train.max_epochs} loss.beta=${train.beta} seed=${item.seed}
-      run_dir=models/turbidity/${item.model}-${item.water}-seed${item.seed} keep_last_checkpoint=false
-      logger.experiment_name=uwpose-turbidity
+      run_dir=models/turbidity/${item.model}-${item.water}-seed${item.seed}
+      keep_last_checkpoint=false logger.experiment_name=uwpose-turbidity
     deps:
       - data/turbidity/normalised/${item.water}-seed${item.seed}
       - src/uwpose/train.py
       - src/uwpose/models
       - src/uwpose/data
       - src/uwpose/tracking.py
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
+      - src/uwpose/config.py
+      - src/uwpose/dataset.py
+      - src/uwpose/geometry.py
+      - src/uwpose/markdown.py
+      - src/uwpose/normalise.py
       - conf/train.yaml
       - conf/data
+      - conf/augmentation
       - conf/model
       - conf/loss
       - conf/optimizer
@@ -86,6 +109,8 @@ stages:
       - conf/callbacks
       - conf/logger
       - conf/experiment
+      - conf/paths
+      - conf/hydra
     outs:
       - models/turbidity/${item.model}-${item.water}-seed${item.seed}
 
@@ -96,7 +121,8 @@ stages:
       seed: ${turbidity.seeds}
     wdir: ../..
     cmd: >-
-      uwpose evaluate checkpoint=models/turbidity/${item.model}-${item.water}-seed${item.seed}/best.ckpt
+      uwpose evaluate
+      checkpoint=models/turbidity/${item.model}-${item.water}-seed${item.seed}/best.ckpt
       data.name=${turbidity.scenario}_${item.water}
       data.root=data/turbidity/normalised/${item.water}-seed${item.seed}
       data.batch_size=${evaluate.batch_size}
@@ -107,8 +133,17 @@ stages:
       - src/uwpose/evaluate.py
       - src/uwpose/metrics.py
       - src/uwpose/baselines.py
+      - src/uwpose/plots.py
       - src/uwpose/models
+      - src/uwpose/data
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
+      - src/uwpose/config.py
+      - src/uwpose/dataset.py
+      - src/uwpose/geometry.py
+      - src/uwpose/normalise.py
       - conf/evaluate.yaml
+      - conf/paths
     outs:
       - reports/turbidity/eval/${item.model}-${item.water}-seed${item.seed}
 
@@ -123,6 +158,20 @@ stages:
       - reports/turbidity/eval
       - data/turbidity/normalised
       - src/uwpose/turbidity.py
+      - src/uwpose/synth
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
+      - src/uwpose/config.py
+      - src/uwpose/geometry.py
+      - src/uwpose/markdown.py
+      - src/uwpose/metrics.py
+      - src/uwpose/plots.py
+      - src/uwpose/tracking.py
+      # conf/water for the attenuation column; scenarios and scenes because the report
+      # imports uwpose.synth (for the presets), whose modules read them.
+      - conf/water
+      - conf/scenarios
+      - conf/scenes
     params:
       - turbidity
     outs:
