@@ -55,11 +55,13 @@ datasets:
 # The turbidity study (README, "Turbidity study"; not part of `dvc repro`):
 #   dvc repro studies/turbidity/dvc.yaml   -> reports/turbidity/turbidity.md
 # For each water and seed: the scenario recorded (generate.size above) with that seed,
-# the model trained with it (train.* above) and tested on the test pass in that water.
+# the model trained with it (train.* above) once per augmentation and tested on the test
+# pass in that water.
 turbidity:
   scenario: tank1
   frames: 900              # stereo pairs over all passes
-  models: [posenet_googlenet]   # any of `models` above; each adds waters x seeds runs
+  models: [posenet_googlenet]   # any of `models` above; each: a run per water, seed, augmentation
   waters: [clear, coastal, turbid, very_turbid]   # conf/water presets, clearest first
   seeds: [1, 2, 3]         # recording and training seeds
+  augmentations: [none, photometric]   # conf/augmentation options, the reference first
   water_variation: 0.25    # particle load spread between passes (0: constant water)

@@ -47,3 +47,14 @@ def test_cpu224_is_the_demo_recipe_at_the_paper_crop() -> None:
     for key in ("optimizer", "scheduler", "loss", "model"):
         assert cpu224[key] == demo[key], key
     assert cpu224.trainer.gradient_clip_val == demo.trainer.gradient_clip_val
+
+
+def test_turbidity_study_augmentations_are_options_and_the_reference_is_off() -> None:
+    # The study's ratio column compares each augmentation with the first: training on the
+    # stored images.
+    from uwpose.config import project_root
+    from uwpose.turbidity import read_study
+
+    study = read_study(project_root() / "params.yaml")
+    enabled = [_compose(f"augmentation={a}").data.augmentation.enabled for a in study.augmentations]
+    assert enabled[0] is False and all(enabled[1:]) and len(enabled) > 1

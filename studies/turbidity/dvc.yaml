@@ -1,12 +1,14 @@
-# The turbidity study: does the water make pose regression harder? params.yaml
-# `turbidity` names the scenario, the models, the waters and the seeds; each (water, seed)
+# The turbidity study: does the water make pose regression harder, and does photometric
+# training augmentation help? params.yaml `turbidity` names the scenario, the models, the
+# waters, the seeds and the augmentations (conf/augmentation options); each (water, seed)
 # is its own recording (textures, motion, noise, each pass's particle load) and its own
-# training run of each model; sizes, epochs and beta are the main pipeline's. From the project root:
+# training run of each model with each augmentation; sizes, epochs and beta are the main
+# pipeline's. From the project root:
 #   dvc repro studies/turbidity/dvc.yaml
 # Every stage runs in the project root (wdir), so paths read like the main dvc.yaml's, and
 # its src/ and conf/ deps are the main dvc.yaml's for the same verb (tests/test_dvc_deps.py
-# checks both files). MLflow: one run per model x water x seed in the experiment
-# `uwpose-turbidity`.
+# checks both files). MLflow: one run per model x augmentation x water x seed in the
+# experiment `uwpose-turbidity`.
 vars:
   - ../../params.yaml
 
@@ -72,18 +74,21 @@ stages:
     outs:
       - data/turbidity/normalised/${item.water}-seed${item.seed}
 
+  # The same recording trained once per augmentation: only the training batches differ.
   train:
     matrix:
       model: ${turbidity.models}
+      augmentation: ${turbidity.augmentations}
       water: ${turbidity.waters}
       seed: ${turbidity.seeds}
     wdir: ../..
     cmd: >-
-      uwpose train model=${item.model} data.name=${turbidity.scenario}_${item.water}
+      uwpose train model=${item.model} augmentation=${item.augmentation}
+      data.name=${turbidity.scenario}_${item.water}
       data.root=data/turbidity/normalised/${item.water}-seed${item.seed} experiment=${train.experiment}
       data.crop=${train.crop} data.batch_size=${train.batch_size}
       trainer.max_epochs=${train.max_epochs} loss.beta=${train.beta} seed=${item.seed}
-      run_dir=models/turbidity/${item.model}-${item.water}-seed${item.seed}
+      run_dir=models/turbidity/${item.model}-${item.augmentation}-${item.water}-seed${item.seed}
       keep_last_checkpoint=false logger.experiment_name=uwpose-turbidity
     deps:
       - data/turbidity/normalised/${item.water}-seed${item.seed}
@@ -112,23 +117,24 @@ stages:
       - conf/paths
       - conf/hydra
     outs:
-      - models/turbidity/${item.model}-${item.water}-seed${item.seed}
+      - models/turbidity/${item.model}-${item.augmentation}-${item.water}-seed${item.seed}
 
   evaluate:
     matrix:
       model: ${turbidity.models}
+      augmentation: ${turbidity.augmentations}
       water: ${turbidity.waters}
       seed: ${turbidity.seeds}
     wdir: ../..
     cmd: >-
       uwpose evaluate
-      checkpoint=models/turbidity/${item.model}-${item.water}-seed${item.seed}/best.ckpt
+      checkpoint=models/turbidity/${item.model}-${item.augmentation}-${item.water}-seed${item.seed}/best.ckpt
       data.name=${turbidity.scenario}_${item.water}
       data.root=data/turbidity/normalised/${item.water}-seed${item.seed}
       data.batch_size=${evaluate.batch_size}
-      out_dir=reports/turbidity/eval/${item.model}-${item.water}-seed${item.seed}
+      out_dir=reports/turbidity/eval/${item.model}-${item.augmentation}-${item.water}-seed${item.seed}
     deps:
-      - models/turbidity/${item.model}-${item.water}-seed${item.seed}
+      - models/turbidity/${item.model}-${item.augmentation}-${item.water}-seed${item.seed}
       - data/turbidity/normalised/${item.water}-seed${item.seed}
       - src/uwpose/evaluate.py
       - src/uwpose/metrics.py
@@ -145,17 +151,21 @@ stages:
       - conf/evaluate.yaml
       - conf/paths
     outs:
-      - reports/turbidity/eval/${item.model}-${item.water}-seed${item.seed}
+      - reports/turbidity/eval/${item.model}-${item.augmentation}-${item.water}-seed${item.seed}
 
+  # models/turbidity for each run's train_summary.json: the validation medians, on which
+  # an augmentation default is chosen (the test medians only report it).
   report:
     wdir: ../..
     cmd: >-
       uwpose turbidity --params params.yaml --eval-dir reports/turbidity/eval
+      --models-dir models/turbidity
       --normalised-dir data/turbidity/normalised --out reports/turbidity/turbidity.md
       --figure reports/turbidity/error_vs_turbidity.png
       --metrics-out reports/turbidity/metrics.json
     deps:
       - reports/turbidity/eval
+      - models/turbidity
       - data/turbidity/normalised
       - src/uwpose/turbidity.py
       - src/uwpose/synth
