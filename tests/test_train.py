@@ -445,6 +445,15 @@ def test_input_errors_stop_before_training(floor: Path, tmp_path: Path, toy_data
     assert not run_dir.exists()  # nothing trained, nothing written
 
 
+def test_a_one_step_one_cycle_warm_up_is_a_clear_error(floor: Path, tmp_path: Path) -> None:
+    # 192 frames in batches of 48: 4 steps, a quarter of which is 1 warm-up step, where
+    # torch's OneCycleLR divides by zero.
+    cfg = train_cfg(floor, tmp_path / "run", "data.batch_size=48", "trainer.max_epochs=1",
+                    "scheduler=onecycle", "scheduler.pct_start=0.25", tracking=None)  # fmt: skip
+    with pytest.raises(ValueError, match=r"^scheduler.pct_start 0.25 of 4 training steps is a "):
+        fit(prepare(cfg))
+
+
 def test_unreadable_weights_stop_before_training(floor: Path, tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     imagenet = "model.pretrained=imagenet"

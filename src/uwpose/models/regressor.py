@@ -357,6 +357,15 @@ class PoseRegressor(pl.LightningModule):
         params = inspect.signature(factory.func).parameters
         steps = int(self.trainer.estimated_stepping_batches)
         length = steps if interval == "step" else int(self.trainer.max_epochs)
+        default = params["pct_start"].default if "pct_start" in params else None
+        pct_start = config.get("pct_start", default)
+        if "total_steps" in params and isinstance(pct_start, float) and pct_start * steps == 1:
+            # OneCycleLR divides by the warm-up's length in steps less one: zero here.
+            raise ValueError(
+                f"scheduler.pct_start {pct_start:g} of {steps} training steps is a one-step "
+                "warm-up, which one-cycle cannot schedule; change scheduler.pct_start, the "
+                "epochs or data.batch_size"
+            )
         return {
             key: (steps if key == "total_steps" else length)
             for key in ("T_max", "total_steps")
