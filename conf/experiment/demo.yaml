@@ -19,8 +19,19 @@ model:
   dropout: 0.1           # 0.5 (paper) slows learning a lot in a handful of epochs
   zero_init_residual: true  # ResNets start as identity blocks: trains from scratch in few epochs
 optimizer:
-  lr: 1.0e-3             # one-cycle peak (3e-3 let BN statistics blow up on small sets)
+  lr: ${demo_peak_lr.${model.backbone}}   # the one-cycle peak of the model's backbone
   weight_decay: 0.0
+# The one-cycle peak learning rate that trains each backbone from scratch here, measured
+# on validation with 3 seeds (docs/recipe.md, "Learning rate per backbone"). A plain
+# `optimizer.lr=...` on the command line still wins.
+demo_peak_lr:
+  googlenet: 1.0e-3      # 3e-3: the simulator's validation median 0.21 -> 0.34 m
+  resnet50: 3.0e-3       # 1e-3 undertrains it in 10 epochs: tank 2 8.9 -> 6.0 cm (PoseNet
+                         # head), 14.5 -> 6.1 cm (LSTM head)
+  resnet18: 1.0e-3       # not measured: the earlier common value
+  resnet34: 1.0e-3       # not measured
+  mobilenet_v3_large: 1.0e-3  # not measured
+  efficientnet_b0: 1.0e-3     # not measured
 trainer:
   max_epochs: 10
   # No clipping: at 5 it cut most steps short (simulator 0.24 -> 0.79 m, tank 2 4.6 -> 18 cm).
