@@ -61,6 +61,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in HYDRA_VERBS:
+        from uwpose.config import config_dir
+
+        try:
+            config_dir()  # Hydra needs it before any override is read
+        except FileNotFoundError as exc:
+            print(f"uwpose {argv[0]}: error: {exc}", file=sys.stderr)
+            return 2
         module = importlib.import_module(VERBS[argv[0]])
         sys.argv = [f"uwpose {argv[0]}", *argv[1:]]
         return module.hydra_entry()

@@ -15,13 +15,13 @@ import yaml
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from uwpose.config import project_root
+from uwpose.config import config_dir
 
 RECORDING_CONFIG = "ingest.yaml"
 
 
 def default_config_path() -> Path:
-    return project_root() / "conf" / "ingest" / "default.yaml"
+    return config_dir() / "ingest" / "default.yaml"
 
 
 def _load_yaml(path: Path) -> DictConfig:

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from uwpose.config import project_root
+from uwpose.config import config_dir
 from uwpose.synth.water import Water, WaterError, mix_turbidity, water_from_config
 
 # One pass per split. ``test`` re-inspects the trained route (offset lanes, phase or
@@ -27,7 +27,7 @@ PASSES = ("train", "val", "test", "unexplored")
 
 
 def conf_dir(kind: str) -> Path:
-    return project_root() / "conf" / kind
+    return config_dir() / kind
 
 
 def available(kind: str) -> list[str]:

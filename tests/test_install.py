@@ -1,0 +1,227 @@
+"""uwpose outside its clone: where the configs come from, and the built wheel.
+
+- Config resolution (uwpose.config): UWPOSE_CONFIG_DIR, then the project's own conf/
+  (UWPOSE_ROOT's, or the clone's), then the conf/ shipped in the installed package.
+- The wheel holds every module and every file of conf/ (as uwpose/conf).
+- Slow: the wheel installed (not editable, --no-deps) into a fresh venv that sees this
+  environment's dependencies through a .pth file, run from a folder outside the clone:
+  generate -> ingest -> normalise -> a one-epoch train -> evaluate -> report.
+
+The wheel is built from a copy of the sources, without build isolation (offline: the
+build backend is this environment's setuptools, a dev dependency).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from uwpose import config
+
+ROOT = Path(__file__).resolve().parents[1]
+# What building the wheel reads (pyproject.toml's readme included).
+BUILD_INPUTS = ("pyproject.toml", "setup.py", "README.md", "src", "conf")
+TINY_TRAIN = (
+    "trainer.max_epochs=1", "data.crop=32", "logger=none", "data.batch_size=16",
+    "model.backbone=resnet18", "model.head=lstm", "model.lstm_hidden=8", "model.lstm_grid=[4,8]",
+    "+trainer.enable_progress_bar=false", "callbacks.progress_bar=null",
+)  # fmt: skip
+
+
+# -- config resolution ------------------------------------------------------------------
+
+
+@pytest.fixture
+def no_env(monkeypatch: pytest.MonkeyPatch) -> pytest.MonkeyPatch:
+    monkeypatch.delenv(config.ENV_ROOT, raising=False)
+    monkeypatch.delenv(config.ENV_CONFIG_DIR, raising=False)
+    return monkeypatch
+
+
+def _conf_copy(where: Path) -> Path:
+    shutil.copytree(ROOT / "conf", where)
+    return where
+
+
+def test_inside_the_clone_its_own_conf_and_root_win(no_env, tmp_path: Path) -> None:
+    no_env.chdir(tmp_path)  # the working directory plays no part inside a clone
+    assert config.clone_root() == ROOT
+    assert config.config_source() == (ROOT / "conf", "clone")
+    assert config.project_root() == ROOT
+
+
+def test_uwpose_config_dir_overrides_everything(no_env, tmp_path: Path) -> None:
+    mine = _conf_copy(tmp_path / "my_conf")
+    no_env.setenv(config.ENV_ROOT, str(_conf_copy(tmp_path / "project" / "conf").parent))
+    no_env.setenv(config.ENV_CONFIG_DIR, str(mine))
+    assert config.config_source() == (mine, config.ENV_CONFIG_DIR)
+    no_env.setenv(config.ENV_CONFIG_DIR, str(tmp_path))
+    with pytest.raises(FileNotFoundError, match=f"{config.ENV_CONFIG_DIR}=.*has no train.yaml"):
+        config.config_dir()
+
+
+def test_uwpose_root_uses_its_conf_when_it_has_one(no_env, tmp_path: Path) -> None:
+    project = _conf_copy(tmp_path / "project" / "conf").parent
+    no_env.setenv(config.ENV_ROOT, str(project))
+    assert config.config_source() == (project / "conf", config.ENV_ROOT)
+    assert config.project_root() == project
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    no_env.setenv(config.ENV_ROOT, str(bare))  # outputs there, configs still the clone's
+    assert config.config_source() == (ROOT / "conf", "clone")
+    assert config.project_root() == bare
+
+
+def test_outside_a_clone_the_root_is_the_working_directory(no_env, tmp_path: Path) -> None:
+    site = tmp_path / "site-packages" / "uwpose"
+    site.mkdir(parents=True)
+    no_env.setattr(config, "_PACKAGE_DIR", site)
+    no_env.chdir(tmp_path)
+    assert config.clone_root() is None
+    assert config.project_root() == tmp_path.resolve()
+    # This checkout's package folder (src/uwpose) ships no conf/: nothing left to find.
+    with pytest.raises(
+        FileNotFoundError, match=f"no uwpose configs found.*{config.ENV_CONFIG_DIR}"
+    ):
+        config.config_dir()
+
+
+# -- the wheel ----------------------------------------------------------------------------
+
+
+def _run(cmd: list[str], cwd: Path, env: dict[str, str] | None = None) -> str:
+    result = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, f"{' '.join(cmd)} failed:\n{result.stdout}\n{result.stderr}"
+    return result.stdout
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    pytest.importorskip("setuptools", minversion="77")
+    source = tmp_path_factory.mktemp("source")
+    for name in BUILD_INPUTS:
+        if (ROOT / name).is_dir():
+            ignore = shutil.ignore_patterns("__pycache__", "*.egg-info")
+            shutil.copytree(ROOT / name, source / name, ignore=ignore)
+        else:
+            shutil.copy2(ROOT / name, source / name)
+    out = tmp_path_factory.mktemp("wheel")
+    _run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index"]
+        + ["--disable-pip-version-check", "--quiet", "-w", str(out), str(source)],
+        source,
+    )
+    (built,) = out.glob("uwpose-*.whl")
+    return built
+
+
+def test_the_wheel_ships_every_module_and_every_config_file(wheel: Path) -> None:
+    names = set(zipfile.ZipFile(wheel).namelist())
+    package = ROOT / "src" / "uwpose"
+    modules = {f"uwpose/{p.relative_to(package).as_posix()}" for p in package.rglob("*.py")}
+    configs = {
+        f"uwpose/conf/{p.relative_to(ROOT / 'conf').as_posix()}"
+        for p in (ROOT / "conf").rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts
+    }
+    assert modules - names == set()
+    assert configs - names == set()
+    assert {n for n in names if n.startswith("uwpose/conf/")} == configs  # nothing else there
+    assert not [n for n in names if n.startswith(("conf/", "tests/", "src/"))]
+
+
+def _fresh_venv(where: Path) -> tuple[Path, Path]:
+    """A venv without pip whose imports fall back on this environment's site-packages."""
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(where)], check=True)
+    python = where / "bin" / "python"
+    query = "import sysconfig; print(sysconfig.get_paths()['purelib'])"
+    purelib = Path(_run([str(python), "-c", query], where).strip())
+    ours = sysconfig.get_paths()
+    deps = dict.fromkeys([ours["purelib"], ours["platlib"]])
+    # Lines of a .pth file are appended to sys.path; the .pth files inside those folders
+    # (this environment's editable install of uwpose among them) are not read.
+    (purelib / "uwpose-deps.pth").write_text("".join(f"{d}\n" for d in deps))
+    return python, purelib
+
+
+@pytest.mark.slow
+def test_installed_wheel_runs_the_pipeline_outside_the_clone(wheel: Path, tmp_path: Path) -> None:
+    python, purelib = _fresh_venv(tmp_path / "venv")
+    _run(
+        [str(python), "-m", "pip", "install", "--no-deps", "--no-index"]
+        + ["--disable-pip-version-check", "--quiet", str(wheel)],
+        tmp_path,
+    )
+    work = tmp_path / "outside"
+    work.mkdir()
+    assert ROOT not in work.parents
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("UWPOSE_", "PYTHON"))}
+    env.pop("MLFLOW_TRACKING_URI", None)
+    env["PATH"] = f"{python.parent}{os.pathsep}{env.get('PATH', '')}"
+    env["PYTHONNOUSERSITE"] = "1"
+
+    probe = (
+        "import json, uwpose\n"
+        "from uwpose.config import config_source, project_root\n"
+        "from uwpose.export import int8_settings\n"
+        "from uwpose.synth.settings import available\n"
+        "directory, source = config_source()\n"
+        "print(json.dumps({'module': uwpose.__file__, 'conf': str(directory), 'source': source,\n"
+        "  'root': str(project_root()), 'int8': sorted(int8_settings()),\n"
+        "  'waters': available('water'), 'scenarios': available('scenarios')}))\n"
+    )
+    found = json.loads(_run([str(python), "-c", probe], work, env))
+    assert Path(found["module"]).is_relative_to(purelib), found  # the wheel's, not the clone's
+    assert found["source"] == "package" and Path(found["conf"]) == purelib / "uwpose" / "conf"
+    assert Path(found["root"]) == work.resolve()
+    assert found["int8"] and {"clear", "turbid"} <= set(found["waters"])
+    assert {"tank1", "tank2", "simulator"} <= set(found["scenarios"])
+    mine = shutil.copytree(purelib / "uwpose" / "conf", tmp_path / "my_conf")
+    override_env = {**env, "UWPOSE_CONFIG_DIR": str(mine)}
+    override = json.loads(_run([str(python), "-c", probe], work, override_env))
+    assert (override["source"], Path(override["conf"])) == ("UWPOSE_CONFIG_DIR", mine)
+
+    uwpose = str(python.parent / "uwpose")
+    _run(
+        [uwpose, "generate", "tank1", "--frames", "60", "--size", "64x48", "--seed", "3"]
+        + ["--no-preview", "--quiet", "--out", "raw"],
+        work,
+        env,
+    )
+    _run([uwpose, "ingest", "raw", "--out", "datasets/tank1"], work, env)
+    normalise = ["normalise", "datasets/tank1", "--out", "normalised/tank1", "--size", "40"]
+    _run([uwpose, *normalise], work, env)
+    _run(
+        [uwpose, "train", "data.root=normalised/tank1", "data.name=tank1", "run_dir=models/tiny"]
+        + list(TINY_TRAIN),
+        work,
+        env,
+    )
+    _run(
+        [uwpose, "evaluate", "checkpoint=models/tiny/best.ckpt", "data.name=tank1"]
+        + ["data.root=normalised/tank1", "out_dir=reports/eval/tiny-tank1"],
+        work,
+        env,
+    )
+    _run([uwpose, "report", "--datasets", "tank1", "--models", "tiny"], work, env)
+
+    assert sorted(p.name for p in (work / "raw" / "bags").iterdir()) == [
+        "test", "train", "unexplored", "val",
+    ]  # fmt: skip
+    assert (work / "datasets" / "tank1" / "manifest.csv").is_file()
+    assert (work / "normalised" / "tank1" / "stats.json").is_file()
+    assert (work / "models" / "tiny" / "best.ckpt").is_file()
+    assert json.loads((work / "models" / "tiny" / "train_summary.json").read_text())["epochs"] == 1
+    metrics = json.loads((work / "reports" / "eval" / "tiny-tank1" / "metrics.json").read_text())
+    assert metrics["n"] > 0
+    assert (work / "reports" / "eval" / "tiny-tank1" / "predictions.csv").is_file()
+    assert "Tank 1" in (work / "reports" / "results.md").read_text()
+    assert (work / "logs" / "train").is_dir()  # Hydra's run folders: under the working directory
