@@ -38,7 +38,7 @@ stages:
       outs:
         - data/datasets/${key}
 
-  # Your own recordings (params.yaml `recordings`, README "Your own data").
+  # Your own recordings (params.yaml `recordings`, docs/usage.md "Your own data").
   ingest_recording:
     foreach: ${recordings}
     do:

@@ -38,7 +38,7 @@ models:
   - posenet_resnet50
   - poselstm_resnet50
 
-# Your own recordings (README, "Your own data"), each ingested into data/datasets/<name>;
+# Your own recordings (docs/usage.md, "Your own data"), each ingested into data/datasets/<name>;
 # add <name> to `datasets` below to normalise, train, evaluate and report on it.
 #   my_dive:
 #     path: data/raw/my_dive           # bag file, folder of bags, mav0 folder, CSV folder...
@@ -54,7 +54,7 @@ datasets:
   - tank2
   - tank1_aug
 
-# The turbidity study (README, "Turbidity study"; not part of `dvc repro`):
+# The turbidity study (docs/turbidity.md; not part of `dvc repro`):
 #   dvc repro studies/turbidity/dvc.yaml   -> reports/turbidity/turbidity.md
 # For each water and seed: the scenario recorded (generate.size above) with that seed,
 # the model trained with it (train.* above) once per augmentation and tested on the test

@@ -136,7 +136,7 @@ def read_study(path: Path) -> Study:
     params = yaml.safe_load(Path(path).read_text()) or {}
     block = params.get("turbidity") if isinstance(params, dict) else None
     if not isinstance(block, dict):
-        raise ValueError(f"{path}, field 'turbidity': expected a mapping (README, Turbidity)")
+        raise ValueError(f"{path}, field 'turbidity': expected a mapping (docs/turbidity.md)")
     models = _field(block, "models", list, path)
     waters = _field(block, "waters", list, path)
     seeds = _field(block, "seeds", list, path)
