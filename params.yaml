@@ -25,7 +25,9 @@ train:
   batch_size: 32
   max_epochs: 10
   beta: 1                  # metric loss (conf/loss/metric.yaml): 1 m costs like 120 deg
-  seed: 42
+  seed: 42                 # the results table's training seed
+  seeds: []                # further seeds: every model is trained and tested again with
+                           # each (dvc.yaml train_seed); the report shows the spread
   experiment: demo         # conf/experiment/<name>.yaml: optimiser, schedule, precision
 
 evaluate:
@@ -36,7 +38,7 @@ models:
   - posenet_resnet50
   - poselstm_resnet50
 
-# Your own recordings (README, "Your own data"), each ingested into data/datasets/<name>;
+# Your own recordings (docs/usage.md, "Your own data"), each ingested into data/datasets/<name>;
 # add <name> to `datasets` below to normalise, train, evaluate and report on it.
 #   my_dive:
 #     path: data/raw/my_dive           # bag file, folder of bags, mav0 folder, CSV folder...
@@ -52,14 +54,16 @@ datasets:
   - tank2
   - tank1_aug
 
-# The turbidity study (README, "Turbidity study"; not part of `dvc repro`):
+# The turbidity study (docs/turbidity.md; not part of `dvc repro`):
 #   dvc repro studies/turbidity/dvc.yaml   -> reports/turbidity/turbidity.md
 # For each water and seed: the scenario recorded (generate.size above) with that seed,
-# the model trained with it (train.* above) and tested on the test pass in that water.
+# the model trained with it (train.* above) once per augmentation and tested on the test
+# pass in that water.
 turbidity:
   scenario: tank1
   frames: 900              # stereo pairs over all passes
-  models: [posenet_googlenet]   # any of `models` above; each adds waters x seeds runs
+  models: [posenet_googlenet]   # any of `models` above; each: a run per water, seed, augmentation
   waters: [clear, coastal, turbid, very_turbid]   # conf/water presets, clearest first
   seeds: [1, 2, 3]         # recording and training seeds
+  augmentations: [none, photometric]   # conf/augmentation options, the reference first
   water_variation: 0.25    # particle load spread between passes (0: constant water)

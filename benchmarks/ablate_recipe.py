@@ -23,6 +23,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import time
@@ -107,6 +108,9 @@ def train_once(
         f"data.root={normalised}", f"run_dir={run_dir}", f"seed={seed}",
         "keep_last_checkpoint=false", *base, *overrides,
     ]  # fmt: skip
+    # The work folder is the script's own: a rerun replaces its earlier trial (train
+    # refuses a run_dir that holds another run).
+    shutil.rmtree(run_dir, ignore_errors=True)
     start = time.perf_counter()
     done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
     if done.returncode != 0:
