@@ -7,7 +7,7 @@ defaults:
   - _self_
   - paths: default
   - data: normalised
-  - augmentation: none
+  - augmentation: none    # photometric: for water that changes between dives (docs/turbidity.md)
   - model: posenet_googlenet
   - loss: metric
   - optimizer: adam
