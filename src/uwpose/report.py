@@ -224,25 +224,36 @@ def _verdicts(results: Results, dataset: str, key: str, limit: float, unit: str)
     return "; ".join(parts)
 
 
+def _limits(results: Results, dataset: str) -> tuple[float, float | None] | None:
+    """(position limit m, orientation limit deg or None where the dataset hardly rotates)."""
+    base = results.baselines(dataset).get("mean_pose")
+    if not base:
+        return None
+    ori_base = base["orientation_error_deg"]["median"]
+    ori_limit = ori_base * ORIENTATION_FRACTION if ori_base >= ROTATING_MIN_DEG else None
+    return base["position_error_m"]["median"] * LEARNING_FRACTION, ori_limit
+
+
 def learning_lines(results: Results) -> list[str]:
     """Per dataset: the position and orientation checks, and each model's verdict."""
     lines = []
     for dataset in results.datasets:
-        base = results.baselines(dataset).get("mean_pose")
+        limits = _limits(results, dataset)
         label = results.label(dataset)
-        if not base:
+        if limits is None:
             lines.append(f"- **{label}**: mean-pose baseline {NOT_RUN}.")
             continue
+        pos_limit, ori_limit = limits
+        base = results.baselines(dataset)["mean_pose"]
         pos_base = base["position_error_m"]["median"]
         ori_base = base["orientation_error_deg"]["median"]
-        pos_limit, ori_limit = pos_base * LEARNING_FRACTION, ori_base * ORIENTATION_FRACTION
         lines.append(
             f"- **{label}**, position: mean-position baseline median {fmt(pos_base, 'm')}, a "
             f"third is {fmt(pos_limit, 'm')}; "
             + _verdicts(results, dataset, "position_error_m", pos_limit, "m")
             + "."
         )
-        if ori_base >= ROTATING_MIN_DEG:
+        if ori_limit is not None:  # the dataset rotates
             lines.append(
                 f"  Orientation: mean-orientation baseline median {fmt(ori_base, 'deg')}, half "
                 f"is {fmt(ori_limit, 'deg')}; "
@@ -255,16 +266,6 @@ def learning_lines(results: Results) -> list[str]:
                 f"baseline median {fmt(ori_base, 'deg')}, under {ROTATING_MIN_DEG:g}°)."
             )
     return lines
-
-
-def _limits(results: Results, dataset: str) -> tuple[float, float | None] | None:
-    """(position limit m, orientation limit deg or None where the dataset hardly rotates)."""
-    base = results.baselines(dataset).get("mean_pose")
-    if not base:
-        return None
-    ori_base = base["orientation_error_deg"]["median"]
-    ori_limit = ori_base * ORIENTATION_FRACTION if ori_base >= ROTATING_MIN_DEG else None
-    return base["position_error_m"]["median"] * LEARNING_FRACTION, ori_limit
 
 
 def _learned(block: dict[str, Any], limits: tuple[float, float | None]) -> bool:
