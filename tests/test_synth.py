@@ -552,11 +552,12 @@ def test_each_pass_is_rendered_in_its_own_particle_load(tmp_path: Path) -> None:
     """Passes are separate recordings: each draws its particle load, seeded, recorded."""
     args = {"frames": 20, "size": "48x36", "water": "turbid"}
     loads = build.particle_loads(resolve("tank1", seed=3, **args))
-    assert len(set(loads.values())) == len(PASSES) and all(0.3 < v < 3.0 for v in loads.values())
+    held_out = [loads[name][0] for name in PASSES[1:]]
+    assert len(set(held_out)) == 3 and all(0.3 < v < 3.0 for v in held_out)
     assert build.particle_loads(resolve("tank1", seed=3, **args)) == loads
     assert build.particle_loads(resolve("tank1", seed=4, **args)) != loads
     constant = resolve("tank1", seed=3, water_variation=0.0, **args)
-    assert set(build.particle_loads(constant).values()) == {1.0}
+    assert set(sum(build.particle_loads(constant).values(), [])) == {1.0}
     out = tmp_path / "rec"
     generate("tank1", out, seed=3, preview=False, **args)
     water = json.loads((out / "scenario.json").read_text())["water"]
@@ -566,9 +567,36 @@ def test_each_pass_is_rendered_in_its_own_particle_load(tmp_path: Path) -> None:
     renderer = build.make_renderer(
         settings, build.make_scene(settings), build.make_rig(settings), settings.water
     )
-    test = build.pass_renderer(settings, renderer, loads["test"])
-    assert np.allclose(test.water.b, settings.water.b * loads["test"])
+    test = build.pass_renderer(settings, renderer, loads["test"][0])
+    assert np.allclose(test.water.b, settings.water.b * loads["test"][0])
     assert test.sensor is renderer.sensor
+
+
+def test_training_pass_cycles_through_water_levels_that_bound_val_and_test() -> None:
+    """The training session is several dives: every level appears in every cycle of
+    blocks, and the re-inspection passes' water lies inside the trained range."""
+    for seed in range(8):
+        loads = build.particle_loads(resolve("simulator", seed=seed, frames=40, size="48x36"))
+        train = loads["train"]
+        assert len(train) == 16 and len(set(train)) == 4
+        for cycle in range(4):
+            assert len(set(train[4 * cycle : 4 * cycle + 4])) == 4
+        low, high = min(train), max(train)
+        assert np.isclose(np.log(low), -np.log(high))  # quantiles symmetric about the preset
+        for name in ("val", "test"):
+            assert low <= loads[name][0] <= high
+    blocks = build.water_blocks(640, 16)
+    assert blocks[0] == 0 and blocks[-1] == 15 and np.all(np.bincount(blocks) == 40)
+
+
+def test_train_water_levels_must_fit_the_blocks() -> None:
+    settings = resolve("tank1", seed=1, frames=20, size="48x36")
+    settings.config["train_water"] = {"levels": 5, "blocks": 4}
+    with pytest.raises(ValueError, match="train_water: expected 1 <= levels <= blocks"):
+        build.particle_loads(settings)
+    settings.config["train_water"] = {"levels": 2}
+    with pytest.raises(ValueError, match=r"train_water: expected \{levels: N, blocks: M\}"):
+        build.particle_loads(settings)
 
 
 # ----------------------------------------------------------------------------- determinism

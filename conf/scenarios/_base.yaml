@@ -10,6 +10,13 @@ turbidity_range: [clear, very_turbid]   # --turbidity T mixes these, log-linear 
 # An assumed spread, not a measured one; it matters in proportion to b: little in clear
 # water, much in turbid water.
 water_variation: 0.25
+# The training pass is a session of several dives, each in its own water: its frames are
+# cut into `blocks` runs of consecutive frames that cycle (in a seeded order) through
+# `levels` particle loads, the quantiles of that same lognormal, so every part of the
+# route is trained in more than one water. val and test draw their load inside the range
+# of the training levels (a re-inspection in water that was trained on); unexplored
+# draws its own freely. levels 1: one training water, the preset's.
+train_water: {levels: 4, blocks: 16}
 splits: {train: 0.64, val: 0.12, test: 0.12, unexplored: 0.12}   # --frames N: total over the passes
 min_frames_per_pass: 3
 

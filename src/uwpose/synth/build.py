@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+from scipy.stats import norm
 
 from uwpose.geometry import matrix_from_quat
 from uwpose.synth.camera import Intrinsics, StereoRig
@@ -95,19 +96,51 @@ def make_renderer(
     )
 
 
-def particle_loads(settings: Settings) -> dict[str, float]:
-    """Each pass's particle load relative to the preset's: exp(N(0, water_variation)).
+def particle_loads(settings: Settings) -> dict[str, list[float]]:
+    """Particle load of each pass's water blocks, relative to the preset's (one per block).
 
     The passes are separate recordings, and in a real tank the particles settle and are
     stirred up again between them; constant water would let a model read its position
-    from the haze level alone (docs/architecture.md, "Water between recordings")."""
+    from the haze level alone (docs/architecture.md, "Water between recordings"). The
+    training pass is a session of several dives: ``train_water.blocks`` runs of
+    consecutive frames cycle through ``train_water.levels`` loads, the quantiles of
+    exp(N(0, water_variation)), so that every part of the route is trained in more than
+    one water. val and test draw one load each, inside the range of the training levels
+    (a re-inspection in water that was trained on); unexplored draws its own freely."""
     sd = settings.water_variation
-    return {
-        name: float(np.exp(sd * np.random.default_rng([settings.seed, SEED_WATER, i]).normal()))
-        if sd > 0
-        else 1.0
-        for i, name in enumerate(PASSES)
-    }
+    levels, blocks = _train_water(settings)
+    z_levels = norm.ppf((np.arange(levels) + 0.5) / levels) if levels > 1 else np.zeros(1)
+    rng = np.random.default_rng([settings.seed, SEED_WATER])
+    order = np.concatenate([rng.permutation(levels) for _ in range(-(-blocks // levels))])
+    loads = {"train": [float(np.exp(sd * z_levels[k])) for k in order[:blocks]]}
+    for i, name in enumerate(PASSES[1:], start=1):
+        z = np.random.default_rng([settings.seed, SEED_WATER, i]).normal()
+        if name != "unexplored":
+            z = float(np.clip(z, z_levels.min(), z_levels.max()))
+        loads[name] = [float(np.exp(sd * z))]
+    return loads
+
+
+def _train_water(settings: Settings) -> tuple[int, int]:
+    cfg = settings.config.get("train_water")
+    try:
+        levels, blocks = int(cfg["levels"]), int(cfg["blocks"])
+    except (TypeError, KeyError, ValueError):
+        raise ValueError(
+            f"scenario {settings.scenario!r}: train_water: expected {{levels: N, blocks: M}} "
+            f"(conf/scenarios/_base.yaml), got {cfg!r}"
+        ) from None
+    if levels < 1 or blocks < levels:
+        raise ValueError(
+            f"scenario {settings.scenario!r}: train_water: expected 1 <= levels <= blocks, "
+            f"got levels {levels}, blocks {blocks}"
+        )
+    return levels, blocks
+
+
+def water_blocks(frames: int, blocks: int) -> np.ndarray:
+    """Block index of each of ``frames`` consecutive frames cut into ``blocks`` runs."""
+    return np.arange(frames) * blocks // max(frames, 1)
 
 
 def pass_renderer(settings: Settings, renderer: Renderer, load: float) -> Renderer:

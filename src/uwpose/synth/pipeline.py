@@ -39,6 +39,7 @@ from uwpose.synth.build import (
     pass_rate,
     pass_renderer,
     plan_passes,
+    water_blocks,
     with_exposure,
 )
 from uwpose.synth.camera import StereoRig
@@ -90,13 +91,14 @@ class GenerateSummary:
 _WORKER: dict[str, Any] = {}
 
 
-def _render_job(job: tuple[int, int, list, list, float]) -> tuple[bytes, bytes]:
+def _render_job(job: tuple[int, int, int, list, list, float]) -> tuple[bytes, bytes]:
     """Render and encode one stereo pair (runs in a worker process or in-process).
 
-    ``job`` = (pass index, frame index, left camera position, quaternion, time in pass).
+    ``job`` = (pass index, frame index, water block, left camera position, quaternion,
+    time in pass); the block picks the renderer of that block's water.
     """
-    renderer: Renderer = _WORKER["renderer"]
-    pass_index, frame, position, quat, time_s = job
+    pass_index, frame, block, position, quat, time_s = job
+    renderer: Renderer = _WORKER["renderers"][block]
     r_wl = matrix_from_quat(quat)
     centre = np.asarray(position)
     particles = _particles(renderer, r_wl, centre, pass_index, frame)
@@ -195,8 +197,9 @@ def write_pass(
     """Render one pass into its bag or EuRoC folder; returns the left images at ``keep``."""
     positions, quats = motion.poses_at(stamps)
     t0 = int(stamps[0])
+    blocks = water_blocks(len(stamps), len(_WORKER["renderers"]))
     jobs = [
-        (index, k, positions[k].tolist(), quats[k].tolist(), (int(s) - t0) / 1e9)
+        (index, k, int(blocks[k]), positions[k].tolist(), quats[k].tolist(), (int(s) - t0) / 1e9)
         for k, s in enumerate(stamps)
     ]
     kept: dict[int, bytes] = {}
@@ -254,7 +257,7 @@ def _write_recording(
     scene: Scene,
     rig: StereoRig,
     renderer: Renderer,
-    pass_renderers: dict[str, Renderer],
+    pass_renderers: dict[str, list[Renderer]],
     passes: Passes,
     workers: int,
     preview: bool,
@@ -262,13 +265,14 @@ def _write_recording(
 ) -> float:
     """All passes and side files into ``root``; returns the seconds spent on the passes.
 
-    ``pass_renderers``: the recording's ``renderer`` in each pass's water."""
+    ``pass_renderers``: the recording's ``renderer`` in the water of each block of each
+    pass."""
     per_pass = int(settings.config.get("preview", {}).get("frames_per_pass", 4))
     kept = {}
     started = time.perf_counter()
     for index, name in enumerate(PASSES):
         motion, stamps = passes[name]
-        _WORKER["renderer"] = pass_renderers[name]
+        _WORKER["renderers"] = pass_renderers[name]
         keep = set(np.linspace(0, len(stamps) - 1, per_pass).round().astype(int).tolist())
         kept[name] = write_pass(
             root, settings, rig, index, motion, stamps, workers, keep, log, scene.world_name
@@ -326,7 +330,8 @@ def generate(
             f"scenario {scenario!r}: the trajectory leaves the scene ({exc})"
         ) from None
     loads = particle_loads(settings)  # set-up, as the exposure: not in the passes' time
-    pass_renderers = {name: pass_renderer(settings, renderer, loads[name]) for name in PASSES}
+    by_load = {v: pass_renderer(settings, renderer, v) for v in set(sum(loads.values(), []))}
+    pass_renderers = {name: [by_load[v] for v in loads[name]] for name in PASSES}
     _WORKER.update(seed=settings.seed, **codec)
     new_parents = _created_parents(out)
     log(

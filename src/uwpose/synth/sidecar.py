@@ -136,7 +136,7 @@ def scenario_record(
             "label": settings.water_label,
             **settings.water.as_dict(),
             "variation": settings.water_variation,
-            "particle_load": particle_loads(settings),  # per pass, x the preset's
+            "particle_load": particle_loads(settings),  # per block of each pass, x the preset's
         },
         "turbidity": settings.turbidity,
         "lighting": {
