@@ -13,5 +13,10 @@ scopes: [network.backbone, network.head.fc]
 lstm: dynamic
 per_channel: true          # one weight scale per output channel
 activation_type: QUInt8    # u8 activations x s8 weights: the AVX-512 VNNI / AVX-VNNI kernels
+# 7-bit weights: without VNNI (AVX2 or AVX-512 only) ONNX Runtime's u8 x s8 kernels add
+# pairs of products in 16 bits, which saturate with 8-bit weights; on a 2-core AMD EPYC
+# Zen 3 (AVX2) that cost 1.9 deg of orientation on the parity test's frames (bound 0.5).
+# The vehicle's CPU is not the exporting machine's, so the export does not depend on it.
+reduce_range: true
 weight_type: QInt8
 calibration_frames: 64     # training images, evenly spaced (--calibration-frames)

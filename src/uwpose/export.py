@@ -283,6 +283,7 @@ def quantize_onnx(
         quantize_static(
             str(folded), str(static), Reader(), quant_format=QuantFormat.QDQ,
             nodes_to_quantize=nodes, per_channel=settings["per_channel"],
+            reduce_range=settings["reduce_range"],
             activation_type=QuantType[settings["activation_type"]],
             weight_type=QuantType[settings["weight_type"]],
         )  # fmt: skip
@@ -291,7 +292,8 @@ def quantize_onnx(
             staged = Path(tmp) / "lstm.onnx"
             quantize_dynamic(
                 str(static), str(staged), op_types_to_quantize=["LSTM"],
-                per_channel=settings["per_channel"], weight_type=QuantType.QInt8,
+                per_channel=settings["per_channel"], reduce_range=settings["reduce_range"],
+                weight_type=QuantType.QInt8,
             )  # fmt: skip
         proto = onnx.load(str(staged))
     metadata = json.loads(dict((p.key, p.value) for p in source.metadata_props)[METADATA_KEY])
