@@ -393,7 +393,7 @@ def test_renderer_memory_stays_in_the_heap_on_glibc() -> None:
 
 def _png_settings(png: dict) -> Settings:
     settings = resolve("simulator", frames=40, size="64x48")
-    return replace(settings, config={**settings.config, "png": png})
+    return replace(settings, spec=replace(settings.spec, png=replace(settings.spec.png, **png)))
 
 
 def test_png_settings_come_from_the_scenario_and_stay_lossless() -> None:

@@ -11,7 +11,8 @@ import pytest
 from uwpose.synth import build
 from uwpose.synth.camera import look_rotation
 from uwpose.synth.scene import SceneError, build_scene
-from uwpose.synth.settings import resolve
+from uwpose.synth.schema import SceneSpec
+from uwpose.synth.settings import conf_dir, read_yaml, resolve, scene_spec
 
 CUBE_OBJ = """# unit cube, corners 0..1, quads (split into triangles by the reader)
 v 0 0 0
@@ -50,12 +51,19 @@ def cube_object(path: Path) -> dict:
     }
 
 
-def scene_config(thing: dict) -> dict:
+def scene_config(thing: dict) -> SceneSpec:
+    """A room with ``thing`` in it, lit and framed like the built-in tank scene."""
+    tank = read_yaml(conf_dir("scenes") / "tank.yaml")
     room = {"name": "tank", "type": "room", "min": [-0.8, -0.5, 0.0], "max": [0.8, 0.5, 0.9]}
-    return {"name": "t", "texels_per_metre": 200, "objects": [{**room, "texture": BLUE}, thing]}
+    config = {
+        **{key: tank[key] for key in ("world_frame_name", "world_frame", "lighting")},
+        **{"name": "t", "texels_per_metre": 200, "markers": []},
+        "objects": [{**room, "texture": BLUE}, thing],
+    }
+    return scene_spec(config, "test scene")
 
 
-def renderer_for(config: dict, base: Path, size: str = "128x96"):
+def renderer_for(config: SceneSpec, base: Path, size: str = "128x96"):
     settings = resolve("tank1", frames=20, size=size)
     scene = build_scene(config, np.random.default_rng(0), base)
     rig = build.make_rig(settings)

@@ -55,3 +55,11 @@ png:                          # images in EuRoC folders (simulator): lossless PN
                               # filter: none | sub | up | avg | paeth | adaptive (zlib picks per row)
                               # strategy: default | filtered | huffman_only | rle | fixed
 preview: {frames_per_pass: 4, tile_width: 160, waters: [clear, coastal, turbid, very_turbid]}
+
+# The tracker of the tank recordings (format rosbag): its measured poses in the bags.
+pose_topic:
+  rate_hz: 30                 # tracker rate, its own clock
+  offset_s: 0.0127            # first tracker stamp relative to the first image stamp - margin
+  margin_s: 0.2               # tracker runs this long before the first and after the last image
+  jitter_s: 0.0015            # timing jitter of the tracker stamps (s, standard deviation)
+tracking_noise: {position_m: 0.003, rotation_deg: 0.3}   # measured = true + white noise

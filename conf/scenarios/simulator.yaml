@@ -16,9 +16,9 @@ trajectory:
   max_turn_rate_dps: 30
   wobble: {position_m: 0.01, angle_deg: 0.5, band_hz: [0.02, 0.2]}
   passes:
-    train: {z: [0.4, 2.4], turns: 6, phase_deg: 0, radius_scale: 1.0}
+    train: {z: [0.4, 2.4], turns: 6, phase_deg: 0, radius_scale: 1.0, clockwise: false}
     # val and test re-inspect the trained spiral (same radius, other phases and pitch of
     # the turns); unexplored flies 20 % further out, where no training frame was taken.
     val: {z: [2.3, 0.5], turns: 2, phase_deg: 70, radius_scale: 1.0, clockwise: true}
-    test: {z: [0.5, 2.3], turns: 2, phase_deg: 200, radius_scale: 1.0}
-    unexplored: {z: [0.6, 2.2], turns: 2, phase_deg: 130, radius_scale: 1.2}
+    test: {z: [0.5, 2.3], turns: 2, phase_deg: 200, radius_scale: 1.0, clockwise: false}
+    unexplored: {z: [0.6, 2.2], turns: 2, phase_deg: 130, radius_scale: 1.2, clockwise: false}

@@ -7,13 +7,6 @@ rig: {lamp_gain: 0.1}         # the lab lights the tank; the lamps add a hotspot
 frames: 3437
 texture_filter_range_m: 0.8
 
-pose_topic:
-  rate_hz: 30                 # tracker rate, its own clock
-  offset_s: 0.0127            # first tracker stamp relative to the first image stamp - margin
-  margin_s: 0.2               # tracker runs this long before the first and after the last image
-  jitter_s: 0.0015            # timing jitter of the tracker stamps (s, standard deviation)
-tracking_noise: {position_m: 0.003, rotation_deg: 0.3}   # measured = true + white noise
-
 trajectory:
   kind: lawnmower
   region: {x: [-0.2, 0.2], y: [-0.3, 0.3], z: [0.35, 0.55]}

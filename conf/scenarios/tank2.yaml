@@ -7,9 +7,6 @@ rig: {lamp_gain: 0.1}         # the lab lights the tank; the lamps add a hotspot
 frames: 4977
 texture_filter_range_m: 0.7
 
-pose_topic: {rate_hz: 30, offset_s: 0.0127, margin_s: 0.2, jitter_s: 0.0015}
-tracking_noise: {position_m: 0.003, rotation_deg: 0.3}
-
 trajectory:
   kind: sweeps
   points: [[0.0, 0.0, 0.45], [0.15, 0.22, 0.38], [0.15, -0.22, 0.52], [-0.15, -0.22, 0.4], [-0.15, 0.22, 0.5]]

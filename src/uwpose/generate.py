@@ -24,7 +24,11 @@ def register(subparsers: Any) -> None:
         "plus ingest.yaml, scenario.json, preview.png and trajectory.png. Deterministic: the same "
         "arguments give identical bytes.",
     )
-    parser.add_argument("scenario", help="scenario name (conf/scenarios): simulator, tank1, tank2")
+    parser.add_argument(
+        "scenario",
+        help="scenario name (conf/scenarios): simulator, tank1, tank2; or the path of a "
+        "scenario file (.yaml; `inherit: _base` takes conf/scenarios/_base.yaml)",
+    )
     parser.add_argument(
         "--out", type=Path, required=True, help="recording directory (replaced atomically)"
     )

@@ -14,7 +14,7 @@ from uwpose.geometry import matrix_from_quat
 from uwpose.synth.camera import Intrinsics, StereoRig
 from uwpose.synth.render import Renderer, Sensor, lighting_from_config
 from uwpose.synth.scene import Scene, build_scene
-from uwpose.synth.settings import PASSES, Settings, conf_dir, load_water, load_yaml
+from uwpose.synth.settings import PASSES, Settings, load_scene, load_water
 from uwpose.synth.trajectory import PassMotion, TrajectoryError, Wobble, make_plan, tracking_noise
 from uwpose.synth.water import Lamp, Water, with_particle_load
 
@@ -25,54 +25,43 @@ Passes = dict[str, tuple[PassMotion, np.ndarray]]
 
 def make_rig(settings: Settings) -> StereoRig:
     w, h = settings.size
-    camera = settings.config.get("camera", {})
-    return StereoRig(
-        Intrinsics.from_hfov(w, h, float(camera.get("hfov_deg", 80.0))), settings.baseline
-    )
+    return StereoRig(Intrinsics.from_hfov(w, h, settings.spec.camera.hfov_deg), settings.baseline)
 
 
 def make_lamps(settings: Settings) -> list[Lamp]:
     """Lamps of the rig config, positions relative to the cameras' midpoint -> left frame."""
+    rig = settings.spec.rig
     lamps = []
-    rig = settings.config.get("rig", {})
-    gain = float(rig.get("lamp_gain", 1.0))
-    for i, spec in enumerate(rig.get("lamps", [])):
-        try:
-            axis = np.asarray(spec["axis"], float)
-            lamps.append(
-                Lamp(
-                    position=np.asarray(spec["position"], float)
-                    + np.array([settings.baseline / 2, 0.0, 0.0]),
-                    axis=axis / np.linalg.norm(axis),
-                    intensity=np.asarray(spec["intensity"], float) * gain,
-                    exponent=int(spec.get("exponent", 2)),
-                )
+    for spec in rig.lamps:
+        axis = np.asarray(spec.axis, float)
+        lamps.append(
+            Lamp(
+                position=np.asarray(spec.position, float)
+                + np.array([settings.baseline / 2, 0.0, 0.0]),
+                axis=axis / np.linalg.norm(axis),
+                intensity=np.asarray(spec.intensity, float) * rig.lamp_gain,
+                exponent=spec.exponent,
             )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(
-                f"scenario {settings.scenario!r}: rig.lamps[{i}] is invalid ({exc})"
-            ) from None
+        )
     return lamps
 
 
 def make_sensor(settings: Settings, exposure: float = 1.0) -> Sensor:
-    s = settings.config.get("sensor", {})
+    s = settings.spec.sensor
     return Sensor(
         exposure=exposure,
-        shot_noise=float(s.get("shot_noise", 2.5e-4)),
-        read_noise=float(s.get("read_noise", 0.004)),
-        gamma=float(s.get("gamma", 2.2)),
-        knee=float(s.get("highlight_knee", 0.8)),
-        forward_scatter_angle=float(s.get("forward_scatter_angle", 0.02)),
+        shot_noise=s.shot_noise,
+        read_noise=s.read_noise,
+        gamma=s.gamma,
+        knee=s.highlight_knee,
+        forward_scatter_angle=s.forward_scatter_angle,
     )
 
 
 def make_scene(settings: Settings) -> Scene:
-    config = load_yaml("scenes", settings.scene, "scene")
+    spec, folder = load_scene(settings.scene)
     try:
-        return build_scene(
-            config, np.random.default_rng([settings.seed, SEED_TEXTURES]), conf_dir("scenes")
-        )
+        return build_scene(spec, np.random.default_rng([settings.seed, SEED_TEXTURES]), folder)
     except ValueError as exc:
         raise ValueError(f"scene {settings.scene!r}: {exc}") from None
 
@@ -81,16 +70,15 @@ def make_renderer(
     settings: Settings, scene: Scene, rig: StereoRig, water: Water, atlas=None
 ) -> Renderer:
     lighting = lighting_from_config(scene.lighting, make_lamps(settings), settings.caustics)
-    render = settings.config.get("render", {})
     return Renderer(
         scene,
         rig,
         water,
         lighting,
         make_sensor(settings),
-        float(settings.config.get("texture_filter_range_m", 1.0)),
+        settings.spec.texture_filter_range_m,
         settings.seed,
-        subsample=render.get("subsample"),
+        subsample=settings.spec.render.subsample,
         atlas=atlas,
     )
 
@@ -125,12 +113,10 @@ def pass_renderer(settings: Settings, renderer: Renderer, load: float) -> Render
 
 def plan_passes(settings: Settings) -> dict[str, tuple[PassMotion, np.ndarray]]:
     """Motion and image stamps (ns) of each pass; passes follow each other in time."""
-    camera = settings.config.get("camera", {})
-    rate = float(camera.get("rate_hz", 10.0))
-    t0 = int(round(float(camera.get("start_time_s", 1.7e9)) * 1e9))
-    gap = int(round(float(camera.get("pass_gap_s", 60.0)) * 1e9))
-    traj = settings.config.get("trajectory", {})
-    wobble = traj.get("wobble", {})
+    camera, traj = settings.spec.camera, settings.spec.trajectory
+    rate = camera.rate_hz
+    t0 = int(round(camera.start_time_s * 1e9))
+    gap = int(round(camera.pass_gap_s * 1e9))
     out = {}
     for index, name in enumerate(PASSES):
         n = settings.frames[name]
@@ -141,17 +127,17 @@ def plan_passes(settings: Settings) -> dict[str, tuple[PassMotion, np.ndarray]]:
         length, turning = plan.extent()
         duration = max(
             (n - 1) / rate,
-            length / float(traj.get("max_speed_mps", 0.3)),
-            turning / float(traj.get("max_turn_rate_dps", 30.0)),
+            length / traj.max_speed_mps,
+            turning / traj.max_turn_rate_dps,
         )
         period_ns = int(round(duration * 1e6 / (n - 1))) * 1000  # whole microseconds
         stamps = t0 + np.arange(n, dtype=np.int64) * period_ns
         duration = (n - 1) * period_ns / 1e9
         jitter = Wobble.random(
             np.random.default_rng([settings.seed, SEED_WOBBLE, index]),
-            float(wobble.get("position_m", 0.0)),
-            float(wobble.get("angle_deg", 0.0)),
-            tuple(wobble.get("band_hz", [0.03, 0.3])),
+            traj.wobble.position_m,
+            traj.wobble.angle_deg,
+            traj.wobble.band_hz,
         )
         out[name] = (PassMotion(name, plan, jitter, t0, duration), stamps)
         t0 = int(stamps[-1]) + gap
@@ -167,9 +153,9 @@ def calibrate_exposure(
     settings: Settings, renderer: Renderer, passes: dict[str, tuple[PassMotion, np.ndarray]]
 ) -> float:
     """Fixed exposure for the whole recording: a percentile of noise-free frames -> target."""
-    sensor = settings.config.get("sensor", {})
-    if sensor.get("exposure", "auto") != "auto":
-        return float(sensor["exposure"])
+    sensor = settings.spec.sensor
+    if sensor.exposure != "auto":
+        return float(sensor.exposure)
     values = []
     for motion, stamps in passes.values():
         picks = stamps[np.linspace(0, len(stamps) - 1, 3).round().astype(int)]
@@ -177,36 +163,25 @@ def calibrate_exposure(
         for p, q, t in zip(pos, quat, picks, strict=True):
             linear, _ = renderer.radiance(matrix_from_quat(q), p, (t - picks[0]) / 1e9, right=False)
             values.append(linear.max(axis=-1).ravel())
-    level = float(
-        np.percentile(np.concatenate(values), float(sensor.get("exposure_percentile", 99.0)))
-    )
-    return float(sensor.get("exposure_target", 0.85)) / max(level, 1e-6)
+    level = float(np.percentile(np.concatenate(values), sensor.exposure_percentile))
+    return sensor.exposure_target / max(level, 1e-6)
 
 
 def measured_poses(settings: Settings, index: int, motion: PassMotion, stamps: np.ndarray):
     """Tracker stamps (own rate, offset from the images) and noisy poses."""
-    topic = settings.config.get("pose_topic", {})
-    rate = float(topic.get("rate_hz", 30.0))
-    margin = float(topic.get("margin_s", 0.2))
-    start = (
-        int(stamps[0])
-        - int(round(margin * 1e9))
-        + int(round(float(topic.get("offset_s", 0.0127)) * 1e9))
-    )
+    topic = settings.spec.pose_topic
+    rate, margin = topic.rate_hz, topic.margin_s
+    start = int(stamps[0]) - int(round(margin * 1e9)) + int(round(topic.offset_s * 1e9))
     end = int(stamps[-1]) + int(round(margin * 1e9))
     count = int((end - start) * rate / 1e9) + 1
     rng = np.random.default_rng([settings.seed, SEED_TRACKING, index])
     # The tracker's own clock: nominal rate plus timing jitter, so the offsets to the
     # image stamps vary (jitter stays far below the period: stamps keep increasing).
-    jitter = rng.normal(0.0, float(topic.get("jitter_s", 0.0)) * 1e9, count).clip(
-        -0.25e9 / rate, 0.25e9 / rate
-    )
+    jitter = rng.normal(0.0, topic.jitter_s * 1e9, count).clip(-0.25e9 / rate, 0.25e9 / rate)
     pose_stamps = start + np.round(np.arange(count) * 1e9 / rate + jitter).astype(np.int64)
     pos, quat = motion.poses_at(pose_stamps)
-    noise = settings.config.get("tracking_noise", {})
-    pos, quat = tracking_noise(
-        pos, quat, rng, float(noise.get("position_m", 0.003)), float(noise.get("rotation_deg", 0.3))
-    )
+    noise = settings.spec.tracking_noise
+    pos, quat = tracking_noise(pos, quat, rng, noise.position_m, noise.rotation_deg)
     return pose_stamps, pos, quat
 
 
@@ -215,10 +190,10 @@ def sensor_gain(settings: Settings, renderer: Renderer, passes: Passes, exposure
     reference water (``sensor.gain_reference``; the shutter is bounded by motion blur at
     the frame rate), so a darker water reaches the exposure target by gain, with fewer
     photons per grey level: gain = exposure / reference exposure, at least 1."""
-    reference = settings.config.get("sensor", {}).get("gain_reference")
+    reference = settings.spec.sensor.gain_reference
     if not reference or reference == renderer.water.name:
         return 1.0
-    water = load_water(str(reference))
+    water = load_water(reference)
     ref = make_renderer(
         settings, renderer.scene, renderer.rig, water, (renderer.atlas, renderer.tiles)
     )

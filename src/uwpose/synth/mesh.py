@@ -26,12 +26,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from uwpose.synth.scene import EPS_T, Part, Primitive, SceneError, _box_corners, _vec
+from uwpose.synth.schema import MeshSpec
 
 NEAR_Z = 0.02  # triangles with a vertex closer than this to the camera plane: no culling
 MAX_PAIRS = 2_000_000  # candidate (triangle, pixel) pairs per vectorised batch
@@ -122,20 +122,18 @@ class Mesh(Primitive):
 
     has_faces = True  # intersect() also returns the face hit at every pixel
 
-    def __init__(self, name: str, spec: dict[str, Any]) -> None:
+    def __init__(self, name: str, spec: MeshSpec) -> None:
         self.name = name
-        if not spec.get("file"):
+        if not spec.file:
             raise SceneError(f"object {name!r}: 'file' (an OBJ mesh) is required")
-        vertices, self.triangles = read_obj(Path(spec["file"]))
-        scale = spec.get("scale", 1.0)
-        scale = _vec([scale] * 3 if np.isscalar(scale) else scale, f"{name}.scale")
+        vertices, self.triangles = read_obj(Path(spec.file))
+        scale = spec.scale
+        scale = _vec([scale] * 3 if isinstance(scale, float) else scale, f"{name}.scale")
         if np.any(scale <= 0):
-            raise SceneError(f"object {name!r}: scale must be positive, got {spec.get('scale')!r}")
-        angles = _vec(spec.get("rotation_deg", [0.0, 0.0, 0.0]), f"{name}.rotation_deg")
+            raise SceneError(f"object {name!r}: scale must be positive, got {spec.scale!r}")
+        angles = _vec(spec.rotation_deg, f"{name}.rotation_deg")
         self.frame = Rotation.from_euler("xyz", angles, degrees=True).as_matrix()
-        self.position = _vec(spec.get("position", [0.0, 0.0, 0.0]), f"{name}.position")
-        if spec.get("texture") is None:
-            raise SceneError(f"object {name!r}: no texture")
+        self.position = _vec(spec.position, f"{name}.position")
         local = vertices * scale
         self.vertices = self.position + local @ self.frame.T  # world (V, 3)
         a, b, c = (self.vertices[self.triangles[:, k]] for k in range(3))
@@ -144,7 +142,7 @@ class Mesh(Primitive):
         norm = np.linalg.norm(cross, axis=1)
         if np.any(norm <= 0):
             bad = int(np.flatnonzero(norm <= 0)[0])
-            raise SceneError(f"{spec['file']}: face {bad + 1} is degenerate (zero area)")
+            raise SceneError(f"{spec.file}: face {bad + 1} is degenerate (zero area)")
         normals = cross / norm[:, None]
         # Closed and consistently wound: seen from outside, back faces are never the
         # nearest hit and can be skipped; ``outward`` = +1 if the winding faces out.
@@ -154,10 +152,10 @@ class Mesh(Primitive):
         self.parts = [
             MeshPart(
                 name=name,
-                texture=spec["texture"],
+                texture=spec.texture,
                 size_m=(extent, extent),
-                ppm=float(spec.get("texels_per_metre", 0.0)),
-                caustics=bool(spec.get("caustics", False)),
+                ppm=spec.texels_per_metre or 0.0,
+                caustics=spec.caustics,
                 origin=self.position + self.frame @ self.lo,
                 frame=self.frame,
                 normals=normals,

@@ -229,19 +229,19 @@ def encoding(settings: Settings) -> dict[str, Any]:
     """Image codec of the recording: JPEG in bags, lossless PNG in EuRoC folders (its zlib
     level, filter and strategy from the scenario's ``png``)."""
     if settings.format == "rosbag":
-        quality = int(settings.config.get("jpeg_quality", 92))
+        quality = settings.spec.jpeg_quality
         return {"ext": ".jpg", "params": [cv2.IMWRITE_JPEG_QUALITY, quality]}
-    png = settings.config.get("png", {})
+    png = settings.spec.png
     where = f"scenario {settings.scenario!r}: png"
-    level = png.get("compression", 1)
-    if isinstance(level, bool) or not isinstance(level, int) or not 0 <= level <= 9:
+    level = png.compression
+    if not 0 <= level <= 9:
         raise ValueError(f"{where}.compression must be a zlib level 0..9, got {level!r}")
     params = [cv2.IMWRITE_PNG_COMPRESSION, level]
     for key, names, cv_key in (
         ("filter", PNG_FILTERS, cv2.IMWRITE_PNG_FILTER),
         ("strategy", PNG_STRATEGIES, cv2.IMWRITE_PNG_STRATEGY),
     ):
-        name = png.get(key, "default" if key == "strategy" else "adaptive")
+        name = getattr(png, key)
         if name not in names:
             raise ValueError(f"{where}.{key} must be one of {sorted(names)}, got {name!r}")
         params += [cv_key, names[name]]
@@ -263,7 +263,7 @@ def _write_recording(
     """All passes and side files into ``root``; returns the seconds spent on the passes.
 
     ``pass_renderers``: the recording's ``renderer`` in each pass's water."""
-    per_pass = int(settings.config.get("preview", {}).get("frames_per_pass", 4))
+    per_pass = settings.spec.preview.frames_per_pass
     kept = {}
     started = time.perf_counter()
     for index, name in enumerate(PASSES):

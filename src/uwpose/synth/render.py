@@ -32,6 +32,7 @@ from uwpose.synth import textures as tex
 from uwpose.synth import water as wat
 from uwpose.synth.camera import StereoRig
 from uwpose.synth.scene import PlanarPart, Scene
+from uwpose.synth.schema import LightingSpec
 
 PARTICLE_ALBEDO = 1.0  # particles scatter strongly forward: bright when lit from behind
 FAR = 1.0e3  # range given to rays that hit nothing (m): exp(-c * FAR) == 0
@@ -59,26 +60,25 @@ class Sensor:
     read_noise: float  # Gaussian part: standard deviation
     gamma: float  # display gamma of the camera's tone curve
     forward_scatter_angle: float  # blur sigma (rad) per (1/m scattering * m range)
-    knee: float = 0.8  # highlights above this roll off smoothly instead of clipping
+    knee: float  # highlights above this roll off smoothly instead of clipping
     gain: float = 1.0  # analogue gain over the reference exposure: amplifies the noise too
 
 
 def lighting_from_config(
-    spec: dict[str, Any], lamps: list[wat.Lamp], caustics: float | None
+    spec: LightingSpec, lamps: list[wat.Lamp], caustics: float | None
 ) -> Lighting:
-    ambient = spec.get("ambient", {})
-    caustic = spec.get("caustics", {})
+    ambient, caustic = spec.ambient, spec.caustics
     return Lighting(
-        ambient_colour=np.asarray(ambient.get("colour", [1.0, 1.0, 1.0]), np.float64),
-        ambient_irradiance=float(ambient.get("irradiance", 1.0)),
-        ambient_from_above=float(ambient.get("from_above", 0.7)),
-        surface_z=float(ambient.get("surface_z", 0.0)),
-        veil_gain=float(ambient.get("veil_gain", 0.3)),
+        ambient_colour=np.asarray(ambient.colour, np.float64),
+        ambient_irradiance=ambient.irradiance,
+        ambient_from_above=ambient.from_above,
+        surface_z=ambient.surface_z,
+        veil_gain=ambient.veil_gain,
         lamps=tuple(lamps),
-        caustic_strength=float(caustic.get("strength", 0.0) if caustics is None else caustics),
-        caustic_period_m=float(caustic.get("period_m", 0.3)),
-        caustic_speed_mps=float(caustic.get("speed_mps", 0.05)),
-        emission_colour=np.asarray(spec.get("emission_colour", [1.0, 1.0, 1.0]), np.float64),
+        caustic_strength=float(caustic.strength if caustics is None else caustics),
+        caustic_period_m=caustic.period_m,
+        caustic_speed_mps=caustic.speed_mps,
+        emission_colour=np.asarray(spec.emission_colour, np.float64),
     )
 
 

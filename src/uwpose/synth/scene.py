@@ -24,14 +24,16 @@ that poses and images agree projects them).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from uwpose.synth import schema
 from uwpose.synth import textures as tex
+from uwpose.synth.schema import Face, LightingSpec, MarkerSpec, SceneSpec, Texture
 
 EPS_T = 1e-4  # rays start this far from the camera centre (m)
 _I16 = [np.int16(k) for k in range(6)]  # typed part numbers: int16 planes stay int16
@@ -88,7 +90,7 @@ class Part:
     """One textured surface: its texture spec and size, and how to find (u, v, normal)."""
 
     name: str
-    texture: dict[str, Any]
+    texture: Texture
     size_m: tuple[float, float]
     wrap_u: bool = False
     emission: float = 0.0  # radiance the surface emits (water surface lit from above)
@@ -213,18 +215,15 @@ def _to_local(frame: np.ndarray, o: np.ndarray, centre: np.ndarray, dx, dy, dz):
     return ol, lx, ly, lz
 
 
-def _face_specs(name: str, spec: dict[str, Any], known: tuple[str, ...]) -> dict[str, Any]:
-    """The object's per-face overrides, refusing face names the object does not have."""
-    faces = spec.get("faces", {})
-    unknown = set(faces) - set(known)
-    if unknown:
-        raise SceneError(f"object {name!r}: unknown faces {sorted(unknown)}; known: {known}")
-    return faces
+def _ppm(own: float | None, inherited: float | None) -> float:
+    """Texels per metre of a part: its own, else its object's, else 0 (the scene's)."""
+    return own if own is not None else inherited if inherited is not None else 0.0
 
 
-def _face_part(name, key, spec, faces, origin, u_vec, v_vec, defaults) -> PlanarPart:
-    face = {**defaults, **faces.get(key, {})}
-    texture = face.get("texture", spec.get("texture"))
+def _face_part(name, key, spec, face: Face, origin, u_vec, v_vec) -> PlanarPart:
+    """A planar part of object ``spec``: ``face`` its own settings (texture and texel
+    density default to the object's)."""
+    texture = spec.texture if face.texture is None else face.texture
     if texture is None:
         raise SceneError(
             f"object {name!r}: face {key!r} has no texture (set 'texture' or faces.{key})"
@@ -234,9 +233,9 @@ def _face_part(name, key, spec, faces, origin, u_vec, v_vec, defaults) -> Planar
         name=f"{name}.{key}",
         texture=texture,
         size_m=(su, sv),
-        emission=float(face.get("emission", 0.0)),
-        caustics=bool(face.get("caustics", False)),
-        ppm=float(face.get("texels_per_metre", spec.get("texels_per_metre", 0.0))),
+        emission=face.emission,
+        caustics=face.caustics,
+        ppm=_ppm(face.texels_per_metre, spec.texels_per_metre),
         origin=np.asarray(origin, float),
         axis_u=np.asarray(u_vec, float) / su,
         axis_v=np.asarray(v_vec, float) / sv,
@@ -248,15 +247,14 @@ class Room(Primitive):
 
     FACES = ("wall_xneg", "wall_xpos", "wall_yneg", "wall_ypos", "floor", "ceiling")
 
-    def __init__(self, name: str, spec: dict[str, Any]) -> None:
+    def __init__(self, name: str, spec: schema.Room) -> None:
         self.name = name
-        lo, hi = _vec(spec.get("min"), f"{name}.min"), _vec(spec.get("max"), f"{name}.max")
+        lo, hi = _vec(spec.min, f"{name}.min"), _vec(spec.max, f"{name}.max")
         if np.any(hi <= lo):
             raise SceneError(f"object {name!r}: max must exceed min on every axis")
         self.lo, self.hi = lo, hi
         ext = hi - lo
         x, y, z = np.eye(3)
-        faces = _face_specs(name, spec, self.FACES)
         # Inward normals (u x v points into the room): the textures read from inside.
         geometry = {
             "wall_xneg": ([lo[0], lo[1], lo[2]], y * ext[1], z * ext[2]),
@@ -266,7 +264,10 @@ class Room(Primitive):
             "floor": ([lo[0], lo[1], lo[2]], x * ext[0], y * ext[1]),
             "ceiling": ([lo[0], hi[1], hi[2]], x * ext[0], -y * ext[1]),
         }
-        self.parts = [_face_part(name, key, spec, faces, *geometry[key], {}) for key in self.FACES]
+        self.parts = [
+            _face_part(name, key, spec, getattr(spec.faces, key), *geometry[key])
+            for key in self.FACES
+        ]
 
     def intersect(self, o, dx, dy, dz, inv=None):
         if np.any(o <= self.lo) or np.any(o >= self.hi):
@@ -293,17 +294,16 @@ class Box(Primitive):
 
     FACES = ("xneg", "xpos", "yneg", "ypos", "zneg", "zpos")
 
-    def __init__(self, name: str, spec: dict[str, Any]) -> None:
+    def __init__(self, name: str, spec: schema.Box) -> None:
         self.name = name
-        self.centre = _vec(spec.get("centre"), f"{name}.centre")
-        size = _vec(spec.get("size"), f"{name}.size")
+        self.centre = _vec(spec.centre, f"{name}.centre")
+        size = _vec(spec.size, f"{name}.size")
         if np.any(size <= 0):
             raise SceneError(f"object {name!r}: size must be positive")
         self.half = size / 2
-        self.frame = _yaw_matrix(float(spec.get("yaw_deg", 0.0)))
+        self.frame = _yaw_matrix(spec.yaw_deg)
         hx, hy, hz = self.half
         x, y, z = np.eye(3)
-        faces = _face_specs(name, spec, self.FACES)
         # Outward normals, local frame: (corner, u edge, v edge).
         local = {
             "xneg": ([-hx, hy, -hz], -y * 2 * hy, z * 2 * hz),
@@ -319,11 +319,10 @@ class Box(Primitive):
                 name,
                 key,
                 spec,
-                faces,
+                getattr(spec.faces, key),
                 c + r @ np.asarray(local[key][0]),
                 r @ local[key][1],
                 r @ local[key][2],
-                {},
             )
             for key in self.FACES
         ]
@@ -356,22 +355,14 @@ class Box(Primitive):
 
 
 class Rect(Primitive):
-    def __init__(self, name: str, spec: dict[str, Any]) -> None:
+    def __init__(self, name: str, spec: schema.Rect) -> None:
         self.name = name
-        origin = _vec(spec.get("origin"), f"{name}.origin")
-        u_vec, v_vec = _vec(spec.get("u"), f"{name}.u"), _vec(spec.get("v"), f"{name}.v")
+        origin = _vec(spec.origin, f"{name}.origin")
+        u_vec, v_vec = _vec(spec.u, f"{name}.u"), _vec(spec.v, f"{name}.v")
         if abs(np.dot(u_vec, v_vec)) > 1e-6 * np.linalg.norm(u_vec) * np.linalg.norm(v_vec):
             raise SceneError(f"object {name!r}: edge vectors u and v must be perpendicular")
-        part = _face_part(
-            name,
-            "face",
-            spec,
-            {},
-            origin,
-            u_vec,
-            v_vec,
-            {"emission": spec.get("emission", 0.0), "caustics": spec.get("caustics", False)},
-        )
+        face = Face(None, spec.emission, spec.caustics, None)
+        part = _face_part(name, "face", spec, face, origin, u_vec, v_vec)
         part.name = name
         self.parts = [part]
 
@@ -400,22 +391,21 @@ class Rect(Primitive):
 class Cylinder(Primitive):
     """Finite cylinder seen from outside; parts: side, bottom cap, top cap."""
 
-    def __init__(self, name: str, spec: dict[str, Any]) -> None:
+    def __init__(self, name: str, spec: schema.Cylinder) -> None:
         self.name = name
-        self.base = _vec(spec.get("base"), f"{name}.base")
-        axis = _vec(spec.get("axis", [0, 0, 1]), f"{name}.axis")
+        self.base = _vec(spec.base, f"{name}.base")
+        axis = _vec(spec.axis, f"{name}.axis")
         if np.linalg.norm(axis) < 1e-9:
             raise SceneError(f"object {name!r}: axis must be non-zero")
         self.frame = _frame_from_axis(axis)
-        self.radius = _positive(spec.get("radius"), f"{name}.radius")
-        self.height = _positive(spec.get("height"), f"{name}.height")
-        self.caps = bool(spec.get("caps", True))
-        faces = spec.get("faces", {})
-        side = {**faces.get("side", {})}
-        texture = side.get("texture", spec.get("texture"))
+        self.radius = _positive(spec.radius, f"{name}.radius")
+        self.height = _positive(spec.height, f"{name}.height")
+        self.caps = spec.caps
+        side, caps = spec.faces.side, spec.faces.caps
+        texture = spec.texture if side is None else side.texture
         if texture is None:
             raise SceneError(f"object {name!r}: no texture")
-        ppm = float(spec.get("texels_per_metre", 0.0))
+        ppm = _ppm(None, spec.texels_per_metre)
         self.parts: list[Part] = [
             CylinderSide(
                 name=f"{name}.side",
@@ -431,23 +421,12 @@ class Cylinder(Primitive):
         e1, e2, a = self.frame.T
         r = self.radius
         top = self.base + a * self.height
-        cap_specs = {**spec, "texture": faces.get("caps", {}).get("texture", texture)}
+        # Caps neither emit nor take caustics; their texture is the side's unless set.
+        cap = Face(texture if caps is None else caps.texture, 0.0, False, None)
+        bottom = (self.base - r * e1 + r * e2, e1 * 2 * r, -e2 * 2 * r)
+        self.parts.append(_face_part(name, "bottom", spec, cap, *bottom))
         self.parts.append(
-            _face_part(
-                name,
-                "bottom",
-                cap_specs,
-                {},
-                self.base - r * e1 + r * e2,
-                e1 * 2 * r,
-                -e2 * 2 * r,
-                {},
-            )
-        )
-        self.parts.append(
-            _face_part(
-                name, "top", cap_specs, {}, top - r * e1 - r * e2, e1 * 2 * r, e2 * 2 * r, {}
-            )
+            _face_part(name, "top", spec, cap, top - r * e1 - r * e2, e1 * 2 * r, e2 * 2 * r)
         )
 
     def bounding_corners(self):
@@ -485,16 +464,14 @@ class Cylinder(Primitive):
 
 
 class Ellipsoid(Primitive):
-    def __init__(self, name: str, spec: dict[str, Any]) -> None:
+    def __init__(self, name: str, spec: schema.Ellipsoid) -> None:
         self.name = name
-        self.centre = _vec(spec.get("centre"), f"{name}.centre")
-        self.radii = _vec(spec.get("radii"), f"{name}.radii")
+        self.centre = _vec(spec.centre, f"{name}.centre")
+        self.radii = _vec(spec.radii, f"{name}.radii")
         if np.any(self.radii <= 0):
             raise SceneError(f"object {name!r}: radii must be positive")
-        self.frame = _yaw_matrix(float(spec.get("yaw_deg", 0.0)))
-        texture = spec.get("texture")
-        if texture is None:
-            raise SceneError(f"object {name!r}: no texture")
+        self.frame = _yaw_matrix(spec.yaw_deg)
+        texture = spec.texture
         mean_r = float(np.mean(self.radii))
         self.parts = [
             EllipsoidPart(
@@ -502,8 +479,8 @@ class Ellipsoid(Primitive):
                 texture=texture,
                 size_m=(2 * np.pi * mean_r, np.pi * mean_r),
                 wrap_u=True,
-                caustics=bool(spec.get("caustics", False)),
-                ppm=float(spec.get("texels_per_metre", 0.0)),
+                caustics=spec.caustics,
+                ppm=_ppm(None, spec.texels_per_metre),
                 centre=self.centre,
                 frame=self.frame,
                 radii=self.radii,
@@ -558,7 +535,7 @@ class Scene:
     primitives: list[Primitive]
     parts: list[Part]
     markers: list[Marker]
-    lighting: dict[str, Any]
+    lighting: LightingSpec
     textures: list[np.ndarray]  # one albedo image per part (index = part.index)
     texels_per_metre: float
 
@@ -571,29 +548,20 @@ class Scene:
         )
 
 
-def build_scene(
-    config: dict[str, Any], rng: np.random.Generator, base_dir: Path | None = None
-) -> Scene:
-    """Primitives from the scene config, textures painted with ``rng``, markers placed.
-
-    ``base_dir``: the folder relative mesh ``file`` paths start from (the scene file's).
-    """
+def build_scene(spec: SceneSpec, rng: np.random.Generator, base_dir: Path | None = None) -> Scene:
+    """Primitives from the checked scene config, textures painted with ``rng``, markers
+    placed. ``base_dir``: the folder relative mesh ``file`` paths start from (the scene
+    file's)."""
     from uwpose.synth.mesh import Mesh  # imports this module: registered on first use
 
     PRIMITIVES.setdefault("mesh", Mesh)
-    name = str(config.get("name", "scene"))
-    ppm_default = _positive(config.get("texels_per_metre", 200), f"{name}.texels_per_metre")
+    name = spec.name
+    ppm_default = _positive(spec.texels_per_metre, f"{name}.texels_per_metre")
     primitives: list[Primitive] = []
-    for i, spec in enumerate(config.get("objects", [])):
-        kind = spec.get("type")
-        if kind not in PRIMITIVES:
-            raise SceneError(
-                f"scene {name!r}: objects[{i}] has unknown type {kind!r}; "
-                f"known: {sorted(PRIMITIVES)}"
-            )
-        if kind == "mesh" and spec.get("file") and base_dir is not None:
-            spec = {**spec, "file": str(Path(base_dir) / Path(str(spec["file"])).expanduser())}
-        primitives.append(PRIMITIVES[kind](str(spec.get("name", f"{kind}{i}")), spec))
+    for obj in spec.objects:
+        if obj.type == "mesh" and base_dir is not None:
+            obj = replace(obj, file=str(Path(base_dir) / Path(obj.file).expanduser()))
+        primitives.append(PRIMITIVES[obj.type](obj.name, obj))
     if not primitives:
         raise SceneError(f"scene {name!r}: no objects")
     parts = [p for prim in primitives for p in prim.parts]
@@ -606,35 +574,31 @@ def build_scene(
         images.append(
             tex.make_texture(part.texture, part.size_m, part.ppm, rng, part.name, part.wrap_u)
         )
-    markers = [
-        _place_marker(m, parts, images, name, i) for i, m in enumerate(config.get("markers", []))
-    ]
+    markers = [_place_marker(m, parts, images, name, i) for i, m in enumerate(spec.markers)]
     return Scene(
         name=name,
-        world_frame=str(config.get("world_frame", "")),
-        world_name=str(config.get("world_frame_name", name)),
+        world_frame=spec.world_frame,
+        world_name=spec.world_frame_name,
         primitives=primitives,
         parts=parts,
         markers=markers,
-        lighting=dict(config.get("lighting", {})),
+        lighting=spec.lighting,
         textures=images,
         texels_per_metre=ppm_default,
     )
 
 
 def _place_marker(
-    spec: dict[str, Any], parts: list[Part], images: list[np.ndarray], scene: str, i: int
+    spec: MarkerSpec, parts: list[Part], images: list[np.ndarray], scene: str, i: int
 ) -> Marker:
     where = f"scene {scene!r}: markers[{i}]"
-    target = [p for p in parts if p.name == spec.get("surface")]
+    target = [p for p in parts if p.name == spec.surface]
     if not target or not isinstance(target[0], PlanarPart):
-        raise SceneError(
-            f"{where}: 'surface' must name a planar surface, got {spec.get('surface')!r}"
-        )
+        raise SceneError(f"{where}: 'surface' must name a planar surface, got {spec.surface!r}")
     part = target[0]
-    size = _positive(spec.get("size"), f"{where}.size")
-    cu, cv = _vec(spec.get("centre"), f"{where}.centre", 2)
-    marker_id = int(spec.get("id", i))
+    size = _positive(spec.size, f"{where}.size")
+    cu, cv = _vec(spec.centre, f"{where}.centre", 2)
+    marker_id = spec.id
     try:
         tex.paint_marker(images[part.index], part.ppm, (cu, cv), size, marker_id)
     except tex.TextureError as exc:

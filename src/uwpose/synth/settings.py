@@ -1,9 +1,10 @@
 """Scenario, scene and water configs from ``conf/`` and the resolved generator settings.
 
-``conf/scenarios/<name>.yaml`` (``inherit: _base`` pulls in the shared defaults),
-``conf/scenes/<name>.yaml`` and ``conf/water/<name>.yaml`` are plain YAML; names
-starting with ``_`` are not listed as scenarios. Command-line values override the
-scenario's; every problem raises ``ValueError`` naming the argument or file and key.
+``conf/scenarios/<name>.yaml`` (``inherit: _base`` pulls in the shared defaults; a
+user's scenario file may be given by its path), ``conf/scenes/<name>.yaml`` and
+``conf/water/<name>.yaml`` are plain YAML, checked against ``uwpose.synth.schema``;
+names starting with ``_`` are not listed. Command-line values override the scenario's;
+a bad file raises ``ConfigError`` naming the file and key, a bad argument ``ValueError``.
 """
 
 from __future__ import annotations
@@ -18,7 +19,10 @@ import numpy as np
 import yaml
 
 from uwpose.config import config_dir
-from uwpose.synth.water import Water, WaterError, mix_turbidity, water_from_config
+from uwpose.synth import strict
+from uwpose.synth.schema import Scenario, SceneSpec, WaterSpec
+from uwpose.synth.strict import ConfigError
+from uwpose.synth.water import Water, WaterError, mix_turbidity, water_from_spec
 
 # One pass per split. ``test`` re-inspects the trained route (offset lanes, phase or
 # radius inside the training envelope); ``unexplored`` flies beyond it (other heights,
@@ -34,20 +38,31 @@ def available(kind: str) -> list[str]:
     return sorted(p.stem for p in conf_dir(kind).glob("*.yaml") if not p.stem.startswith("_"))
 
 
-def load_yaml(kind: str, name: str, what: str) -> dict[str, Any]:
+def config_file(kind: str, name: str, what: str) -> Path:
+    """The file of a named config (``conf/<kind>/<name>.yaml``), or a one-line error."""
     path = conf_dir(kind) / f"{name}.yaml"
     if not re.fullmatch(r"[A-Za-z0-9_.-]+", name or "") or not path.is_file():
-        raise ValueError(
+        raise ConfigError(
             f"unknown {what} {name!r}; known: {', '.join(available(kind)) or 'none'} "
             f"(in {conf_dir(kind)})"
         )
+    return path
+
+
+def read_yaml(path: Path) -> dict[str, Any]:
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
-        raise ValueError(f"{path}: invalid YAML ({exc})") from None
+        raise ConfigError(f"{path}: invalid YAML ({exc})") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
     if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a mapping at the top level")
+        raise ConfigError(f"{path}: expected a mapping at the top level")
     return data
+
+
+def load_yaml(kind: str, name: str, what: str) -> dict[str, Any]:
+    return read_yaml(config_file(kind, name, what))
 
 
 def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
@@ -60,24 +75,89 @@ def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]
     return out
 
 
-def load_scenario(name: str) -> dict[str, Any]:
-    data = load_yaml("scenarios", name, "scenario") if not name.startswith("_") else {}
-    if not data:
-        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(available('scenarios'))}")
+def scenario_file(name: str) -> Path:
+    """A built-in scenario's file, or a user's scenario file given by its path."""
+    if name.endswith((".yaml", ".yml")) or "/" in name:
+        path = Path(name).expanduser()
+        if not path.is_file():
+            raise ConfigError(f"{path}: no such scenario file")
+        return path
+    if name.startswith("_"):
+        raise ConfigError(f"unknown scenario {name!r}; known: {', '.join(available('scenarios'))}")
+    return config_file("scenarios", name, "scenario")
+
+
+def load_scenario(name: str) -> tuple[dict[str, Any], Scenario]:
+    """The scenario's file merged over the one it inherits (``inherit: _base``), checked:
+    the merged mapping (what scenario.json records) and its typed view."""
+    path = scenario_file(name)
+    data = read_yaml(path)
+    strict.load(Scenario, data, str(path), partial=True)
     parent = data.pop("inherit", None)
-    if parent:
-        data = deep_merge(load_yaml("scenarios", parent, "base scenario"), data)
-    return data
+    if parent is not None:
+        base_path = config_file("scenarios", str(parent), "base scenario")
+        base = read_yaml(base_path)
+        strict.load(Scenario, base, str(base_path), partial=True)
+        if "inherit" in base:
+            raise ConfigError(f"{base_path}: inherit: a base scenario cannot inherit")
+        data = deep_merge(base, data)
+    spec = strict.load(Scenario, data, str(path))
+    if set(spec.trajectory.passes) != set(PASSES):
+        raise ConfigError(
+            f"{path}: trajectory.passes: expected the passes {', '.join(PASSES)}, "
+            f"got {', '.join(spec.trajectory.passes)}"
+        )
+    return data, spec
 
 
 def load_water(name: str) -> Water:
-    spec = load_yaml("water", name, "water preset")
+    path = config_file("water", name, "water preset")
+    spec = strict.load(WaterSpec, read_yaml(path), str(path))
     try:
-        return water_from_config(
-            str(spec.get("name", name)), spec, str(conf_dir("water") / f"{name}.yaml")
-        )
+        return water_from_spec(spec, str(path))
     except WaterError as exc:
-        raise ValueError(str(exc)) from None
+        raise ConfigError(str(exc)) from None
+
+
+def load_scene(name: str) -> tuple[SceneSpec, Path]:
+    """A scene file, checked, and the folder its relative mesh paths start from."""
+    path = config_file("scenes", name, "scene")
+    return scene_spec(read_yaml(path), str(path)), path.parent
+
+
+def scene_spec(data: dict[str, Any], path: str) -> SceneSpec:
+    """A scene mapping (from the file ``path``) over the defaults of its objects, faces,
+    textures and layers (``conf/scenes/_base.yaml``), checked."""
+    base = read_yaml(conf_dir("scenes") / "_base.yaml")
+
+    def over(defaults: Any, value: Any) -> Any:  # what is not a mapping the check refuses
+        return deep_merge(defaults, value) if isinstance(value, dict) else value
+
+    def texture(value: Any) -> Any:
+        value = over(base["texture"], value)
+        if isinstance(value, dict) and isinstance(value["layers"], list):
+            value["layers"] = [
+                over(base["layers"].get(layer.get("kind"), {}), layer)
+                if isinstance(layer, dict)
+                else layer
+                for layer in value["layers"]
+            ]
+        return value
+
+    def item(value: Any) -> Any:
+        if not isinstance(value, dict):
+            return value
+        value = over(base["objects"].get(value.get("type"), {}), value)
+        parts = [value, *(f for f in (value.get("faces") or {}).values() if isinstance(f, dict))]
+        for part in parts:
+            if part.get("texture") is not None:
+                part["texture"] = texture(part["texture"])
+        return value
+
+    objects = data.get("objects")
+    if isinstance(objects, list):
+        data = {**data, "objects": [item(o) for o in objects]}
+    return strict.load(SceneSpec, data, path)
 
 
 def parse_size(value: str | tuple[int, int] | list[int]) -> tuple[int, int]:
@@ -132,7 +212,8 @@ class Settings:
     """Everything one recording depends on (written to scenario.json)."""
 
     scenario: str
-    config: dict[str, Any]  # the merged scenario config
+    config: dict[str, Any]  # the merged scenario config, as scenario.json records it
+    spec: Scenario  # the same, typed
     scene: str
     format: str  # rosbag | euroc
     frames: dict[str, int]  # per pass
@@ -157,44 +238,41 @@ def resolve(
     caustics: float | None = None,
     water_variation: float | None = None,
 ) -> Settings:
-    cfg = load_scenario(scenario)
-    fmt = cfg.get("format")
-    if fmt not in ("rosbag", "euroc"):
-        raise ValueError(f"scenario {scenario!r}: format must be rosbag or euroc, got {fmt!r}")
-    total = int(cfg.get("frames", 1000) if frames is None else frames)
-    counts = split_frames(total, cfg.get("splits", {}), int(cfg.get("min_frames_per_pass", 3)))
+    cfg, spec = load_scenario(scenario)
+    total = int(spec.frames if frames is None else frames)
+    fractions = {p: getattr(spec.splits, p) for p in PASSES}
+    counts = split_frames(total, fractions, spec.min_frames_per_pass)
     if water is not None and turbidity is not None:
         raise ValueError("give --water PRESET or --turbidity T, not both")
     if turbidity is not None:
-        clear_name, turbid_name = cfg.get("turbidity_range", ["clear", "very_turbid"])
+        clear_name, turbid_name = spec.turbidity_range
         try:
             body = mix_turbidity(load_water(clear_name), load_water(turbid_name), float(turbidity))
         except WaterError as exc:
             raise ValueError(str(exc)) from None
         label = f"turbidity {float(turbidity):g} ({clear_name} -> {turbid_name})"
     else:
-        label = str(water or cfg.get("water", "clear"))
+        label = str(water or spec.water)
         body = load_water(label)
-    b = float(cfg.get("rig", {}).get("baseline_m", 0.08) if baseline is None else baseline)
+    b = float(spec.rig.baseline_m if baseline is None else baseline)
     if not np.isfinite(b) or not 0.0 < b <= 1.0:
         raise ValueError(f"--baseline must be in (0, 1] metres, got {b}")
     if caustics is not None and not (np.isfinite(caustics) and 0.0 <= caustics <= 2.0):
         raise ValueError(f"--caustics must be in [0, 2], got {caustics}")
-    variation = float(
-        cfg.get("water_variation", 0.0) if water_variation is None else water_variation
-    )
+    variation = float(spec.water_variation if water_variation is None else water_variation)
     if not np.isfinite(variation) or not 0.0 <= variation <= 1.0:
         raise ValueError(f"--water-variation must be in [0, 1], got {variation}")
-    seed_value = int(cfg.get("seed", 0) if seed is None else seed)
+    seed_value = int(spec.seed if seed is None else seed)
     if seed_value < 0:
         raise ValueError(f"--seed must be a non-negative integer, got {seed_value}")
     return Settings(
-        scenario=scenario,
+        scenario=scenario_file(scenario).stem,
         config=cfg,
-        scene=str(cfg.get("scene")),
-        format=fmt,
+        spec=spec,
+        scene=spec.scene,
+        format=spec.format,
         frames=counts,
-        size=parse_size(cfg.get("size", [640, 480]) if size is None else size),
+        size=parse_size(spec.size if size is None else size),
         seed=seed_value,
         water=body,
         water_label=label,

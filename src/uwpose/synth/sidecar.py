@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import asdict, replace
 from importlib.metadata import version
 from typing import Any
 
@@ -30,8 +30,8 @@ def preview_sheet(
     settings: Settings, scene: Scene, passes: Passes, kept: dict[str, dict[int, bytes]]
 ) -> np.ndarray:
     """Rows: left frames of each pass; last row: one pose through each water preset."""
-    cfg = settings.config.get("preview", {})
-    width = int(cfg.get("tile_width", 160))
+    cfg = settings.spec.preview
+    width = cfg.tile_width
     rows = []
     for name, images in kept.items():
         row = []
@@ -45,7 +45,7 @@ def preview_sheet(
     small = replace(settings, size=(width, int(round(width * settings.size[1] / settings.size[0]))))
     rig = make_rig(small)
     row, atlas = [], None
-    for water_name in cfg.get("waters", ["clear", "turbid"]):
+    for water_name in cfg.waters:
         water = load_water(water_name)
         renderer = with_exposure(small, make_renderer(small, scene, rig, water, atlas), passes)
         atlas = (renderer.atlas, renderer.tiles)
@@ -90,7 +90,7 @@ def scenario_record(
     settings: Settings, scene: Scene, rig: StereoRig, renderer: Renderer, passes: Passes
 ) -> dict[str, Any]:
     k = rig.intrinsics
-    cfg = settings.config
+    cfg, spec = settings.config, settings.spec
     pass_info = {
         name: {
             "frames": int(len(stamps)),
@@ -108,7 +108,7 @@ def scenario_record(
             name: version(name) for name in ("numpy", "opencv-python-headless", "rosbags", "scipy")
         },
         "scenario": settings.scenario,
-        "description": cfg.get("description", ""),
+        "description": spec.description,
         "seed": settings.seed,
         "format": settings.format,
         "scene": settings.scene,
@@ -126,8 +126,8 @@ def scenario_record(
             "cx": k.cx,
             "cy": k.cy,
             "distortion": [0.0] * 5,
-            "hfov_deg": float(cfg.get("camera", {}).get("hfov_deg", 80.0)),
-            "rate_hz": float(cfg.get("camera", {}).get("rate_hz", 10.0)),
+            "hfov_deg": spec.camera.hfov_deg,
+            "rate_hz": spec.camera.rate_hz,
             "frame": "optical: x right, y down, z forward",
         },
         "baseline_m": settings.baseline,
@@ -149,11 +149,11 @@ def scenario_record(
                 }
                 for lamp in light.lamps
             ],
-            "ambient": scene.lighting.get("ambient", {}),
+            "ambient": asdict(scene.lighting.ambient),
             "caustic_strength": light.caustic_strength,
         },
         "sensor": {
-            **cfg.get("sensor", {}),
+            **cfg["sensor"],
             "exposure_used": renderer.sensor.exposure,
             "gain_used": renderer.sensor.gain,
         },
@@ -163,8 +163,8 @@ def scenario_record(
             {
                 "ingested": "measured: /tracking/camera_pose = true pose + tracking noise",
                 "ground_truth": "exact: ground_truth/<pass>.csv at the image stamps",
-                "pose_topic": cfg.get("pose_topic", {}),
-                "tracking_noise": cfg.get("tracking_noise", {}),
+                "pose_topic": cfg["pose_topic"],
+                "tracking_noise": cfg["tracking_noise"],
             }
             if settings.format == "rosbag"
             else {"ingested": "exact: <pass>/mav0/state_groundtruth_estimate0 at the image stamps"}
@@ -178,6 +178,6 @@ def scenario_record(
             }
             for m in scene.markers
         ],
-        "trajectory": cfg.get("trajectory", {}),
-        "jpeg_quality": int(cfg.get("jpeg_quality", 92)) if settings.format == "rosbag" else None,
+        "trajectory": cfg["trajectory"],
+        "jpeg_quality": spec.jpeg_quality if settings.format == "rosbag" else None,
     }

@@ -29,6 +29,18 @@ from typing import Any
 import cv2
 import numpy as np
 
+from uwpose.synth.schema import (
+    Blobs,
+    Gradient,
+    Mosaic,
+    Noise,
+    Shapes,
+    Solid,
+    Spots,
+    Stripes,
+    Texture,
+)
+
 Colour = Sequence[float]
 
 
@@ -129,16 +141,10 @@ def _colour(value: Any, where: str) -> np.ndarray:
     return arr
 
 
-def _palette(spec: dict[str, Any], where: str) -> np.ndarray:
-    colours = spec.get("palette")
+def _palette(colours: list | None, where: str) -> np.ndarray:
     if not colours:
         raise TextureError(f"{where}: needs a non-empty 'palette' of [r, g, b] colours")
     return np.stack([_colour(c, f"{where}.palette") for c in colours])
-
-
-def _range(spec: dict[str, Any], key: str, default: Sequence[float]) -> tuple[float, float]:
-    lo, hi = spec.get(key, default)
-    return float(lo), float(hi)
 
 
 def _soft_disc(dist: np.ndarray, radius: float, soft: float) -> np.ndarray:
@@ -160,72 +166,69 @@ def _local_window(canvas: Canvas, centre: tuple[float, float], reach: float):
     return (slice(y0, y1), slice(x0, x1)), uu, vv
 
 
-def layer_solid(canvas: Canvas, spec: dict, rng: np.random.Generator, where: str) -> None:
-    canvas.image[:] = _colour(spec.get("colour"), f"{where}.colour")
+def layer_solid(canvas: Canvas, spec: Solid, rng: np.random.Generator, where: str) -> None:
+    canvas.image[:] = _colour(spec.colour, f"{where}.colour")
 
 
-def layer_gradient(canvas: Canvas, spec: dict, rng: np.random.Generator, where: str) -> None:
-    colours = np.stack([_colour(c, f"{where}.colours") for c in spec.get("colours", [])])
-    if len(colours) < 2:
+def layer_gradient(canvas: Canvas, spec: Gradient, rng: np.random.Generator, where: str) -> None:
+    if len(spec.colours) < 2:
         raise TextureError(f"{where}: gradient needs at least two 'colours'")
+    colours = np.stack([_colour(c, f"{where}.colours") for c in spec.colours])
     h, w = canvas.shape
-    axis = spec.get("axis", "u")
+    axis = spec.axis
     n = w if axis == "u" else h
     pos = np.linspace(0.0, len(colours) - 1.0, n, dtype=np.float32)
     ramp = np.stack([np.interp(pos, np.arange(len(colours)), colours[:, c]) for c in range(3)], -1)
     ramp = ramp[None, :, :] if axis == "u" else ramp[:, None, :]
     ramp = np.broadcast_to(ramp, (h, w, 3)).astype(np.float32)
-    canvas.over(ramp, np.ones((h, w), np.float32), float(spec.get("opacity", 1.0)))
+    canvas.over(ramp, np.ones((h, w), np.float32), spec.opacity)
 
 
-def layer_mosaic(canvas: Canvas, spec: dict, rng: np.random.Generator, where: str) -> None:
-    palette = _palette(spec, where)
-    tile = spec.get("tile", [0.1, 0.1])
-    tu, tv = (float(tile), float(tile)) if np.isscalar(tile) else map(float, tile)
+def layer_mosaic(canvas: Canvas, spec: Mosaic, rng: np.random.Generator, where: str) -> None:
+    palette = _palette(spec.palette, where)
+    tile = spec.tile
+    tu, tv = (tile, tile) if isinstance(tile, float) else tile
     uu, vv = canvas.uv_grid()
-    stagger = float(spec.get("stagger", 0.0))
+    stagger = spec.stagger
     row = np.floor(vv / tv)
     ushift = uu + stagger * tu * (row % 2)
     col = np.floor(ushift / tu)
     n_col, n_row = int(col.max()) + 2, int(row.max()) + 2
     choice = rng.integers(0, len(palette), size=(n_row, n_col))
-    jitter = float(spec.get("jitter", 0.0))
+    jitter = spec.jitter
     shade = 1.0 + jitter * (rng.random((n_row, n_col), dtype=np.float32) * 2.0 - 1.0)
     if canvas.wrap_u:  # the last column meets the first around a cylinder
         choice[:, -1] = choice[:, 0]
     r, c = row.astype(np.int64), col.astype(np.int64) % n_col
     colours = palette[choice[r, c]] * shade[r, c][..., None]
-    canvas.over(
-        np.clip(colours, 0, 1), np.ones(canvas.shape, np.float32), float(spec.get("opacity", 1.0))
-    )
-    grout = float(spec.get("grout", 0.0))
+    canvas.over(np.clip(colours, 0, 1), np.ones(canvas.shape, np.float32), spec.opacity)
+    grout = spec.grout
     if grout > 0:
         fu = np.minimum(ushift - col * tu, (col + 1) * tu - ushift)
         fv = np.minimum(vv - row * tv, (row + 1) * tv - vv)
         line = _soft_disc(np.minimum(fu, fv), grout / 2, 0.7 / canvas.ppm)
-        colour = _colour(spec.get("grout_colour", [0.1, 0.1, 0.1]), f"{where}.grout_colour")
+        colour = _colour(spec.grout_colour, f"{where}.grout_colour")
         canvas.over(colour, line)
 
 
-def layer_noise(canvas: Canvas, spec: dict, rng: np.random.Generator, where: str) -> None:
-    cell = float(spec.get("scale", 0.05)) * canvas.ppm
-    n = fractal_noise(canvas.shape, cell, rng, int(spec.get("octaves", 3)), canvas.wrap_u)
-    amplitude = float(spec.get("amplitude", 0.15))
-    if "colour" in spec:  # tinted noise: blend towards a colour where the noise is high
-        colour = _colour(spec["colour"], f"{where}.colour")
+def layer_noise(canvas: Canvas, spec: Noise, rng: np.random.Generator, where: str) -> None:
+    cell = spec.scale * canvas.ppm
+    n = fractal_noise(canvas.shape, cell, rng, spec.octaves, canvas.wrap_u)
+    amplitude = spec.amplitude
+    if spec.colour is not None:  # tinted noise: blend towards a colour where the noise is high
+        colour = _colour(spec.colour, f"{where}.colour")
         canvas.over(colour, np.clip(n * amplitude, 0, 1))
     else:
         canvas.image *= np.clip(1.0 + amplitude * n, 0.0, 2.0)[..., None]
 
 
-def layer_blobs(canvas: Canvas, spec: dict, rng: np.random.Generator, where: str) -> None:
-    palette = _palette(spec, where)
-    rmin, rmax = _range(spec, "radius", (0.03, 0.1))
-    roughness = float(spec.get("roughness", 0.35))
-    opacity = float(spec.get("opacity", 1.0))
+def layer_blobs(canvas: Canvas, spec: Blobs, rng: np.random.Generator, where: str) -> None:
+    palette = _palette(spec.palette, where)
+    rmin, rmax = spec.radius
+    roughness, opacity = spec.roughness, spec.opacity
     h, w = canvas.shape
     width_m, height_m = w / canvas.ppm, h / canvas.ppm
-    for _ in range(int(spec.get("count", 10))):
+    for _ in range(spec.count):
         radius = float(rng.uniform(rmin, rmax))
         centre = (float(rng.uniform(0, width_m)), float(rng.uniform(0, height_m)))
         colour = palette[rng.integers(len(palette))]
@@ -243,13 +246,13 @@ def layer_blobs(canvas: Canvas, spec: dict, rng: np.random.Generator, where: str
         )
 
 
-def layer_shapes(canvas: Canvas, spec: dict, rng: np.random.Generator, where: str) -> None:
-    palette = _palette(spec, where)
-    smin, smax = _range(spec, "size", (0.1, 0.25))
+def layer_shapes(canvas: Canvas, spec: Shapes, rng: np.random.Generator, where: str) -> None:
+    palette = _palette(spec.palette, where)
+    smin, smax = spec.size
     h, w = canvas.shape
     width_m, height_m = w / canvas.ppm, h / canvas.ppm
     soft = 1.0 / canvas.ppm
-    for _ in range(int(spec.get("count", 4))):
+    for _ in range(spec.count):
         size = float(rng.uniform(smin, smax))
         centre = (float(rng.uniform(0, width_m)), float(rng.uniform(0, height_m)))
         colour = palette[rng.integers(len(palette))]
@@ -272,37 +275,37 @@ def layer_shapes(canvas: Canvas, spec: dict, rng: np.random.Generator, where: st
                 a = angle + 2 * np.pi * k / 3
                 d = np.maximum(d, du * np.cos(a) + dv * np.sin(a))
             alpha = _soft_disc(d, size / 4, soft)
-        canvas.image[sl] = _blend(canvas.image[sl], colour, alpha, float(spec.get("opacity", 1.0)))
+        canvas.image[sl] = _blend(canvas.image[sl], colour, alpha, spec.opacity)
 
 
-def layer_stripes(canvas: Canvas, spec: dict, rng: np.random.Generator, where: str) -> None:
-    period = float(spec.get("period", 0.2))
-    width = float(spec.get("width", period / 2))
+def layer_stripes(canvas: Canvas, spec: Stripes, rng: np.random.Generator, where: str) -> None:
+    period = spec.period
+    width = period / 2 if spec.width is None else spec.width
     uu, vv = canvas.uv_grid()
-    coord = uu if spec.get("axis", "v") == "u" else vv
-    warp = float(spec.get("warp", 0.0))
+    coord = uu if spec.axis == "u" else vv
+    warp = spec.warp
     if warp > 0:
-        cell = float(spec.get("warp_scale", period * 3)) * canvas.ppm
+        cell = (period * 3 if spec.warp_scale is None else spec.warp_scale) * canvas.ppm
         coord = coord + warp * fractal_noise(canvas.shape, cell, rng, 2, canvas.wrap_u)
-    phase = float(rng.uniform(0, period)) if spec.get("random_phase", True) else 0.0
+    phase = float(rng.uniform(0, period)) if spec.random_phase else 0.0
     frac = np.mod(coord + phase, period)
     alpha = _soft_disc(np.abs(frac - period / 2), width / 2, 1.0 / canvas.ppm)
-    if "palette" in spec:  # each band its own colour
-        palette = _palette(spec, where)
+    if spec.palette is not None:  # each band its own colour
+        palette = _palette(spec.palette, where)
         band = np.floor((coord + phase) / period).astype(np.int64)
         picks = rng.integers(0, len(palette), size=band.max() - band.min() + 1)
         colour = palette[picks[band - band.min()]]
     else:
-        colour = _colour(spec.get("colour"), f"{where}.colour")
-    canvas.over(colour, alpha, float(spec.get("opacity", 1.0)))
+        colour = _colour(spec.colour, f"{where}.colour")
+    canvas.over(colour, alpha, spec.opacity)
 
 
-def layer_spots(canvas: Canvas, spec: dict, rng: np.random.Generator, where: str) -> None:
-    palette = _palette(spec, where)
-    rmin, rmax = _range(spec, "radius", (0.003, 0.01))
+def layer_spots(canvas: Canvas, spec: Spots, rng: np.random.Generator, where: str) -> None:
+    palette = _palette(spec.palette, where)
+    rmin, rmax = spec.radius
     h, w = canvas.shape
     area = (w / canvas.ppm) * (h / canvas.ppm)
-    count = int(rng.poisson(float(spec.get("density", 50.0)) * area))
+    count = int(rng.poisson(spec.density * area))
     if count == 0:
         return
     cu = rng.uniform(0, w, count)
@@ -316,7 +319,7 @@ def layer_spots(canvas: Canvas, spec: dict, rng: np.random.Generator, where: str
             cv2.circle(
                 mask, (int(x * 16), int(y * 16)), max(1, int(r * 16)), 255, -1, cv2.LINE_AA, 4
             )
-        canvas.over(palette[k], mask.astype(np.float32) / 255.0, float(spec.get("opacity", 1.0)))
+        canvas.over(palette[k], mask.astype(np.float32) / 255.0, spec.opacity)
 
 
 def _blend(region: np.ndarray, colour: np.ndarray, alpha: np.ndarray, opacity: float) -> np.ndarray:
@@ -337,7 +340,7 @@ LAYERS = {
 
 
 def make_texture(
-    spec: dict[str, Any],
+    spec: Texture,
     size_m: tuple[float, float],
     ppm: float,
     rng: np.random.Generator,
@@ -345,19 +348,12 @@ def make_texture(
     wrap_u: bool = False,
 ) -> np.ndarray:
     """Paint a texture of ``size_m = (u extent, v extent)`` metres from its layer list."""
-    if not isinstance(spec, dict):
-        raise TextureError(f"{where}: texture must be a mapping with 'layers'")
     w = max(2, int(np.ceil(size_m[0] * ppm)))
     h = max(2, int(np.ceil(size_m[1] * ppm)))
-    base = _colour(spec.get("base", [0.5, 0.5, 0.5]), f"{where}.base")
+    base = _colour(spec.base, f"{where}.base")
     canvas = Canvas(np.broadcast_to(base, (h, w, 3)).astype(np.float32).copy(), ppm, wrap_u)
-    for i, layer in enumerate(spec.get("layers", [])):
-        kind = layer.get("kind") if isinstance(layer, dict) else None
-        if kind not in LAYERS:
-            raise TextureError(
-                f"{where}.layers[{i}]: unknown kind {kind!r}; known: {sorted(LAYERS)}"
-            )
-        LAYERS[kind](canvas, layer, rng, f"{where}.layers[{i}]")
+    for i, layer in enumerate(spec.layers):
+        LAYERS[layer.kind](canvas, layer, rng, f"{where}.layers[{i}]")
     return np.clip(canvas.image, 0.0, 1.0)
 
 

@@ -28,12 +28,20 @@ ground truth is exact; the tank's pose topic adds tracking noise on top.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from uwpose.synth.camera import camera_rotation, quaternions
+from uwpose.synth.schema import (
+    Lawnmower,
+    LawnmowerPass,
+    Spiral,
+    SpiralPass,
+    SweepPass,
+    Sweeps,
+    Trajectory,
+)
 
 PLAN_SAMPLES = 4000  # dense plan points per pass, interpolated linearly
 
@@ -86,28 +94,14 @@ def waypoint_plan(
     return Plan(s, pos, ang)
 
 
-def _interval(spec: dict[str, Any], key: str, where: str) -> tuple[float, float]:
-    value = spec.get(key)
-    try:
-        lo, hi = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise TrajectoryError(f"{where}.{key}: expected [min, max], got {value!r}") from None
-    return lo, hi
-
-
 # ----------------------------------------------------------------------------- kinds
 
 
-def lawnmower_plan(cfg: dict[str, Any], pass_cfg: dict[str, Any], where: str) -> Plan:
-    region = cfg.get("region", {})
-    box = {ax: _interval(region, ax, f"{where}.region") for ax in "xyz"}
-    along = cfg.get("lane_axis", "y")
-    if along not in ("x", "y"):
-        raise TrajectoryError(f"{where}.lane_axis must be 'x' or 'y', got {along!r}")
+def lawnmower_plan(cfg: Lawnmower, pass_cfg: LawnmowerPass, where: str) -> Plan:
+    box = {ax: getattr(cfg.region, ax) for ax in "xyz"}
+    along = cfg.lane_axis
     across = "x" if along == "y" else "y"
-    n = int(pass_cfg.get("lanes", 5))
-    offset = float(pass_cfg.get("lane_offset", 0.0))
-    layers = [float(f) for f in pass_cfg.get("layers", [0.5])]
+    n, offset, layers = pass_cfg.lanes, pass_cfg.lane_offset, pass_cfg.layers
     if n < 1 or not layers:
         raise TrajectoryError(f"{where}: a pass needs lanes >= 1 and at least one layer")
     spacing = 1.0 / max(n - 1 + (offset > 0), 1)
@@ -125,27 +119,21 @@ def lawnmower_plan(cfg: dict[str, Any], pass_cfg: dict[str, Any], where: str) ->
                 points.append([p["x"], p["y"], p["z"]])
             forward = not forward
     points = np.array(points)
-    heading = [
-        float(cfg.get("heading_deg", 0.0)),
-        float(cfg.get("pitch_deg", 0.0)),
-        float(cfg.get("roll_deg", 0.0)),
-    ]
+    heading = [cfg.heading_deg, cfg.pitch_deg, cfg.roll_deg]
     angles = np.tile(heading, (len(points), 1))
     return waypoint_plan(points, angles, 1.0, 1.0)
 
 
-def sweeps_plan(cfg: dict[str, Any], pass_cfg: dict[str, Any], where: str) -> Plan:
+def sweeps_plan(cfg: Sweeps, pass_cfg: SweepPass, where: str) -> Plan:
     # A pass may visit its own stations (e.g. ones no training pass visits).
-    stations = np.asarray(pass_cfg.get("points", cfg.get("points")), float)
-    if stations.ndim != 2 or stations.shape[1] != 3 or len(stations) < 1:
+    stations = np.asarray(cfg.points if pass_cfg.points is None else pass_cfg.points, float)
+    if len(stations) < 1:
         raise TrajectoryError(f"{where}.points: expected a list of [x, y, z]")
-    heading = float(cfg.get("heading_deg", 0.0))
-    yaw_lo, yaw_hi = _interval(pass_cfg, "yaw", where)
-    pitch_lo, pitch_hi = _interval(pass_cfg, "pitch", where)
-    roll_lo, roll_hi = _interval(pass_cfg, "roll", where)
-    cycles = float(pass_cfg.get("cycles", 1.0))
-    phase = float(pass_cfg.get("phase", 0.0))
-    transit = float(cfg.get("transit_fraction", 0.15))
+    heading = cfg.heading_deg
+    yaw_lo, yaw_hi = pass_cfg.yaw
+    pitch_lo, pitch_hi = pass_cfg.pitch
+    roll_lo, roll_hi = pass_cfg.roll
+    cycles, phase, transit = pass_cfg.cycles, pass_cfg.phase, cfg.transit_fraction
     m = len(stations)
     per = PLAN_SAMPLES // m
     s_all, pos_all, ang_all = [], [], []
@@ -178,21 +166,20 @@ def sweeps_plan(cfg: dict[str, Any], pass_cfg: dict[str, Any], where: str) -> Pl
     return Plan(np.concatenate(s_all), np.concatenate(pos_all), np.concatenate(ang_all))
 
 
-def spiral_plan(cfg: dict[str, Any], pass_cfg: dict[str, Any], where: str) -> Plan:
-    cx, cy = (float(v) for v in cfg.get("centre", [0.0, 0.0]))
-    rx, ry = (float(v) for v in cfg.get("radii", [1.0, 1.0]))
-    z0, z1 = _interval(pass_cfg, "z", where)
-    turns = float(pass_cfg.get("turns", 1.0))
-    scale = float(pass_cfg.get("radius_scale", 1.0))
-    phase = np.radians(float(pass_cfg.get("phase_deg", 0.0)))
-    direction = -1.0 if pass_cfg.get("clockwise", False) else 1.0
+def spiral_plan(cfg: Spiral, pass_cfg: SpiralPass, where: str) -> Plan:
+    cx, cy = cfg.centre
+    rx, ry = cfg.radii
+    z0, z1 = pass_cfg.z
+    turns, scale = pass_cfg.turns, pass_cfg.radius_scale
+    phase = np.radians(pass_cfg.phase_deg)
+    direction = -1.0 if pass_cfg.clockwise else 1.0
     s = np.linspace(0.0, 1.0, PLAN_SAMPLES)
     phi = phase + direction * 2 * np.pi * turns * s
     x = cx + scale * rx * np.cos(phi)
     y = cy + scale * ry * np.sin(phi)
     z = z0 + (z1 - z0) * s
     yaw = np.degrees(np.unwrap(np.arctan2(cy - y, cx - x)))  # face the pipe axis
-    pitch = np.full_like(s, float(cfg.get("pitch_deg", 0.0)))
+    pitch = np.full_like(s, cfg.pitch_deg)
     roll = np.zeros_like(s)
     return Plan(s, np.stack([x, y, z], -1), np.stack([yaw, pitch, roll], -1))
 
@@ -200,15 +187,11 @@ def spiral_plan(cfg: dict[str, Any], pass_cfg: dict[str, Any], where: str) -> Pl
 KINDS = {"lawnmower": lawnmower_plan, "sweeps": sweeps_plan, "spiral": spiral_plan}
 
 
-def make_plan(cfg: dict[str, Any], pass_name: str) -> Plan:
+def make_plan(cfg: Trajectory, pass_name: str) -> Plan:
     where = "trajectory"
-    kind = cfg.get("kind")
-    if kind not in KINDS:
-        raise TrajectoryError(f"{where}.kind: unknown {kind!r}; known: {sorted(KINDS)}")
-    passes = cfg.get("passes", {})
-    if pass_name not in passes:
+    if pass_name not in cfg.passes:
         raise TrajectoryError(f"{where}.passes: no pass {pass_name!r}")
-    return KINDS[kind](cfg, passes[pass_name], f"{where}.passes.{pass_name}")
+    return KINDS[cfg.kind](cfg, cfg.passes[pass_name], f"{where}.passes.{pass_name}")
 
 
 # ----------------------------------------------------------------------------- wobble

@@ -26,6 +26,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from uwpose.synth.schema import WaterSpec
+
 CHANNELS = ("R", "G", "B")
 
 
@@ -66,27 +68,27 @@ class Water:
         }
 
 
-def _coeffs(spec: dict[str, Any], key: str, where: str) -> np.ndarray:
-    arr = np.asarray(spec.get(key), dtype=np.float64)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+def _coeffs(value: Any, key: str, where: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
         raise WaterError(
-            f"{where}: '{key}' must be three non-negative numbers (R, G, B), got {spec.get(key)!r}"
+            f"{where}: '{key}' must be three non-negative numbers (R, G, B), got {list(value)!r}"
         )
     return arr
 
 
-def water_from_config(name: str, spec: dict[str, Any], where: str) -> Water:
-    a, b = _coeffs(spec, "a", where), _coeffs(spec, "b", where)
-    retained = float(spec.get("backscatter_retained", 0.5))
-    beta_D = _coeffs(spec, "beta_D", where) if "beta_D" in spec else a + b
-    beta_B = _coeffs(spec, "beta_B", where) if "beta_B" in spec else a + retained * b
-    g = float(spec.get("g", 0.8))
-    if not -0.99 < g < 0.99:
-        raise WaterError(f"{where}: 'g' must lie in (-0.99, 0.99), got {g}")
-    particles = float(spec.get("particles_per_m3", 0.0))
+def water_from_spec(spec: WaterSpec, where: str) -> Water:
+    """A preset's coefficients; ``beta_D`` and ``beta_B`` derived where the file omits them."""
+    a, b = _coeffs(spec.a, "a", where), _coeffs(spec.b, "b", where)
+    retained = spec.backscatter_retained
+    beta_D = a + b if spec.beta_D is None else _coeffs(spec.beta_D, "beta_D", where)
+    beta_B = a + retained * b if spec.beta_B is None else _coeffs(spec.beta_B, "beta_B", where)
+    if not -0.99 < spec.g < 0.99:
+        raise WaterError(f"{where}: 'g' must lie in (-0.99, 0.99), got {spec.g}")
+    particles = spec.particles_per_m3
     if not np.isfinite(particles) or particles < 0:
         raise WaterError(f"{where}: 'particles_per_m3' must be >= 0, got {particles}")
-    return Water(name, a, b, beta_D, beta_B, g, particles)
+    return Water(spec.name, a, b, beta_D, beta_B, spec.g, particles)
 
 
 def with_particle_load(water: Water, factor: float) -> Water:
