@@ -283,3 +283,15 @@ def test_scene_defaults_come_from_the_scene_base_file() -> None:
     tank, _ = load_scene("tank")
     assert tank.objects[0].faces.wall_xpos.caustics is False
     assert tank.objects[0].faces.floor.caustics is True
+
+
+def test_a_user_scenario_may_inherit_a_built_in_one(tmp_path: Path) -> None:
+    mine = tmp_path / "faster.yaml"
+    mine.write_text("inherit: tank1\ncamera: {rate_hz: 15}\n")
+    data, spec = load_scenario(str(mine))
+    tank1 = resolve("tank1").spec
+    assert spec.camera.rate_hz == 15 and spec.camera.hfov_deg == tank1.camera.hfov_deg
+    assert spec.trajectory == tank1.trajectory and "inherit" not in data
+    mine.write_text("inherit: tank9\n")
+    with pytest.raises(ConfigError, match=r"faster\.yaml: inherit: unknown base scenario 'tank9'"):
+        load_scenario(str(mine))

@@ -20,6 +20,10 @@ Every part is textured in its own (u, v) metres; a rectangle's front is the side
 normal u x v points to, where u reads to the right and v up. ``markers`` are ArUco
 DICT_4X4_50 squares painted onto planar parts, with known world corners (the test
 that poses and images agree projects them).
+
+A scene file is checked against ``uwpose.synth.schema.SceneSpec`` after its objects,
+textures and layers are merged over ``conf/scenes/_base.yaml``, the one place their
+defaults live (``uwpose.synth.settings.scene_spec``).
 """
 
 from __future__ import annotations

@@ -88,19 +88,11 @@ def scenario_file(name: str) -> Path:
 
 
 def load_scenario(name: str) -> tuple[dict[str, Any], Scenario]:
-    """The scenario's file merged over the one it inherits (``inherit: _base``), checked:
-    the merged mapping (what scenario.json records) and its typed view."""
+    """The scenario's file merged over the ones it inherits (``inherit: _base``, or a
+    built-in scenario), checked: the merged mapping (what scenario.json records) and
+    its typed view."""
     path = scenario_file(name)
-    data = read_yaml(path)
-    strict.load(Scenario, data, str(path), partial=True)
-    parent = data.pop("inherit", None)
-    if parent is not None:
-        base_path = config_file("scenarios", str(parent), "base scenario")
-        base = read_yaml(base_path)
-        strict.load(Scenario, base, str(base_path), partial=True)
-        if "inherit" in base:
-            raise ConfigError(f"{base_path}: inherit: a base scenario cannot inherit")
-        data = deep_merge(base, data)
+    data = _with_parents(path, ())
     spec = strict.load(Scenario, data, str(path))
     if set(spec.trajectory.passes) != set(PASSES):
         raise ConfigError(
@@ -108,6 +100,23 @@ def load_scenario(name: str) -> tuple[dict[str, Any], Scenario]:
             f"got {', '.join(spec.trajectory.passes)}"
         )
     return data, spec
+
+
+def _with_parents(path: Path, seen: tuple[Path, ...]) -> dict[str, Any]:
+    """A scenario file over its ``inherit`` chain; each file's keys checked on their own,
+    so an error names the file that holds the key."""
+    data = read_yaml(path)
+    strict.load(Scenario, data, str(path), partial=True)
+    parent = data.pop("inherit", None)
+    if parent is None:
+        return data
+    try:
+        base = config_file("scenarios", parent, "base scenario")
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: inherit: {exc}") from None
+    if base in seen or base == path:
+        raise ConfigError(f"{path}: inherit: {parent!r} inherits itself")
+    return deep_merge(_with_parents(base, (*seen, path)), data)
 
 
 def load_water(name: str) -> Water:

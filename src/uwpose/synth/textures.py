@@ -5,7 +5,7 @@ columns along ``u`` (both in metres, ``texels_per_metre`` apart). It is built fr
 list of layers described in the scene YAML (``conf/scenes/*.yaml``); every random
 choice comes from the generator passed in, so a seed fixes the texture.
 
-Layer kinds (keys besides ``kind`` in brackets):
+Layer kinds (keys besides ``kind`` in brackets; their defaults: ``conf/scenes/_base.yaml``):
 
 - ``solid`` (colour)
 - ``gradient`` (axis u|v, colours: list, opacity) a slow colour ramp: a position cue
