@@ -23,6 +23,7 @@ from uwpose.geometry import Pose
 from uwpose.synth import build, generate, pipeline, writers
 from uwpose.synth import textures as tex
 from uwpose.synth.camera import Intrinsics, camera_rotation
+from uwpose.synth.schema import TrainWater
 from uwpose.synth.settings import PASSES, Settings, load_water, resolve
 from uwpose.synth.water import mix_turbidity, with_particle_load
 
@@ -393,7 +394,7 @@ def test_renderer_memory_stays_in_the_heap_on_glibc() -> None:
 
 def _png_settings(png: dict) -> Settings:
     settings = resolve("simulator", frames=40, size="64x48")
-    return replace(settings, config={**settings.config, "png": png})
+    return replace(settings, spec=replace(settings.spec, png=replace(settings.spec.png, **png)))
 
 
 def test_png_settings_come_from_the_scenario_and_stay_lossless() -> None:
@@ -591,12 +592,9 @@ def test_training_pass_cycles_through_water_levels_that_bound_val_and_test() -> 
 
 def test_train_water_levels_must_fit_the_blocks() -> None:
     settings = resolve("tank1", seed=1, frames=20, size="48x36")
-    settings.config["train_water"] = {"levels": 5, "blocks": 4}
+    spec = replace(settings.spec, train_water=TrainWater(levels=5, blocks=4))
     with pytest.raises(ValueError, match="train_water: expected 1 <= levels <= blocks"):
-        build.particle_loads(settings)
-    settings.config["train_water"] = {"levels": 2}
-    with pytest.raises(ValueError, match=r"train_water: expected \{levels: N, blocks: M\}"):
-        build.particle_loads(settings)
+        build.particle_loads(replace(settings, spec=spec))
 
 
 # ----------------------------------------------------------------------------- determinism
