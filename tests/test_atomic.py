@@ -47,8 +47,10 @@ def umask() -> Iterator:
 def test_temporaries_name_their_writer(tmp_path: Path) -> None:
     target = tmp_path / "out.json"
     with atomic_file(target) as handle:
-        (tmp,) = [p.name for p in tmp_path.iterdir()]
+        lock, tmp = sorted(p.name for p in tmp_path.iterdir())
         assert tmp.startswith(f".out.json.tmp-{HOST}-{os.getpid()}-")
+        assert lock == ".out.json.lock"
+        assert (tmp_path / lock).read_text() == f"{os.getpid()} {socket.gethostname()}\n"
         handle.write("{}")
     assert [p.name for p in tmp_path.iterdir()] == ["out.json"]
 

@@ -1,18 +1,27 @@
 """Write outputs to a temporary path and rename them into place when complete.
 
 Every stage writes through these helpers, so a failed or interrupted stage leaves
-either the previous output or nothing, never a half-written one.
+either the previous output or nothing, never a half-written one. A writer holds an
+exclusive lock on its target (``.NAME.lock``) while it writes, so a second writer of the
+same target is refused at once instead of one silently discarding the other's work; a
+full file system ends the write with a message naming the target (``require_space``
+refuses before a large write whose size is known).
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
+import fcntl
 import json
+import math
 import os
 import re
 import shutil
 import socket
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -20,6 +29,15 @@ from typing import Any
 
 class OutputError(OSError):
     """The output location cannot be written (an OSError: every verb reports it in one line)."""
+
+
+# Errors of a full file system or an exhausted quota.
+_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
+# require_space wants this much more than the estimate: file system metadata, logs and
+# other writers need room too, and an estimate is an estimate.
+SPACE_MARGIN_FRACTION = 0.05
+SPACE_MARGIN_BYTES = 16 * 10**6
+_MB = 10**6
 
 
 def _host() -> str:
@@ -59,6 +77,10 @@ def remove_stale_temps(target: str | os.PathLike) -> list[Path]:
         return []
     cleaned = []
     for path in siblings:
+        if path.name == _lock_path(target).name:
+            if _remove_unheld_lock(path):
+                cleaned.append(path)
+            continue
         match = pattern.match(path.name)
         if not match or int(match.group(2)) == os.getpid() or _pid_alive(int(match.group(2))):
             continue
@@ -70,6 +92,170 @@ def remove_stale_temps(target: str | os.PathLike) -> list[Path]:
             path.unlink(missing_ok=True)
         cleaned.append(path)
     return cleaned
+
+
+# Descriptors of the locks this process holds. A forked child (a render pool, a data
+# loader worker) closes its copies: a lock lives as long as any copy, and an orphaned
+# child of a killed writer would otherwise keep the target locked.
+_HELD: set[int] = set()
+
+
+def _close_held_in_child() -> None:
+    for fd in _HELD:
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _HELD.clear()
+
+
+os.register_at_fork(after_in_child=_close_held_in_child)
+
+
+def _lock_path(target: Path) -> Path:
+    return target.with_name(f".{target.name}.lock")
+
+
+def _remove_unheld_lock(lock: Path) -> bool:
+    """Remove a lock file nobody holds (its writer died); True if removed."""
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CLOEXEC)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return False  # held: a live writer (or flock unsupported)
+    else:
+        if _same_file(fd, lock):
+            lock.unlink(missing_ok=True)
+            return True
+        return False
+    finally:
+        os.close(fd)
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        found = os.stat(path)
+    except FileNotFoundError:
+        return False
+    mine = os.fstat(fd)
+    return (found.st_dev, found.st_ino) == (mine.st_dev, mine.st_ino)
+
+
+def _lock_holder(fd: int) -> str:
+    """``pid N on HOST`` as the holder wrote it into the lock file."""
+    for _ in range(20):  # the holder writes it just after taking the lock
+        words = os.pread(fd, 256, 0).decode("utf-8", "replace").split()
+        if len(words) == 2:
+            return f"pid {words[0]} on {words[1]}"
+        time.sleep(0.01)
+    return "pid unknown"
+
+
+def _acquire(target: Path) -> int | None:
+    """An exclusive lock on ``target``'s lock file: its descriptor, held until closed.
+
+    None where the file system has no flock (some network file systems): the write
+    goes ahead unlocked, as before locks existed."""
+    lock = _lock_path(target)
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666 & ~_umask())
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _lock_holder(fd)
+            os.close(fd)
+            raise OutputError(
+                f"{target}: another uwpose process ({holder}) is writing it; wait for it "
+                "or choose another output"
+            ) from None
+        except OSError:
+            os.close(fd)
+            return None
+        if _same_file(fd, lock):
+            break
+        os.close(fd)  # its previous holder removed it between our open and flock: again
+    _HELD.add(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()} {socket.gethostname() or 'localhost'}\n".encode())
+    except BaseException:
+        _release(fd, lock)
+        raise
+    return fd
+
+
+def _release(fd: int | None, lock: Path) -> None:
+    if fd is None:
+        return
+    if _same_file(fd, lock):
+        lock.unlink(missing_ok=True)  # while still held: the next writer makes a new one
+    _HELD.discard(fd)
+    os.close(fd)
+
+
+@contextlib.contextmanager
+def _locked(target: Path) -> Iterator[None]:
+    """Hold ``target``'s lock; a disk full while taking it names the target."""
+    try:
+        fd = _acquire(target)
+    except OSError as exc:
+        _reraise(exc, target)
+        raise
+    try:
+        yield
+    finally:
+        _release(fd, _lock_path(target))
+
+
+def _full_error(exc: BaseException, target: Path) -> OutputError | None:
+    """The OutputError naming ``target`` for a full file system; None for other errors."""
+    if not isinstance(exc, OSError) or exc.errno not in _FULL_ERRNOS:
+        return None
+    reason = "disk full" if exc.errno == errno.ENOSPC else "disk quota exceeded"
+    error = OutputError(
+        f"{target}: no space left on its file system ({reason}) while writing it; nothing "
+        "was replaced: free some space and run again"
+    )
+    error.errno = exc.errno  # an enclosing atomic_dir names its own target instead
+    return error
+
+
+def _size_mb(nbytes: float, rounding) -> int:
+    return int(rounding(nbytes / _MB))
+
+
+def require_space(target: str | os.PathLike, nbytes: int) -> None:
+    """Before writing about ``nbytes`` into ``target``: refuse unless its file system has
+    them free, with a margin (the previous output stays until the new one is complete,
+    so both must fit)."""
+    target = Path(target)
+    ancestor = target.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    try:
+        free = shutil.disk_usage(ancestor).free
+    except OSError:
+        return  # nothing to measure: the write itself reports a full disk
+    if free < nbytes * (1 + SPACE_MARGIN_FRACTION) + SPACE_MARGIN_BYTES:
+        raise OutputError(
+            f"{target}: needs about {_size_mb(nbytes, math.ceil)} MB, "
+            f"{_size_mb(free, math.floor)} MB free on that filesystem"
+        )
+
+
+def tree_size(path: str | os.PathLike, suffixes: tuple[str, ...] | None = None) -> int:
+    """Bytes in the files under ``path`` (a file: its size) whose names end in one of
+    ``suffixes`` (lower case; None: every file): what a copy of them needs."""
+    path = Path(path)
+    paths = [path] if path.is_file() else Path(path).rglob("*")
+    total = 0
+    for item in paths:
+        if suffixes is None or item.suffix.lower() in suffixes:
+            with contextlib.suppress(OSError):
+                if item.is_file():
+                    total += item.stat().st_size
+    return total
 
 
 def _writable_ancestor(path: Path) -> tuple[Path, bool]:
@@ -120,16 +306,22 @@ def _umask() -> int:
     return mask
 
 
-def _temp_sibling(target: Path, *, directory: bool) -> Path:
+def _make_parent(target: Path) -> None:
     parent = target.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise OutputError(f"cannot create output directory {parent}: {exc.strerror}") from exc
+        raise _full_error(exc, target) or OutputError(
+            f"cannot create output directory {parent}: {exc.strerror}"
+        ) from exc
     if not os.access(parent, os.W_OK):
         raise OutputError(f"output directory {parent} is not writable")
+
+
+def _temp_sibling(target: Path, *, directory: bool) -> Path:
+    """A new temporary sibling of ``target``, once dead writers' leftovers are gone."""
     remove_stale_temps(target)
-    prefix = _temp_prefix(target)
+    prefix, parent = _temp_prefix(target), target.parent
     if directory:
         tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
         # mkdtemp makes it 0700; an output is for the group and others as the umask says
@@ -141,9 +333,38 @@ def _temp_sibling(target: Path, *, directory: bool) -> Path:
     return Path(name)
 
 
+_AT_FDCWD = -100
+_RENAME_EXCHANGE = 2  # linux/fs.h
+_UNSUPPORTED = (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP, errno.ENOTSUP)
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two existing paths in one step (Linux renameat2 RENAME_EXCHANGE); False
+    where the C library or the file system cannot."""
+    try:
+        renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
+    except (AttributeError, OSError):
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p]
+    renameat2.argtypes += [ctypes.c_uint]
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in _UNSUPPORTED:
+        return False
+    raise OSError(code, os.strerror(code), str(b))
+
+
 def _replace(tmp: Path, target: Path) -> None:
     if target.is_dir() and not target.is_symlink():
-        # rename() cannot replace a non-empty directory: move the old one aside first.
+        # rename() cannot replace a non-empty directory. Swapping the two leaves no moment
+        # without a target; after the swap ``tmp`` holds the old output (a dead writer's
+        # temporary if a kill comes before it is deleted).
+        if _exchange(tmp, target):
+            shutil.rmtree(tmp, ignore_errors=True)
+            return
+        # Without the swap: move the old one aside first (put back by the next writer
+        # if a kill comes between the two renames).
         old = target.with_name(_temp_prefix(target, "old").rstrip("-"))
         os.replace(target, old)
         os.replace(tmp, target)
@@ -152,32 +373,50 @@ def _replace(tmp: Path, target: Path) -> None:
         os.replace(tmp, target)
 
 
+def _reraise(exc: BaseException, target: Path) -> None:
+    full = _full_error(exc, target)
+    if full is not None:
+        raise full from exc
+
+
 @contextlib.contextmanager
 def atomic_dir(target: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary directory that replaces ``target`` only if the block succeeds."""
     target = Path(target)
-    tmp = _temp_sibling(target, directory=True)
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    _replace(tmp, target)
+    _make_parent(target)
+    with _locked(target):
+        try:
+            tmp = _temp_sibling(target, directory=True)
+        except OSError as exc:
+            _reraise(exc, target)
+            raise
+        try:
+            yield tmp
+        except BaseException as exc:
+            shutil.rmtree(tmp, ignore_errors=True)
+            _reraise(exc, target)
+            raise
+        _replace(tmp, target)
 
 
 @contextlib.contextmanager
 def atomic_file(target: str | os.PathLike, mode: str = "w") -> Iterator[Any]:
     """Open a temporary file that replaces ``target`` only if the block succeeds."""
     target = Path(target)
-    tmp = _temp_sibling(target, directory=False)
-    try:
-        with open(tmp, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as handle:
-            yield handle
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it 0600
-    _replace(tmp, target)
+    _make_parent(target)
+    with _locked(target):
+        tmp = None
+        try:
+            tmp = _temp_sibling(target, directory=False)
+            with open(tmp, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as handle:
+                yield handle
+        except BaseException as exc:
+            if tmp is not None:
+                tmp.unlink(missing_ok=True)
+            _reraise(exc, target)
+            raise
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it 0600
+        _replace(tmp, target)
 
 
 def write_json(path: str | os.PathLike, data: Any) -> None:

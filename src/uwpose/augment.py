@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from uwpose.atomic import atomic_dir, check_output_target
+from uwpose.atomic import atomic_dir, check_output_target, require_space, tree_size
 from uwpose.dataset import SPLITS, Dataset, DatasetError, Manifest, load_dataset, write_dataset
 from uwpose.geometry import Pose, compose_arrays
 
@@ -71,10 +71,11 @@ def augment_stereo(source: str | Path, out: str | Path, name: str | None = None)
         "augmented_from": str(Path(source)),
         "augmentation": f"stereo: {len(extra)} right-camera training rows, T_wr = T_wl * T_lr",
     }
+    folders = [entry for entry in Path(source).iterdir() if entry.is_dir()]
+    require_space(out, sum(tree_size(folder) for folder in folders))  # the copied images
     with atomic_dir(out) as tmp:
-        for entry in Path(source).iterdir():
-            if entry.is_dir():
-                shutil.copytree(entry, tmp / entry.name)
+        for entry in folders:
+            shutil.copytree(entry, tmp / entry.name)
         write_dataset(tmp, manifest, metadata)
     return load_dataset(out)
 

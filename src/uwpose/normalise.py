@@ -15,7 +15,9 @@ normalises on the fly from a memory map, and the statistics stay exact.
 from __future__ import annotations
 
 import csv
+import errno
 import os
+from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +27,13 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from uwpose.atomic import atomic_dir, check_output_target, read_json, write_json
+from uwpose.atomic import (
+    atomic_dir,
+    check_output_target,
+    read_json,
+    require_space,
+    write_json,
+)
 from uwpose.dataset import SPLITS, Dataset, DatasetError, dataset_fingerprint, load_dataset
 
 FORMAT_NAME = "uwpose-normalised"
@@ -176,21 +184,46 @@ def resize_square(image: np.ndarray, size: int) -> np.ndarray:
     return cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA)
 
 
+def _images_bytes(counts: dict[str, int], size: int) -> int:
+    """What the images.npy files of every split take: N x S x S x 3 bytes."""
+    return sum(counts.values()) * size * size * 3
+
+
+def _write_images(path: Path, images: Iterable[np.ndarray], count: int, size: int) -> None:
+    """Write ``count`` uint8 (S, S, 3) images as one .npy file, through a file object.
+
+    Not through a writable memory map: on a full disk a store into a mapped page kills
+    the process with SIGBUS, no message and no clean-up. The file is preallocated, so a
+    full disk fails here at once as an OSError (ENOSPC), before any image is decoded."""
+    header = {"descr": "|u1", "fortran_order": False, "shape": (count, size, size, 3)}
+    with open(path, "wb") as handle:
+        np.lib.format.write_array_header_1_0(handle, header)
+        handle.flush()
+        try:
+            os.posix_fallocate(handle.fileno(), 0, handle.tell() + count * size * size * 3)
+        except OSError as exc:
+            if exc.errno not in (errno.EOPNOTSUPP, errno.EINVAL):
+                raise  # ENOSPC: reported by uwpose.atomic with the output's path
+        written = 0
+        for image in images:
+            handle.write(np.ascontiguousarray(image, dtype=np.uint8).data)
+            written += 1
+    if written != count:
+        raise DatasetError(f"{path}: wrote {written} images, expected {count}")
+
+
 def _write_split(dataset: Dataset, split: str, size: int, out: Path, workers: int) -> np.ndarray:
     rows = dataset.split(split)
     directory = out / split
     directory.mkdir()
-    images = np.lib.format.open_memmap(
-        directory / "images.npy", mode="w+", dtype=np.uint8, shape=(len(rows), size, size, 3)
-    )
     paths = [dataset.image_path(rel) for rel in rows.images]
     with ThreadPoolExecutor(max_workers=workers) as pool:
         results = pool.map(lambda p: _read_resized(p, size), paths)
-        for i, image in enumerate(
-            tqdm(results, total=len(paths), desc=f"normalise {dataset.name}/{split}", unit="img")
-        ):
-            images[i] = image
-    images.flush()
+        progress = tqdm(
+            results, total=len(paths), desc=f"normalise {dataset.name}/{split}", unit="img"
+        )
+        _write_images(directory / "images.npy", progress, len(paths), size)
+    images = np.load(directory / "images.npy", mmap_mode="r")  # complete: read-only is safe
     poses = np.concatenate([rows.positions, rows.quaternions], axis=1)
     np.save(directory / "poses.npy", poses)
     with open(directory / "frames.csv", "w", newline="", encoding="utf-8") as handle:
@@ -231,6 +264,7 @@ def normalise_dataset(
         raise DatasetError(f"{dataset.root / 'manifest.csv'}, field 'split': no 'train' rows")
     scaler = PositionScaler.fit(train.positions)
     counts = {split: int(np.sum(dataset.manifest.splits == split)) for split in SPLITS}
+    require_space(out, _images_bytes(counts, size))
     with atomic_dir(out) as tmp:
         image_mean = image_std = None
         for split in SPLITS:

@@ -212,6 +212,20 @@ def check_run_dir(cfg: DictConfig, run_dir: Path) -> None:
         )
 
 
+def check_checkpoint_space(run_dir: Path, model: Any) -> None:
+    """Before training: room for best.ckpt (the weights) and last.ckpt (about three times
+    them: weights and two optimiser moments). A replaced checkpoint stays until its
+    successor is complete, so at least the larger one's size must be free."""
+    from uwpose.atomic import require_space
+    from uwpose.models.checkpoint_io import tensor_bytes
+
+    weights = tensor_bytes(model.state_dict())
+    present = sum(
+        p.stat().st_size for p in (run_dir / BEST_NAME, run_dir / LAST_NAME) if p.is_file()
+    )
+    require_space(run_dir / LAST_NAME, max(4 * weights - present, 3 * weights))
+
+
 def resume_path(cfg: DictConfig, run_dir: Path, identity: dict[str, Any]) -> str | None:
     """``resume``: null (fresh), ``auto`` (run_dir/last.ckpt if present) or a checkpoint path.
 
@@ -254,6 +268,7 @@ def prepare(cfg: DictConfig) -> Prepared:
     baseline = datamodule.mean_position_baseline("val")
     model = build_model(cfg, datamodule)
     model.run_identity = identity_of(cfg, datamodule)
+    check_checkpoint_space(run_dir, model)
     ckpt_path = resume_path(cfg, run_dir, model.run_identity)
     logger = build_logger(cfg, model, datamodule)
     callbacks, best = build_callbacks(cfg, logger is not None)

@@ -18,7 +18,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from uwpose import __version__
-from uwpose.atomic import atomic_dir, check_output_target
+from uwpose.atomic import atomic_dir, check_output_target, require_space, tree_size
 from uwpose.dataset import (
     MANIFEST_NAME,
     METADATA_NAME,
@@ -33,7 +33,7 @@ from uwpose.ingest.calib import pose_dict, pose_from_config, read_camchain
 from uwpose.ingest.config import config_path, load_config, plain
 from uwpose.ingest.formats import detect_format, load_reader
 from uwpose.ingest.model import Calibration, PoseTrack, RawSequence, Recording
-from uwpose.ingest.sink import ImageSink
+from uwpose.ingest.sink import IMAGE_SUFFIXES, ImageSink
 from uwpose.ingest.summary import IngestSummary, SequenceSummary, offset_stats
 from uwpose.ingest.sync import NO_PAIR, pair_stereo, synchronise
 
@@ -56,6 +56,9 @@ def ingest(
     name = detect_format(source, cfg) if name == "auto" else name
     reader = load_reader(name)
     _check_out(source, out)
+    # A folder format's image files are copied as they are; a bag's images are not
+    # known before reading it (a full disk while writing them is still named).
+    require_space(out, tree_size(source, IMAGE_SUFFIXES) if source.is_dir() else 0)
     with atomic_dir(out) as tmp, ImageSink(tmp, int(cfg.workers)) as sink:
         recording = reader.read(source, cfg, sink)
         sink.flush()

@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 _MAGIC = ((b"\xff\xd8\xff", ".jpg"), (b"\x89PNG\r\n\x1a\n", ".png"), (b"BM", ".bmp"))
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")  # image files a folder format copies
 
 
 def image_extension(data: bytes | memoryview | np.ndarray) -> str | None:

@@ -9,18 +9,22 @@ the largest cost of the training loop outside forward and backward (now it is wr
 at most once a minute: ``uwpose.models.callbacks.LastCheckpoint``).
 This plugin has ``torch.save`` stream into a temporary sibling of the target that
 replaces it only once complete (``uwpose.atomic``), at about half the CPU time, and
-an interrupted save still leaves the previous checkpoint. Loading is unchanged.
+an interrupted save still leaves the previous checkpoint. Before writing, the file
+system must have room for the checkpoint's tensors (``uwpose.atomic.require_space``), so
+a full disk stops training with the checkpoint's path and the sizes, not a traceback
+from the middle of ``torch.save``. Loading is unchanged.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import torch
 from lightning.fabric.utilities.types import _PATH
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from uwpose.atomic import atomic_file
+from uwpose.atomic import atomic_file, require_space
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):
@@ -31,5 +35,17 @@ class AtomicCheckpointIO(TorchCheckpointIO):
             # Remote stores (s3://...) keep Lightning's fsspec path.
             super().save_checkpoint(checkpoint, path, storage_options)
             return
+        require_space(path, tensor_bytes(checkpoint))
         with atomic_file(path, "wb") as handle:
             torch.save(checkpoint, handle)
+
+
+def tensor_bytes(value: Any) -> int:
+    """Bytes of the tensors in a checkpoint (weights, optimiser moments): about its size."""
+    if isinstance(value, torch.Tensor):
+        return value.nelement() * value.element_size()
+    if isinstance(value, Mapping):
+        return sum(tensor_bytes(item) for item in value.values())
+    if isinstance(value, (list, tuple)):
+        return sum(tensor_bytes(item) for item in value)
+    return 0
