@@ -282,10 +282,14 @@ ORPHAN = """
 import os, signal, sys, time
 from pathlib import Path
 from uwpose.atomic import atomic_file
+forked = Path(sys.argv[2])
 with atomic_file(Path(sys.argv[1])) as handle:
     if os.fork() == 0:  # a render pool or data loader worker: outlives its killed parent
-        time.sleep(3.0)
+        forked.write_text("")  # past the fork handlers
+        time.sleep(10.0)
         os._exit(0)
+    while not forked.exists():
+        time.sleep(0.01)
     os.kill(os.getpid(), signal.SIGKILL)
 """
 
@@ -293,7 +297,10 @@ with atomic_file(Path(sys.argv[1])) as handle:
 def test_a_killed_writers_orphaned_child_does_not_keep_the_lock(tmp_path) -> None:
     target = tmp_path / "out.json"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    done = subprocess.run([sys.executable, "-c", ORPHAN, str(target)], env=env, timeout=60)
+    forked = tmp_path / "forked"
+    command = [sys.executable, "-c", ORPHAN, str(target), str(forked)]
+    done = subprocess.run(command, env=env, timeout=120)
+    forked.unlink()
     assert done.returncode == -9 and (tmp_path / ".out.json.lock").exists()
     write_json(target, {"again": True})  # refused while the orphan held the lock
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.json"]

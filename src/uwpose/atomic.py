@@ -152,6 +152,15 @@ def _lock_holder(fd: int) -> str:
     return "pid unknown"
 
 
+def _open_lock(lock: Path) -> tuple[int, bool]:
+    """The lock file's descriptor and whether it is writable: another user's lock file
+    left by a dead writer is flocked read-only (flock needs no write access)."""
+    try:
+        return os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666 & ~_umask()), True
+    except PermissionError:
+        return os.open(lock, os.O_RDONLY | os.O_CLOEXEC), False
+
+
 def _acquire(target: Path) -> int | None:
     """An exclusive lock on ``target``'s lock file: its descriptor, held until closed.
 
@@ -159,7 +168,7 @@ def _acquire(target: Path) -> int | None:
     goes ahead unlocked, as before locks existed."""
     lock = _lock_path(target)
     while True:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666 & ~_umask())
+        fd, writable = _open_lock(lock)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -176,6 +185,8 @@ def _acquire(target: Path) -> int | None:
             break
         os.close(fd)  # its previous holder removed it between our open and flock: again
     _HELD.add(fd)
+    if not writable:
+        return fd
     try:
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()} {socket.gethostname() or 'localhost'}\n".encode())

@@ -189,6 +189,13 @@ def _images_bytes(counts: dict[str, int], size: int) -> int:
     return sum(counts.values()) * size * size * 3
 
 
+def _preallocate(fd: int, nbytes: int) -> None:
+    """Reserve ``nbytes`` for the file (where the platform can: not on macOS)."""
+    fallocate = getattr(os, "posix_fallocate", None)
+    if fallocate is not None:
+        fallocate(fd, 0, nbytes)
+
+
 def _write_images(path: Path, images: Iterable[np.ndarray], count: int, size: int) -> None:
     """Write ``count`` uint8 (S, S, 3) images as one .npy file, through a file object.
 
@@ -200,7 +207,7 @@ def _write_images(path: Path, images: Iterable[np.ndarray], count: int, size: in
         np.lib.format.write_array_header_1_0(handle, header)
         handle.flush()
         try:
-            os.posix_fallocate(handle.fileno(), 0, handle.tell() + count * size * size * 3)
+            _preallocate(handle.fileno(), handle.tell() + count * size * size * 3)
         except OSError as exc:
             if exc.errno not in (errno.EOPNOTSUPP, errno.EINVAL):
                 raise  # ENOSPC: reported by uwpose.atomic with the output's path

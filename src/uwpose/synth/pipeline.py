@@ -339,7 +339,10 @@ def generate(
                 tmp, settings, scene, rig, renderer, pass_renderers, passes, workers, preview, log
             )
     except OutputError as exc:
-        raise ValueError(f"--out {out}: {exc}") from None
+        message = str(exc)  # a full disk or a second writer: it names out already
+        raise ValueError(
+            message if message.startswith(f"{out}:") else f"--out {out}: {message}"
+        ) from None
     except BaseException:
         for parent in new_parents:  # leave nothing behind, not even the folders made for out
             if parent.is_dir() and not any(parent.iterdir()):
