@@ -97,7 +97,7 @@ def particle_loads(settings: Settings) -> dict[str, list[float]]:
     (a re-inspection in water that was trained on); unexplored draws its own freely."""
     sd = settings.water_variation
     levels, blocks = _train_water(settings)
-    z_levels = norm.ppf((np.arange(levels) + 0.5) / levels) if levels > 1 else np.zeros(1)
+    z_levels = norm.ppf((np.arange(levels) + 0.5) / levels)  # one level: [0], the preset
     rng = np.random.default_rng([settings.seed, SEED_WATER])
     order = np.concatenate([rng.permutation(levels) for _ in range(-(-blocks // levels))])
     loads = {"train": [float(np.exp(sd * z_levels[k])) for k in order[:blocks]]}
