@@ -7,10 +7,12 @@ depends smoothly on the pose. Train and val are different passes over the floor.
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import urllib.error
@@ -32,6 +34,7 @@ from scipy.spatial.transform import Rotation
 
 from uwpose.config import config_dir, register_resolvers
 from uwpose.data import EpochShuffleSampler, PoseDataModule
+from uwpose.data.module import EPOCHS, frame_groups
 from uwpose.dataset import DatasetError, Manifest, base_metadata, write_dataset
 from uwpose.geometry import canonical_quat
 from uwpose.models import PoseRegressor, WeightsError
@@ -246,6 +249,66 @@ def test_shuffling_depends_only_on_seed_and_epoch() -> None:
     assert list(EpochShuffleSampler(50, seed=3)) == first and sorted(first) == list(range(50))
     sampler.set_epoch(1)
     assert list(sampler) != first
+
+
+def test_a_frames_epoch_visits_each_frame_once_through_one_of_its_views() -> None:
+    # Rows 0-9 left views, 10-19 their right views (the augment stage's layout).
+    groups = np.concatenate([np.arange(10), np.arange(10)])
+    sampler = EpochShuffleSampler(20, seed=3, groups=groups)
+    epochs = []
+    for epoch in range(6):
+        sampler.set_epoch(epoch)
+        rows = list(sampler)
+        assert len(rows) == len(sampler) == 10
+        assert sorted(groups[rows]) == list(range(10))  # every frame once
+        epochs.append(rows)
+    assert len({row for rows in epochs for row in rows}) > 15  # both views get drawn
+    sampler.set_epoch(2)
+    assert list(sampler) == epochs[2]  # reproducible from (seed, epoch)
+    singletons = EpochShuffleSampler(20, seed=3, groups=np.arange(20))
+    assert list(singletons) == list(EpochShuffleSampler(20, seed=3))
+
+
+def test_frame_groups_pair_views_and_give_up_on_repeated_stamps() -> None:
+    frames = [
+        {"sequence": "a", "timestamp": "1.0", "camera": "left"},
+        {"sequence": "a", "timestamp": "2.0", "camera": "left"},
+        {"sequence": "a", "timestamp": "1.0", "camera": "right"},
+        {"sequence": "b", "timestamp": "1.0", "camera": "left"},
+    ]
+    groups = frame_groups(frames)
+    assert groups is not None and groups[0] == groups[2] and len(set(groups)) == 3
+    frames[1]["timestamp"] = "1.0"  # two left images at one stamp: stamps are not frames
+    assert frame_groups(frames) is None
+
+
+def test_a_stereo_augmented_dataset_trains_as_many_steps_per_epoch_as_its_source(
+    floor: Path, tmp_path: Path
+) -> None:
+    augmented = tmp_path / "floor_aug"
+    shutil.copytree(floor, augmented)
+    train = augmented / "train"
+    with open(train / "frames.csv", newline="", encoding="utf-8") as handle:
+        frames = list(csv.DictReader(handle))
+    for name in ("images.npy", "poses.npy"):
+        array = np.load(train / name)
+        np.save(train / name, np.concatenate([array, array]))
+    right = [{**f, "id": f["id"] + "_right", "camera": "right"} for f in frames]
+    with open(train / "frames.csv", "w", newline="", encoding="utf-8") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(frames[0]))
+        writer.writeheader()
+        writer.writerows(frames + right)
+    stats = json.loads((augmented / "stats.json").read_text())
+    stats["counts"]["train"] *= 2
+    (augmented / "stats.json").write_text(json.dumps(stats))
+    steps = {
+        epoch: len(PoseDataModule(augmented, crop=32, batch_size=8, epoch=epoch).train_dataloader())
+        for epoch in EPOCHS
+    }
+    source = len(PoseDataModule(floor, crop=32, batch_size=8).train_dataloader())
+    assert steps == {"frames": source, "images": 2 * source}
+    with pytest.raises(ValueError, match="data.epoch: expected one of frames, images"):
+        PoseDataModule(floor, crop=32, epoch="pairs")
 
 
 def test_mean_position_baseline(floor: Path) -> None:

@@ -7,3 +7,7 @@ batch_size: 32
 num_workers: 0       # > 0 starts worker processes (worth it only for large crops)
 pin_memory: false    # true on GPU
 seed: ${seed}        # shuffling order depends only on (seed, epoch)
+epoch: frames        # frames: an epoch visits every recorded frame once, through one of
+                     # its views (a stereo-augmented dataset trains as many steps as its
+                     # source: the right camera adds views, not steps); images: every
+                     # training image once (the augmented dataset then trains 2x the steps)

@@ -12,6 +12,7 @@ data:
   batch_size: 64
   num_workers: 4
   pin_memory: true
+  epoch: images         # the paper's augmentation: the right images are extra epoch rows
 model:
   pretrained: imagenet
   dropout: 0.5

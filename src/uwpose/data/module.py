@@ -55,22 +55,55 @@ class EpochShuffleSampler(Sampler[int]):
 
     Lightning calls ``set_epoch`` each epoch, so a run resumed from a checkpoint sees
     the same batches as an uninterrupted one, and the global RNG is left untouched.
+    With ``groups`` (a group id per row, e.g. the stereo views of one frame), an epoch
+    visits every group once, through one of its rows drawn at random: a stereo-augmented
+    dataset then trains for as many steps per epoch as its source. Where every group
+    has a single row the order is the plain one.
     """
 
-    def __init__(self, length: int, seed: int):
+    def __init__(self, length: int, seed: int, groups: np.ndarray | None = None):
         self.length = length
         self.seed = seed
         self.epoch = 0
+        self.members: list[np.ndarray] | None = None
+        if groups is not None:
+            if len(groups) != length:
+                raise ValueError(f"groups: expected {length} group ids, got {len(groups)}")
+            _, inverse = np.unique(np.asarray(groups), return_inverse=True)
+            order = np.argsort(inverse, kind="stable")
+            members = np.split(order, np.flatnonzero(np.diff(inverse[order])) + 1)
+            if len(members) < length:
+                self.members = members
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
     def __len__(self) -> int:
-        return self.length
+        return self.length if self.members is None else len(self.members)
 
     def __iter__(self) -> Iterator[int]:
         generator = torch.Generator().manual_seed(self.seed + self.epoch)
-        return iter(torch.randperm(self.length, generator=generator).tolist())
+        if self.members is None:
+            return iter(torch.randperm(self.length, generator=generator).tolist())
+        order = torch.randperm(len(self.members), generator=generator).tolist()
+        picks = torch.rand(len(self.members), generator=generator).tolist()
+        return iter(int(self.members[g][int(picks[g] * len(self.members[g]))]) for g in order)
+
+
+def frame_groups(frames: list[dict[str, str]]) -> np.ndarray | None:
+    """A group id per row: rows of one (sequence, timestamp) are the views of one frame.
+
+    None where a group holds two rows of one camera: the stamps do not identify frames
+    there (a recording without real timestamps), so every row counts on its own.
+    """
+    keys = np.array([f"{f['sequence']}\0{f['timestamp']}" for f in frames], dtype=object)
+    views = {(key, f["camera"]) for key, f in zip(keys, frames, strict=True)}
+    if len(views) < len(frames):
+        return None
+    return np.unique(keys, return_inverse=True)[1]
+
+
+EPOCHS = ("frames", "images")
 
 
 class PoseDataModule(pl.LightningDataModule):
@@ -84,6 +117,7 @@ class PoseDataModule(pl.LightningDataModule):
         name: str | None = None,
         seed: int = 0,
         augmentation: Mapping[str, Any] | None = None,
+        epoch: str = "frames",
     ):
         super().__init__()
         self.root = root
@@ -97,6 +131,9 @@ class PoseDataModule(pl.LightningDataModule):
             )
         if int(batch_size) < 1:
             raise ValueError(f"data.batch_size: expected a positive integer, got {batch_size}")
+        if epoch not in EPOCHS:
+            raise ValueError(f"data.epoch: expected one of {', '.join(EPOCHS)}, got {epoch!r}")
+        self.epoch = epoch
         self.crop = int(crop)
         self.batch_size = int(batch_size)
         self.num_workers = int(num_workers)
@@ -104,6 +141,7 @@ class PoseDataModule(pl.LightningDataModule):
         self.seed = int(seed)
         self.augmentation = parse_augmentation(augmentation)
         self._datasets: dict[str, PoseSplitDataset] = {}
+        self._groups: dict[str, np.ndarray | None] = {}
         # (trainer, epoch) of the training batches counted so far, and their count.
         self._counted: tuple[Any, int] | None = None
         self._batches = 0
@@ -122,17 +160,20 @@ class PoseDataModule(pl.LightningDataModule):
             self._datasets[split] = PoseSplitDataset(
                 data.images, data.poses, self.normalised.scaler, self.crop
             )
+            self._groups[split] = frame_groups(data.frames)
         return self._datasets[split]
 
     def split_dataloader(self, split: str, shuffle: bool = False) -> DataLoader:
         dataset = self.split_dataset(split)
-        sampler = EpochShuffleSampler(len(dataset), self.seed) if shuffle else None
+        groups = self._groups[split] if self.epoch == "frames" else None
+        sampler = EpochShuffleSampler(len(dataset), self.seed, groups) if shuffle else None
+        rows_per_epoch = len(sampler) if sampler is not None else len(dataset)
         return DataLoader(
             dataset,
             batch_size=self.batch_size,
             sampler=sampler,
             # Drop a ragged last training batch only where full batches remain.
-            drop_last=shuffle and len(dataset) >= self.batch_size,
+            drop_last=shuffle and rows_per_epoch >= self.batch_size,
             num_workers=self.num_workers,
             pin_memory=self.pin_memory,
             persistent_workers=self.num_workers > 0,
