@@ -142,14 +142,19 @@ stages:
     outs:
       - models/${item.model}-${item.dataset}-seed${item.seed}
 
+  # Each model on both held-out passes, in one process (a Hydra multirun: the imports and
+  # start-up once): the test pass (inside the training envelope) into reports/eval, the
+  # unexplored pass (outside it) into reports/eval-unexplored; a dataset without an
+  # unexplored pass (your own recording) gets a metrics.json there that says so.
   evaluate:
     matrix:
       model: ${models}
       dataset: ${datasets}
     cmd: >-
-      uwpose evaluate checkpoint=models/${item.model}-${item.dataset}/best.ckpt
+      uwpose evaluate -m checkpoint=models/${item.model}-${item.dataset}/best.ckpt
       data.name=${item.dataset} data.root=data/normalised/${item.dataset}
-      data.batch_size=${evaluate.batch_size} out_dir=reports/eval/${item.model}-${item.dataset}
+      data.batch_size=${evaluate.batch_size} split=test,unexplored
+      skip_missing_split=[unexplored]
     deps:
       - models/${item.model}-${item.dataset}
       - data/normalised/${item.dataset}
@@ -174,6 +179,7 @@ stages:
       - reports/eval/${item.model}-${item.dataset}/predictions.csv
       - reports/eval/${item.model}-${item.dataset}/true.tum
       - reports/eval/${item.model}-${item.dataset}/pred.tum
+      - reports/eval-unexplored/${item.model}-${item.dataset}
     plots:
       - reports/eval/${item.model}-${item.dataset}/error_cdf.csv:
           template: error_cdf    # .dvc/plots/error_cdf.json: one line per predictor
@@ -184,38 +190,6 @@ stages:
       - reports/eval/${item.model}-${item.dataset}/trajectory.png
       - reports/eval/${item.model}-${item.dataset}/error_cdf.png
       - reports/eval/${item.model}-${item.dataset}/error_time.png
-
-  # The same checkpoints on the `unexplored` pass (outside the training envelope); a
-  # dataset without one (your own recording) gets a metrics.json that says so.
-  evaluate_unexplored:
-    matrix:
-      model: ${models}
-      dataset: ${datasets}
-    cmd: >-
-      uwpose evaluate checkpoint=models/${item.model}-${item.dataset}/best.ckpt
-      data.name=${item.dataset} data.root=data/normalised/${item.dataset}
-      data.batch_size=${evaluate.batch_size} split=unexplored skip_missing_split=true
-      out_dir=reports/eval-unexplored/${item.model}-${item.dataset}
-    deps:
-      - models/${item.model}-${item.dataset}
-      - data/normalised/${item.dataset}
-      - src/uwpose/evaluate.py
-      - src/uwpose/rundir.py
-      - src/uwpose/metrics.py
-      - src/uwpose/baselines.py
-      - src/uwpose/plots.py
-      - src/uwpose/models
-      - src/uwpose/data
-      - src/uwpose/__init__.py
-      - src/uwpose/atomic.py
-      - src/uwpose/config.py
-      - src/uwpose/dataset.py
-      - src/uwpose/geometry.py
-      - src/uwpose/normalise.py
-      - conf/evaluate.yaml
-      - conf/paths
-    outs:
-      - reports/eval-unexplored/${item.model}-${item.dataset}
 
   # The further seeds' models on the test pass: metrics for the report's seed spread.
   evaluate_seed:

@@ -13,8 +13,14 @@ allow_missing_summary: false  # true: evaluate a checkpoint without its training
                            # epoch or dataset fingerprint differs); nothing is logged to MLflow
 split: test                # test (inside the training envelope) or unexplored (outside it):
                            # the held-out splits are read here and nowhere else
-skip_missing_split: false  # true: a dataset without this split gets a metrics.json with n 0
-out_dir: null              # default: ${paths.reports_dir}/eval/<model>-<dataset>
+skip_missing_split: false  # true (or a list of splits, e.g. [unexplored]): a dataset without
+                           # the split gets a metrics.json with n 0 instead of an error
+out_dir: null              # default: <out_dirs[split]>/<model>-<dataset>
+out_dirs:                  # where each split's outputs go unless out_dir is set: both held-out
+                           # passes in one process with `uwpose evaluate -m split=test,unexplored`
+  val: ${paths.reports_dir}/eval-val
+  test: ${paths.reports_dir}/eval
+  unexplored: ${paths.reports_dir}/eval-unexplored
 device: auto               # auto (cuda if available) | cpu | cuda | cuda:N
 
 data:
@@ -54,9 +60,10 @@ hydra:
       with the mean-pose and nearest-neighbour baselines, logged into its MLflow run.
         uwpose evaluate checkpoint=models/M-D/best.ckpt data.name=D out_dir=reports/eval/M-D
     footer: |
-      Required: checkpoint, data.name. Keys of this app: checkpoint, train_summary,
-      allow_missing_summary, split,
-      out_dir, device, data.*, metrics.thresholds, timing.*, baselines.*, plots.*, mlflow.*
+      Required: checkpoint, data.name. Both held-out passes in one process (Hydra multirun):
+        uwpose evaluate -m checkpoint=... data.name=D split=test,unexplored
+      Keys of this app: checkpoint, train_summary, allow_missing_summary, split,
+      skip_missing_split, out_dir, out_dirs.*, device, data.*, metrics.thresholds, timing.*, baselines.*, plots.*, mlflow.*
   run:
     dir: ${paths.log_dir}/evaluate/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

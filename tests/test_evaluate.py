@@ -354,3 +354,36 @@ def test_cli_evaluate_is_a_hydra_app_with_one_line_errors(setup, tmp_path, monke
     assert capsys.readouterr().err.strip() == (
         "uwpose evaluate: error: missing required setting checkpoint (pass checkpoint=...)"
     )
+
+
+def test_one_multirun_evaluates_each_pass_into_its_folder(setup, tmp_path, monkeypatch, capsys):
+    """What the DVC stage runs: both held-out passes in one process; a split the dataset
+    lacks gets a metrics.json saying so where skip_missing_split lists it, else an error."""
+    from uwpose.cli import main
+
+    monkeypatch.setattr("sys.argv", ["uwpose"])
+    common = [
+        f"checkpoint={setup['checkpoint']}",
+        "data.name=toy",
+        f"data.root={setup['normalised']}",
+        "plots.dpi=30",
+        f"out_dirs.test={tmp_path / 'eval'}",
+        f"out_dirs.unexplored={tmp_path / 'eval-unexplored'}",
+        f"hydra.sweep.dir={tmp_path / 'sweep'}",
+    ]
+    args = ["evaluate", "-m", *common, "split=test,unexplored", "skip_missing_split=[unexplored]"]
+    assert main(args) == 0
+    test = read_json(tmp_path / "eval" / "posenet_resnet18-toy" / "metrics.json")
+    unexplored = read_json(tmp_path / "eval-unexplored" / "posenet_resnet18-toy" / "metrics.json")
+    assert (test["split"], test["n"]) == ("test", 7)
+    assert (unexplored["split"], unexplored["n"]) == ("unexplored", 0)
+    assert "has no 'unexplored' rows" in unexplored["skipped"]
+    capsys.readouterr()
+    code = main(["evaluate", *common, "split=unexplored", "skip_missing_split=[val]"])
+    assert code == 2
+    assert "split 'unexplored' is empty" in capsys.readouterr().err
+    code = main(["evaluate", *common, "split=test", "skip_missing_split=maybe"])
+    assert code == 2
+    assert "skip_missing_split: expected true, false or a list of splits, got 'maybe'" in (
+        capsys.readouterr().err
+    )

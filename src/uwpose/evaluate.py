@@ -371,8 +371,22 @@ def _skip_missing(cfg: DictConfig, data: NormalisedData, out_dir: Path) -> dict[
     return result
 
 
+def _may_skip(cfg: DictConfig) -> bool:
+    """skip_missing_split: true, or a list of the splits a dataset may lack."""
+    skip = cfg.get("skip_missing_split", False)
+    if isinstance(skip, bool):
+        return skip
+    if OmegaConf.is_list(skip):
+        return cfg.split in skip
+    raise ValueError(f"skip_missing_split: expected true, false or a list of splits, got {skip!r}")
+
+
 def _out_dir(cfg: DictConfig, name: str) -> Path:
-    return Path(cfg.out_dir or Path(cfg.paths.reports_dir) / "eval" / f"{name}-{cfg.data.name}")
+    if cfg.out_dir:
+        return Path(cfg.out_dir)
+    if cfg.split not in cfg.out_dirs:
+        raise ValueError(f"out_dirs: no folder for split {cfg.split!r}; set out_dir=...")
+    return Path(cfg.out_dirs[cfg.split]) / f"{name}-{cfg.data.name}"
 
 
 def run_evaluate(cfg: DictConfig) -> dict[str, Any]:
@@ -381,7 +395,7 @@ def run_evaluate(cfg: DictConfig) -> dict[str, Any]:
     summary = _train_summary(checkpoint, cfg, model)
     name = _model_name(summary, model)
     check_output_target(_out_dir(cfg, name), "out_dir")  # before computing any metric
-    if cfg.get("skip_missing_split", False) and not data.has_split(cfg.split):
+    if _may_skip(cfg) and not data.has_split(cfg.split):
         return _skip_missing(cfg, data, _out_dir(cfg, name))
     split = data.split(cfg.split)
     ids = [f["id"] for f in split.frames]
