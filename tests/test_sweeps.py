@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import time
 from pathlib import Path
 
 import pytest
@@ -151,3 +152,42 @@ def test_two_job_sweep_through_submitit_local(tiny: Path, tmp_path: Path) -> Non
     }
     assert backbones == {"googlenet", "resnet18"}
     assert (sweep / SWEEP_SUMMARY_NAME).read_text().count("\n") == 2 + 2
+
+
+_OPEN_STORE = """
+import sys, time
+from pathlib import Path
+from uwpose.tracking import initialise_store
+from mlflow import MlflowClient
+go = Path(sys.argv[2])
+Path(sys.argv[3]).touch()  # imports done
+while not go.exists():
+    time.sleep(0.005)
+initialise_store(sys.argv[1])
+MlflowClient(tracking_uri=sys.argv[1]).get_experiment_by_name("uwpose")
+"""
+
+
+def test_processes_opening_one_new_sqlite_store_at_once_all_succeed(tmp_path: Path) -> None:
+    """Two `uwpose train` runs started together on a new store (two terminals, a parallel
+    launcher): without the lock one of them died with "table ... already exists"."""
+    import subprocess
+    import sys
+
+    uri = f"sqlite:///{tmp_path / 'store' / 'mlflow.db'}"
+    go = tmp_path / "go"
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _OPEN_STORE, uri, str(go), str(tmp_path / f"ready{i}")],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(4)
+    ]
+    deadline = time.monotonic() + 120
+    while len(list(tmp_path.glob("ready*"))) < 4 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    go.touch()  # all four at once
+    results = [(p.wait(timeout=120), p.stderr.read()) for p in procs]
+    assert [code for code, _ in results] == [0] * 4, "\n".join(err[-800:] for _, err in results)

@@ -79,6 +79,30 @@ def flatten_params(config: Mapping[str, Any], prefix: str = "") -> dict[str, str
     return flat
 
 
+def initialise_store(uri: str) -> None:
+    """Create a new SQLite store's tables under a lock beside the database file.
+
+    MLflow creates the schema on the first connection; two processes opening the same
+    new database at once (two terminals, a parallel Hydra launcher) both try, and one
+    dies with "table ... already exists". Holding an flock while one connects first
+    makes the other find the tables made. A server store does this itself.
+    """
+    if not uri.startswith("sqlite:///"):
+        return
+    import fcntl
+
+    from mlflow import MlflowClient
+
+    database = Path(uri.removeprefix("sqlite:///"))
+    database.parent.mkdir(parents=True, exist_ok=True)
+    with open(database.parent / f".{database.name}.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            MlflowClient(tracking_uri=uri).search_experiments(max_results=1)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
 def get_or_create_experiment(client: Any, name: str, artifacts: str | None) -> str:
     experiment = client.get_experiment_by_name(name)
     if experiment is not None:
@@ -91,6 +115,7 @@ def make_logger(logger_config: Mapping[str, Any], run_name: str, tags: Mapping[s
     from lightning.pytorch.loggers import MLFlowLogger
 
     uri = tracking_uri(logger_config.get("tracking_uri"))
+    initialise_store(uri)
     return MLFlowLogger(
         experiment_name=str(logger_config.get("experiment_name", "uwpose")),
         run_name=run_name,
@@ -131,6 +156,7 @@ class ParentRunCallback(Callback):
         if not logger_cfg.get("enabled", False):
             return  # tracking switched off (logger=none)
         uri = tracking_uri(logger_cfg.get("tracking_uri"))
+        initialise_store(uri)
         self.client = MlflowClient(tracking_uri=uri)
         experiment = get_or_create_experiment(
             self.client,
