@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from uwpose.atomic import atomic_file, read_json, write_json
+from uwpose.errors import DatasetError  # re-exported: uwpose.dataset.DatasetError
 
 FORMAT_NAME = "uwpose-dataset"
 FORMAT_VERSION = 1
@@ -55,10 +56,6 @@ POSE_CONVENTION = (
 )
 CAMERA_FRAME = "optical: x right, y down, z forward"
 UNITS = {"position": "m", "timestamp": "s", "angle": "deg"}
-
-
-class DatasetError(ValueError):
-    """A dataset directory violates the contract; the message names file and field."""
 
 
 @dataclass

@@ -21,12 +21,10 @@ import torch
 import torchvision
 from torch import nn
 
+from uwpose.errors import ConfigError, WeightsError  # WeightsError re-exported
+
 PRETRAINED_CHOICES = ("none", "imagenet")
 DOWNLOAD_TIMEOUT_S = 30
-
-
-class WeightsError(ValueError):
-    """Pretrained weights cannot be found, read or fitted to the backbone."""
 
 
 class Backbone(nn.Module):
@@ -116,7 +114,7 @@ BACKBONES: dict[str, BackboneSpec] = {
 
 def backbone_spec(name: str) -> BackboneSpec:
     if name not in BACKBONES:
-        raise ValueError(
+        raise ConfigError(
             f"model.backbone: unknown backbone {name!r}; known backbones: {', '.join(BACKBONES)}"
         )
     return BACKBONES[name]
@@ -193,7 +191,7 @@ def build_backbone(
     """
     spec = backbone_spec(name)
     if pretrained not in PRETRAINED_CHOICES:
-        raise ValueError(
+        raise ConfigError(
             f"model.pretrained: expected one of {PRETRAINED_CHOICES}, got {pretrained!r}"
         )
     kwargs = dict(spec.kwargs)

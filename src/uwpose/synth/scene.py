@@ -35,16 +35,13 @@ from typing import Any
 
 import numpy as np
 
+from uwpose.errors import SceneError  # re-exported: uwpose.synth.scene.SceneError
 from uwpose.synth import schema
 from uwpose.synth import textures as tex
 from uwpose.synth.schema import Face, LightingSpec, MarkerSpec, SceneSpec, Texture
 
 EPS_T = 1e-4  # rays start this far from the camera centre (m)
 _I16 = [np.int16(k) for k in range(6)]  # typed part numbers: int16 planes stay int16
-
-
-class SceneError(ValueError):
-    """A scene file is invalid; the message names the object and field."""
 
 
 def _vec(value: Any, where: str, n: int = 3) -> np.ndarray:

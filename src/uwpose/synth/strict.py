@@ -14,11 +14,9 @@ import dataclasses
 import types
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
+from uwpose.errors import ConfigError  # re-exported: uwpose.synth.strict.ConfigError
+
 T = TypeVar("T")
-
-
-class ConfigError(ValueError):
-    """A config file is invalid: ``PATH: KEY.PATH: reason``."""
 
 
 _NAMES = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}

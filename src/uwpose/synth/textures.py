@@ -29,6 +29,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from uwpose.errors import TextureError  # re-exported: uwpose.synth.textures.TextureError
 from uwpose.synth.schema import (
     Blobs,
     Gradient,
@@ -42,10 +43,6 @@ from uwpose.synth.schema import (
 )
 
 Colour = Sequence[float]
-
-
-class TextureError(ValueError):
-    """A texture description in a scene file is invalid."""
 
 
 # ----------------------------------------------------------------------------- noise

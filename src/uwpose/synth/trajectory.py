@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from uwpose.errors import TrajectoryError  # re-exported
 from uwpose.synth.camera import camera_rotation, quaternions
 from uwpose.synth.schema import (
     Lawnmower,
@@ -44,10 +45,6 @@ from uwpose.synth.schema import (
 )
 
 PLAN_SAMPLES = 4000  # dense plan points per pass, interpolated linearly
-
-
-class TrajectoryError(ValueError):
-    """A trajectory config is invalid."""
 
 
 @dataclass(frozen=True)

@@ -26,13 +26,10 @@ from typing import Any
 import cv2
 import numpy as np
 
+from uwpose.errors import WaterError  # re-exported: uwpose.synth.water.WaterError
 from uwpose.synth.schema import WaterSpec
 
 CHANNELS = ("R", "G", "B")
-
-
-class WaterError(ValueError):
-    """A water preset or turbidity setting is invalid."""
 
 
 @dataclass(frozen=True)
