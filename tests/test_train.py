@@ -690,7 +690,7 @@ def test_last_checkpoint_rejects_a_negative_interval(floor: Path, tmp_path: Path
 
 def test_cli_reports_config_typos_and_input_errors(tmp_path: Path) -> None:
     typo = run_cli("train", "model.bakbone=resnet50", cwd=tmp_path)
-    assert typo.returncode == 1
+    assert typo.returncode == 2  # a Hydra usage error is an input error (uwpose.entry)
     assert "Could not override 'model.bakbone'" in typo.stderr
     missing = run_cli(
         "train",

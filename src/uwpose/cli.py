@@ -4,18 +4,18 @@ Each verb lives in its own module that exposes ``register(subparsers)``; those
 modules import their heavy dependencies (torch, mlflow) inside their functions so
 that ``uwpose --help`` stays fast. ``train`` and ``evaluate`` are Hydra apps: all
 arguments after the verb are Hydra overrides (``uwpose train -m loss.beta=10,30``).
-Input errors print one line naming the file and field and exit 2; set UWPOSE_DEBUG=1
-for the traceback.
+Every verb runs under one error policy (uwpose.entry): an input error prints one line
+naming the file and field and exits 2 (UWPOSE_DEBUG=1 adds the traceback); any other
+exception keeps its traceback and exits 1.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
 
-from uwpose import __version__
+from uwpose import __version__, entry
 
 # verb -> module holding register(subparsers); order is the pipeline order.
 VERBS = {
@@ -32,10 +32,6 @@ VERBS = {
     "export": "uwpose.export",
 }
 HYDRA_VERBS = ("train", "evaluate")
-
-
-class UserError(Exception):
-    """An error caused by the user's input: printed without a traceback."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -61,24 +57,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in HYDRA_VERBS:
-        from uwpose.config import config_dir
-
-        try:
-            config_dir()  # Hydra needs it before any override is read
-        except FileNotFoundError as exc:
-            print(f"uwpose {argv[0]}: error: {exc}", file=sys.stderr)
-            return 2
         module = importlib.import_module(VERBS[argv[0]])
         sys.argv = [f"uwpose {argv[0]}", *argv[1:]]
-        return module.hydra_entry()
+        return module.hydra_entry()  # entry.run_hydra: the same policy
     args = build_parser().parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except (UserError, ValueError, OSError) as exc:
-        if os.environ.get("UWPOSE_DEBUG"):
-            raise
-        print(f"uwpose {args.verb}: error: {exc}", file=sys.stderr)
-        return 2
+    return entry.run(args.verb, lambda: args.func(args))
 
 
 if __name__ == "__main__":

@@ -28,7 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 from uwpose import baselines, metrics, plots, rundir
 from uwpose.atomic import atomic_dir, atomic_file, check_output_target, read_json, write_json
 from uwpose.config import project_root
-from uwpose.dataset import DatasetError
+from uwpose.errors import CheckpointError, ConfigError, InputNotFoundError
 from uwpose.geometry import canonical_quat, quat_wxyz_to_xyzw
 from uwpose.normalise import STATS_NAME, NormalisedData, NormalisedSplit, load_normalised
 from uwpose.rundir import SUMMARY_NAME
@@ -45,17 +45,17 @@ def check_normalisation(norm: dict[str, Any], stats: dict[str, Any], where: str,
     """Raise ValueError unless the checkpoint was trained on these statistics."""
     for key in EXACT_FIELDS + CLOSE_FIELDS:
         if key not in norm:
-            raise ValueError(f"{where}: hparams.normalisation has no field {key!r}")
+            raise CheckpointError(f"{where}: hparams.normalisation has no field {key!r}")
     for key in EXACT_FIELDS:
         if norm[key] != stats.get(key):
-            raise ValueError(
+            raise CheckpointError(
                 f"{where}: normalisation.{key} is {norm[key]!r} but {stats_path} has "
                 f"{stats.get(key)!r}; evaluate the checkpoint on the data it was trained on "
                 "(retrain after re-normalising)"
             )
     for key in CLOSE_FIELDS:
         if not np.allclose(norm[key], stats[key], rtol=0.0, atol=1e-9):
-            raise ValueError(
+            raise CheckpointError(
                 f"{where}: normalisation.{key} {norm[key]} differs from {stats_path} "
                 f"{stats[key]}; de-normalised positions would be wrong"
             )
@@ -67,7 +67,7 @@ def resolve_device(name: str):
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
     if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"device={name!r} but no CUDA device is available (use device=cpu)")
+        raise ConfigError(f"device={name!r} but no CUDA device is available (use device=cpu)")
     return torch.device(name)
 
 
@@ -77,22 +77,55 @@ def _numpy_safe_globals() -> list:
     return [core.multiarray._reconstruct, np.ndarray, np.dtype, *dtypes]
 
 
+def _foreign_checkpoint(checkpoint: Path) -> str | None:
+    """What a loadable file that Lightning cannot restore holds instead of a checkpoint."""
+    import torch
+
+    try:
+        with torch.serialization.safe_globals(_numpy_safe_globals()):
+            data = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    except Exception:  # noqa: BLE001 - unreadable: the caller reports Lightning's reason
+        return None
+    if not isinstance(data, dict):
+        return f"holds a {type(data).__name__}, not a Lightning checkpoint"
+    if "state_dict" not in data:
+        tensors = [k for k, v in data.items() if isinstance(v, torch.Tensor)]
+        if tensors:
+            return (
+                f"a plain state dict ({len(tensors)} tensors, e.g. {tensors[0]!r}), not a "
+                "Lightning checkpoint"
+            )
+        return f"a mapping of {sorted(map(str, data))[:5]}, not a Lightning checkpoint"
+    missing = [k for k in ("hyper_parameters", "pytorch-lightning_version") if k not in data]
+    return f"a checkpoint without {' and '.join(missing)}" if missing else None
+
+
 def load_model(checkpoint: Path, device):
     import torch
 
     from uwpose.models import PoseRegressor
 
     if not checkpoint.is_file():
-        raise FileNotFoundError(f"checkpoint {checkpoint}: file not found")
+        raise InputNotFoundError(f"checkpoint {checkpoint}: file not found")
     try:
         # weights_only loading (torch's default): a checkpoint is data, never code to run.
         # numpy arrays (e.g. an RNG state saved for resuming) are data too: allow them.
         with torch.serialization.safe_globals(_numpy_safe_globals()):
             model = PoseRegressor.load_from_checkpoint(str(checkpoint), map_location="cpu")
-    except (pickle.UnpicklingError, RuntimeError, EOFError, KeyError) as exc:
+    except (pickle.UnpicklingError, RuntimeError, EOFError, KeyError, TypeError) as exc:
+        # Lightning indexes what it loaded: a file of the wrong kind fails with a KeyError
+        # or TypeError; say what it holds (a TypeError otherwise is a bug: traceback).
+        if isinstance(exc, (KeyError, TypeError)) and (foreign := _foreign_checkpoint(checkpoint)):
+            raise CheckpointError(
+                f"checkpoint {checkpoint}: {foreign}; expected a checkpoint written by "
+                "`uwpose train` (best.ckpt: keys state_dict, hyper_parameters, "
+                "pytorch-lightning_version)"
+            ) from None
+        if isinstance(exc, TypeError):
+            raise
         lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()] or [type(exc).__name__]
         reason = next((ln for ln in lines if "Unsupported global" in ln), lines[0])[:300]
-        raise ValueError(f"checkpoint {checkpoint}: cannot load it ({reason})") from None
+        raise CheckpointError(f"checkpoint {checkpoint}: cannot load it ({reason})") from None
     return model.to(device).eval()
 
 
@@ -228,7 +261,7 @@ def _train_summary(checkpoint: Path, cfg: DictConfig, model) -> dict[str, Any] |
             return summary
         problem = f"{path}: {mismatch} (checkpoint {checkpoint}); {hint}"
     if not allow:
-        raise ValueError(problem)
+        raise CheckpointError(problem)
     print(f"uwpose evaluate: allow_missing_summary: {problem.split(';')[0]}", file=sys.stderr)
     return None
 
@@ -274,13 +307,13 @@ def log_to_mlflow(result: dict[str, Any], files: Path, summary: dict, cfg: DictC
     uri = cfg.mlflow.tracking_uri or os.environ.get("MLFLOW_TRACKING_URI")
     uri = uri or summary.get("tracking_uri")
     if not uri:
-        raise ValueError("train_summary.json, field 'tracking_uri': missing and no override set")
+        raise ConfigError("train_summary.json, field 'tracking_uri': missing and no override set")
     mlflow.set_tracking_uri(uri)
     run_id = summary.get("mlflow_run_id")
     try:
         mlflow.get_run(run_id)
     except MlflowException as exc:
-        raise ValueError(
+        raise ConfigError(
             f"train_summary.json, field 'mlflow_run_id': run {run_id!r} not found in {uri} "
             f"({exc.message}); set MLFLOW_TRACKING_URI to the store training used, or "
             "mlflow.enabled=false"
@@ -324,7 +357,7 @@ def _baseline_results(
 def _load_checked(cfg: DictConfig) -> tuple[Path, NormalisedData, Any, Any]:
     """Checkpoint path, normalised data, eval-mode model and device, checked to agree."""
     if cfg.split == "train":
-        raise ValueError("split=train: evaluate reports held-out splits (val, test, unexplored)")
+        raise ConfigError("split=train: evaluate reports held-out splits (val, test, unexplored)")
     checkpoint = Path(cfg.checkpoint)
     data = load_normalised(cfg.data.root)
     device = resolve_device(cfg.device)
@@ -332,7 +365,7 @@ def _load_checked(cfg: DictConfig) -> tuple[Path, NormalisedData, Any, Any]:
     norm = dict(model.hparams["normalisation"])
     check_normalisation(norm, data.stats, str(checkpoint), data.root / STATS_NAME)
     if norm.get("dataset") != cfg.data.name:
-        raise ValueError(
+        raise ConfigError(
             f"{checkpoint}: trained on dataset {norm.get('dataset')!r}, "
             f"but data.name={cfg.data.name!r}"
         )
@@ -378,14 +411,14 @@ def _may_skip(cfg: DictConfig) -> bool:
         return skip
     if OmegaConf.is_list(skip):
         return cfg.split in skip
-    raise ValueError(f"skip_missing_split: expected true, false or a list of splits, got {skip!r}")
+    raise ConfigError(f"skip_missing_split: expected true, false or a list of splits, got {skip!r}")
 
 
 def _out_dir(cfg: DictConfig, name: str) -> Path:
     if cfg.out_dir:
         return Path(cfg.out_dir)
     if cfg.split not in cfg.out_dirs:
-        raise ValueError(f"out_dirs: no folder for split {cfg.split!r}; set out_dir=...")
+        raise ConfigError(f"out_dirs: no folder for split {cfg.split!r}; set out_dir=...")
     return Path(cfg.out_dirs[cfg.split]) / f"{name}-{cfg.data.name}"
 
 
@@ -467,28 +500,10 @@ def _print_summary(result: dict[str, Any]) -> None:
 
 def hydra_entry() -> int:
     """`uwpose evaluate [overrides]`: Hydra app on conf/evaluate.yaml."""
-    import hydra
-    from omegaconf.errors import MissingMandatoryValue
+    from uwpose.entry import run_hydra
 
-    from uwpose.cli import UserError
-    from uwpose.config import config_dir, register_resolvers
+    return run_hydra("evaluate", _main, config_name="evaluate")  # conf/evaluate.yaml
 
-    register_resolvers()
-    exit_code = 0
 
-    @hydra.main(config_path=str(config_dir()), config_name="evaluate", version_base="1.3")
-    def _main(cfg: DictConfig) -> None:
-        nonlocal exit_code
-        try:
-            _print_summary(run_evaluate(cfg))
-        except (UserError, DatasetError, ValueError, OSError, MissingMandatoryValue) as exc:
-            if os.environ.get("UWPOSE_DEBUG"):
-                raise
-            message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            if isinstance(exc, MissingMandatoryValue):
-                message = f"missing required setting {exc.full_key} (pass {exc.full_key}=...)"
-            print(f"uwpose evaluate: error: {message}", file=sys.stderr)
-            exit_code = 2
-
-    _main()
-    return exit_code
+def _main(cfg: DictConfig) -> None:
+    _print_summary(run_evaluate(cfg))

@@ -26,6 +26,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from uwpose import rundir
+from uwpose.errors import CheckpointError, ConfigError
 from uwpose.rundir import BEST_NAME, LAST_NAME, SUMMARY_NAME
 
 
@@ -152,7 +153,7 @@ def build_callbacks(cfg: DictConfig, with_logger: bool) -> tuple[list[Any], Any]
         if name == "best_checkpoint":
             best = callback
     if best is None:
-        raise ValueError("callbacks.best_checkpoint: the best-checkpoint callback is required")
+        raise ConfigError("callbacks.best_checkpoint: the best-checkpoint callback is required")
     return callbacks, best
 
 
@@ -177,17 +178,17 @@ def check_stopping(cfg: DictConfig) -> None:
     trainer = cfg.trainer
     epochs, steps = trainer.get("max_epochs"), trainer.get("max_steps", -1)
     if steps is not None and steps != -1 and not int(steps) > 0:
-        raise ValueError(f"trainer.max_steps: expected a positive number or -1, got {steps}")
+        raise ConfigError(f"trainer.max_steps: expected a positive number or -1, got {steps}")
     other_rule = (steps is not None and int(steps) > 0) or trainer.get("max_time")
     if epochs is None or int(epochs) == -1:
         if other_rule:
             return
-        raise ValueError(
+        raise ConfigError(
             f"trainer.max_epochs={epochs}: training would never stop; set a positive "
             "trainer.max_epochs, or +trainer.max_steps / +trainer.max_time"
         )
     if not int(epochs) > 0:
-        raise ValueError(f"trainer.max_epochs: expected a positive number of epochs, got {epochs}")
+        raise ConfigError(f"trainer.max_epochs: expected a positive number of epochs, got {epochs}")
 
 
 def check_run_dir(cfg: DictConfig, run_dir: Path) -> None:
@@ -206,7 +207,7 @@ def check_run_dir(cfg: DictConfig, run_dir: Path) -> None:
         return
     completed = (run_dir / SUMMARY_NAME).is_file()
     if resume == "auto" and completed and not (run_dir / LAST_NAME).is_file():
-        raise ValueError(
+        raise ConfigError(
             f"run_dir {run_dir}: holds a completed run ({SUMMARY_NAME}) and no {LAST_NAME} "
             "to resume; choose another run_dir (or delete this one) to train again"
         )
@@ -242,7 +243,7 @@ def resume_path(cfg: DictConfig, run_dir: Path, identity: dict[str, Any]) -> str
         print(f"uwpose train: resume=auto: no {path}; starting from epoch 0", file=sys.stderr)
         return None
     if not path.is_file():
-        raise ValueError(f"resume: checkpoint {path} not found")
+        raise CheckpointError(f"resume: checkpoint {path} not found")
     rundir.check_resume(path, identity)
     return str(path)
 
@@ -401,17 +402,7 @@ def _is_sweep_trial() -> bool:
 
 
 def _task(cfg: DictConfig) -> float:
-    import os
-
-    from uwpose.cli import UserError
-
-    try:
-        prep = prepare(cfg)
-    except (UserError, ValueError, OSError) as exc:
-        if os.environ.get("UWPOSE_DEBUG"):
-            raise
-        print(f"uwpose train: error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
+    prep = prepare(cfg)  # input errors: uwpose.entry reports them (one line, exit 2)
     summary = fit(prep)
     if summary["failure"]:
         print(f"uwpose train: error: {prep.run_dir}: {summary['failure']}", file=sys.stderr)
@@ -430,11 +421,6 @@ def _task(cfg: DictConfig) -> float:
 
 def hydra_entry() -> int:
     """Run the Hydra app on sys.argv (cli.main sets it to the overrides)."""
-    import hydra
+    from uwpose.entry import run_hydra
 
-    from uwpose.config import config_dir, register_resolvers
-
-    register_resolvers()
-    app = hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="train")(_task)
-    app()
-    return 0
+    return run_hydra("train", _task, config_name="train")  # conf/train.yaml
