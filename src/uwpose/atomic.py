@@ -26,10 +26,12 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-
-class OutputError(OSError):
-    """The output location cannot be written (an OSError: every verb reports it in one line)."""
-
+from uwpose.errors import (  # OutputError re-exported: uwpose.atomic.OutputError
+    ConfigError,
+    DatasetError,
+    InputNotFoundError,
+    OutputError,
+)
 
 # Errors of a full file system or an exhausted quota.
 _FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
@@ -442,6 +444,19 @@ def read_json(path: str | os.PathLike) -> Any:
         with open(path, encoding="utf-8") as handle:
             return json.load(handle)
     except FileNotFoundError as exc:
-        raise FileNotFoundError(f"{path}: file not found") from exc
+        raise InputNotFoundError(f"{path}: file not found") from exc
     except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from exc
+        raise DatasetError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from exc
+
+
+def read_yaml(path: str | os.PathLike) -> Any:
+    """A YAML file the user gave (a DVC params file), its errors named as input errors."""
+    import yaml
+
+    try:
+        return yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise InputNotFoundError(f"{path}: file not found") from exc
+    except yaml.YAMLError as exc:
+        reason = " ".join(str(exc).split())
+        raise ConfigError(f"{path}: not valid YAML ({reason})") from None

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from uwpose.errors import ConfigError, DatasetError
 from uwpose.geometry import canonical_quat, quat_from_rotation, rotation_from_quat
 
 DESCRIPTORS = ("thumbnail", "hog", "thumbnail+hog")
@@ -36,7 +37,7 @@ class Prediction:
 def mean_pose(train_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Mean position and chordal L2 mean quaternion (w >= 0) of (N, 7) poses."""
     if len(train_poses) == 0:
-        raise ValueError("mean-pose baseline needs a non-empty training split")
+        raise DatasetError("mean-pose baseline needs a non-empty training split")
     position = train_poses[:, :3].mean(axis=0)
     quaternion = quat_from_rotation(rotation_from_quat(train_poses[:, 3:7]).mean())
     return position, quaternion
@@ -64,7 +65,7 @@ def _hog_extractor(size: int, cells: int = 8, bins: int = 9) -> Callable[[np.nda
     histogram of unsigned gradient orientations, L2-normalised per cell (OpenCV 5 has
     no HOGDescriptor in the main modules)."""
     if size < cells:
-        raise ValueError(f"hog_size {size} must be at least the {cells} cells per side")
+        raise ConfigError(f"hog_size {size} must be at least the {cells} cells per side")
     edges = np.linspace(0, size, cells + 1).astype(int)
     cell_of = np.repeat(np.arange(cells), np.diff(edges))
 
@@ -87,7 +88,7 @@ def descriptor_fn(
 ) -> Callable[[np.ndarray], np.ndarray]:
     """A function from one uint8 RGB image (S, S, 3) to a unit-norm float32 descriptor."""
     if kind not in DESCRIPTORS:
-        raise ValueError(f"nearest-neighbour descriptor {kind!r}: expected one of {DESCRIPTORS}")
+        raise ConfigError(f"nearest-neighbour descriptor {kind!r}: expected one of {DESCRIPTORS}")
     parts: list[Callable[[np.ndarray], np.ndarray]] = []
     if "thumbnail" in kind:
         parts.append(lambda image: _thumbnail(image, thumbnail_size))
@@ -126,7 +127,7 @@ def nearest_neighbour_predict(
 ) -> tuple[Prediction, np.ndarray]:
     """Poses of the nearest training images, and their training-row indices."""
     if len(train_images) == 0:
-        raise ValueError("nearest-neighbour baseline needs a non-empty training split")
+        raise DatasetError("nearest-neighbour baseline needs a non-empty training split")
     describe = descriptor_fn(descriptor, thumbnail_size, hog_size)
     database = describe_images(train_images, describe)
     neighbours = nearest_indices(describe_images(query_images, describe), database)

@@ -12,6 +12,7 @@ import fnmatch
 from collections.abc import Sequence
 from typing import Any
 
+from uwpose.errors import ConfigError
 from uwpose.tracking import tracking_uri
 
 FIELDS = ("model", "dataset", "backbone", "head", "beta")
@@ -43,7 +44,7 @@ def find_run(client: Any, name_or_id: str) -> Any:
         max_results=1,
     )
     if not runs:
-        raise ValueError(f"MLflow run {name_or_id!r}: no run with that id or run name")
+        raise ConfigError(f"MLflow run {name_or_id!r}: no run with that id or run name")
     return runs[0]
 
 

@@ -24,6 +24,8 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from uwpose.errors import InputNotFoundError
+
 ENV_ROOT = "UWPOSE_ROOT"
 ENV_CONFIG_DIR = "UWPOSE_CONFIG_DIR"
 PACKAGE_CONF = "conf"  # uwpose/conf inside an installed package
@@ -67,7 +69,7 @@ def config_source() -> tuple[Path, str]:
     if explicit:
         directory = Path(explicit).resolve()
         if not _is_conf(directory):
-            raise FileNotFoundError(
+            raise InputNotFoundError(
                 f"{ENV_CONFIG_DIR}={explicit}: {directory} has no train.yaml; point it at a "
                 "folder laid out like uwpose's conf/"
             )
@@ -80,7 +82,7 @@ def config_source() -> tuple[Path, str]:
     shipped = packaged_config_dir()
     if shipped is not None:
         return shipped, "package"
-    raise FileNotFoundError(
+    raise InputNotFoundError(
         f"no uwpose configs found: not in a clone, and the installed package at "
         f"{_PACKAGE_DIR} has no {PACKAGE_CONF}/train.yaml; set {ENV_CONFIG_DIR} to a folder "
         "laid out like the repository's conf/"

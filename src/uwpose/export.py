@@ -34,6 +34,7 @@ import numpy as np
 from uwpose import __version__
 from uwpose.atomic import atomic_file, check_output_target
 from uwpose.config import config_dir
+from uwpose.errors import ConfigError
 
 FORMAT_NAME = "uwpose-export"
 FORMAT_VERSION = 1
@@ -215,18 +216,18 @@ def int8_settings(overrides: Sequence[str] = ()) -> dict[str, Any]:
     OmegaConf.set_struct(cfg, True)
     bad = [o for o in overrides if "=" not in o]
     if bad:
-        raise ValueError(f"--set: expected KEY=VALUE, got {bad}")
+        raise ConfigError(f"--set: expected KEY=VALUE, got {bad}")
     try:
         cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
     except OmegaConfBaseException as exc:
-        raise ValueError(
+        raise ConfigError(
             f"--set: unknown or invalid int8 setting {getattr(exc, 'full_key', '')!r}; "
             f"see {path} for the known keys"
         ) from None
     settings = OmegaConf.to_container(cfg, resolve=True)
     for key, choices in INT8_CHOICES.items():
         if settings[key] not in choices:
-            raise ValueError(
+            raise ConfigError(
                 f"{path}, field {key!r}: expected one of {choices}, got {settings[key]!r}"
             )
     return settings
@@ -334,13 +335,13 @@ def export_model(
     from uwpose.evaluate import load_model
 
     if fmt not in FORMATS:
-        raise ValueError(f"--format: expected one of {FORMATS}, got {fmt!r}")
+        raise ConfigError(f"--format: expected one of {FORMATS}, got {fmt!r}")
     if quantize is not None and (quantize != "int8" or fmt != "onnx"):
-        raise ValueError(f"--quantize {quantize}: only int8 with --format onnx is supported")
+        raise ConfigError(f"--quantize {quantize}: only int8 with --format onnx is supported")
     if quantize is not None and calibration is None:
-        raise ValueError("--quantize int8 needs --calibration NORMALISED_DIR (its train split)")
+        raise ConfigError("--quantize int8 needs --calibration NORMALISED_DIR (its train split)")
     if quantize is None and overrides:
-        raise ValueError("--set: int8 settings need --quantize int8")
+        raise ConfigError("--set: int8 settings need --quantize int8")
     settings = int8_settings(overrides) if quantize is not None else None
     check_output_target(out, "--out", directory=False)
     model = load_model(Path(checkpoint), "cpu")

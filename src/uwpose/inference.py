@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from uwpose import geometry
+from uwpose.errors import CheckpointError, ImageError, InputNotFoundError
 
 
 @dataclass(frozen=True)
@@ -41,18 +42,18 @@ class Pose(geometry.Pose):
 def check_image(image: Any, where: str = "image") -> np.ndarray:
     """``image`` if it is uint8 (H, W, 3); else a ValueError that says what it is."""
     if not isinstance(image, np.ndarray):
-        raise ValueError(f"{where}: expected a numpy array, got {type(image).__name__}")
+        raise ImageError(f"{where}: expected a numpy array, got {type(image).__name__}")
     if image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 1):
-        raise ValueError(
+        raise ImageError(
             f"{where}: grayscale image {image.shape[:2]}; expected a colour RGB image (H, W, 3)"
         )
     if image.ndim != 3 or image.shape[2] != 3:
         channels = f"{image.shape[2]}-channel" if image.ndim == 3 else f"{image.ndim}-D"
-        raise ValueError(f"{where}: {channels} image {image.shape}; expected RGB (H, W, 3)")
+        raise ImageError(f"{where}: {channels} image {image.shape}; expected RGB (H, W, 3)")
     if image.dtype != np.uint8:
-        raise ValueError(f"{where}: image of dtype {image.dtype}; expected uint8 (0-255)")
+        raise ImageError(f"{where}: image of dtype {image.dtype}; expected uint8 (0-255)")
     if min(image.shape[:2]) < 2:
-        raise ValueError(f"{where}: image {image.shape} is too small; expected at least 2 x 2")
+        raise ImageError(f"{where}: image {image.shape} is too small; expected at least 2 x 2")
     return image
 
 
@@ -61,9 +62,9 @@ def decode_image(data: bytes | np.ndarray, where: str) -> np.ndarray:
     buffer = np.frombuffer(data, dtype=np.uint8) if isinstance(data, bytes) else data
     raw = cv2.imdecode(buffer, cv2.IMREAD_UNCHANGED) if buffer.size else None
     if raw is None:
-        raise ValueError(f"{where}: cannot decode image (empty, corrupt or not an image)")
+        raise ImageError(f"{where}: cannot decode image (empty, corrupt or not an image)")
     if raw.dtype != np.uint8:
-        raise ValueError(f"{where}: {raw.dtype} image; expected 8-bit colour")
+        raise ImageError(f"{where}: {raw.dtype} image; expected 8-bit colour")
     check_image(raw, where)  # grayscale and 4-channel files are errors, not converted
     # Decoded again as uwpose.normalise decodes training images (IMREAD_COLOR).
     return cv2.cvtColor(cv2.imdecode(buffer, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
@@ -74,7 +75,7 @@ def read_image(path: str | Path) -> np.ndarray:
     try:
         data = np.fromfile(path, dtype=np.uint8)
     except OSError as exc:
-        raise ValueError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
+        raise ImageError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
     return decode_image(data, str(path))
 
 
@@ -119,7 +120,9 @@ class Predictor:
             try:
                 poses.append(Pose(p, q, None if t is None else float(t)))
             except ValueError as exc:  # a NaN or zero output is an error, never a pose
-                raise ValueError(f"image {i}: the model predicted no valid pose ({exc})") from None
+                raise CheckpointError(
+                    f"image {i}: the model predicted no valid pose ({exc})"
+                ) from None
         return poses
 
     def _infer(self, images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -148,7 +151,9 @@ class CheckpointPredictor(Predictor):
         except ValueError as exc:
             if str(path) in str(exc):
                 raise
-            raise ValueError(f"checkpoint {path}: incompatible with this uwpose ({exc})") from None
+            raise CheckpointError(
+                f"checkpoint {path}: incompatible with this uwpose ({exc})"
+            ) from None
         hparams = self.model.hparams
         metadata = {
             "model": model_name(dict(hparams["model"])),
@@ -173,15 +178,15 @@ def check_export_metadata(raw: str | bytes | None, path: Path) -> dict[str, Any]
     from uwpose.export import FORMAT_NAME, FORMAT_VERSION
 
     if not raw:
-        raise ValueError(f"{path}: not a uwpose export (no 'uwpose' metadata)")
+        raise CheckpointError(f"{path}: not a uwpose export (no 'uwpose' metadata)")
     try:
         metadata = json.loads(raw)
     except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: export metadata is not valid JSON ({exc.msg})") from None
+        raise CheckpointError(f"{path}: export metadata is not valid JSON ({exc.msg})") from None
     if metadata.get("format") != FORMAT_NAME:
-        raise ValueError(f"{path}, metadata field 'format': expected {FORMAT_NAME!r}")
+        raise CheckpointError(f"{path}, metadata field 'format': expected {FORMAT_NAME!r}")
     if metadata.get("format_version") != FORMAT_VERSION:
-        raise ValueError(
+        raise CheckpointError(
             f"{path}, metadata field 'format_version': {metadata.get('format_version')!r}; this "
             f"uwpose reads version {FORMAT_VERSION} (re-export the checkpoint with this version)"
         )
@@ -202,7 +207,7 @@ class OnnxPredictor(Predictor):
             )
         except Exception as exc:  # onnxruntime raises its own types for bad files
             reason = str(exc).splitlines()[0][:300]
-            raise ValueError(f"{path}: cannot load the ONNX model ({reason})") from None
+            raise CheckpointError(f"{path}: cannot load the ONNX model ({reason})") from None
         raw = self.session.get_modelmeta().custom_metadata_map.get("uwpose")
         super().__init__(path, check_export_metadata(raw, path))
 
@@ -226,7 +231,7 @@ class TorchScriptPredictor(Predictor):
                 self.module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
         except (RuntimeError, ValueError) as exc:
             reason = str(exc).splitlines()[0][:300]
-            raise ValueError(f"{path}: cannot load the TorchScript model ({reason})") from None
+            raise CheckpointError(f"{path}: cannot load the TorchScript model ({reason})") from None
         super().__init__(path, check_export_metadata(extra[EXTRA_FILE], path))
 
     def _infer(self, images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -253,7 +258,7 @@ def load(path: str | Path, device: str = "cpu") -> Predictor:
     """A checkpoint (.ckpt), ONNX (.onnx) or TorchScript export -> a ``Predictor``."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: file not found")
+        raise InputNotFoundError(f"{path}: file not found")
     if path.suffix == ".onnx":
         return OnnxPredictor(path)
     if _is_torchscript(path):

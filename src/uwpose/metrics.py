@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from uwpose.errors import CheckpointError, ConfigError
 from uwpose.geometry import euler_rpy_deg, orientation_error_deg, position_error
 
 STAT_NAMES = ("mean", "median", "p75", "p90", "p95", "max")
@@ -41,7 +42,7 @@ def _check_finite(name: str, values: np.ndarray, ids: Sequence[str] | None) -> N
     if np.any(bad):
         first = int(np.argmax(bad))
         where = f"id {ids[first]}" if ids is not None else f"row {first}"
-        raise ValueError(
+        raise CheckpointError(
             f"{name}: {int(bad.sum())} of {len(values)} predictions are not finite "
             f"(first at {where}); a NaN or inf prediction counts as a failure, not a "
             "missing value (did the model diverge?)"
@@ -53,7 +54,7 @@ def _check_nonzero(values: np.ndarray, ids: Sequence[str] | None) -> None:
     if np.any(zero):
         first = int(np.argmax(zero))
         where = f"id {ids[first]}" if ids is not None else f"row {first}"
-        raise ValueError(
+        raise CheckpointError(
             f"predicted quaternion: {int(zero.sum())} of {len(values)} have zero norm "
             f"(first at {where}); a zero quaternion is no rotation"
         )
@@ -129,7 +130,7 @@ def accuracy(
     result = {}
     for pair in thresholds:
         if len(pair) != 2:
-            raise ValueError(f"accuracy threshold must be [metres, degrees], got {list(pair)}")
+            raise ConfigError(f"accuracy threshold must be [metres, degrees], got {list(pair)}")
         t_m, t_deg = float(pair[0]), float(pair[1])
         within = (errors.position_m <= t_m) & (errors.orientation_deg <= t_deg)
         result[threshold_key(t_m, t_deg)] = {

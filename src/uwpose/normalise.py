@@ -35,6 +35,7 @@ from uwpose.atomic import (
     write_json,
 )
 from uwpose.dataset import SPLITS, Dataset, DatasetError, dataset_fingerprint, load_dataset
+from uwpose.errors import ConfigError
 
 FORMAT_NAME = "uwpose-normalised"
 FORMAT_VERSION = 1
@@ -107,20 +108,58 @@ class NormalisedData:
 
     def split(self, split: str) -> NormalisedSplit:
         if split not in SPLITS:
-            raise ValueError(f"unknown split {split!r}; expected one of {SPLITS}")
+            raise ConfigError(f"unknown split {split!r}; expected one of {SPLITS}")
         directory = self.root / split
         if not self.has_split(split):
             raise DatasetError(f"{self.root}: split {split!r} is empty")
-        images = np.load(directory / "images.npy", mmap_mode="r")
-        poses = np.load(directory / "poses.npy")
-        with open(directory / "frames.csv", newline="", encoding="utf-8") as handle:
-            frames = list(csv.DictReader(handle))
+        size = int(self.stats["image_size"])
+        images = _load_array(
+            directory / "images.npy", np.uint8, (size, size, 3), f"uint8 (N, {size}, {size}, 3)"
+        )
+        poses = _load_array(directory / "poses.npy", np.float64, (7,), "float64 (N, 7)", mmap=False)
+        if not np.isfinite(poses).all():
+            row = int(np.flatnonzero(~np.isfinite(poses).all(axis=1))[0])
+            raise DatasetError(
+                f"{directory / 'poses.npy'}: row {row}: expected finite poses "
+                f"(px py pz qw qx qy qz), got {poses[row].tolist()}; {RERUN}"
+            )
+        try:
+            with open(directory / "frames.csv", newline="", encoding="utf-8") as handle:
+                frames = list(csv.DictReader(handle))
+        except FileNotFoundError:
+            raise DatasetError(f"{directory / 'frames.csv'}: file not found; {RERUN}") from None
         if not (len(images) == len(poses) == len(frames)):
             raise DatasetError(
                 f"{directory}: images.npy, poses.npy and frames.csv disagree in length "
                 f"({len(images)}, {len(poses)}, {len(frames)})"
             )
         return NormalisedSplit(images=images, poses=poses, frames=frames)
+
+
+RERUN = "re-run `uwpose normalise`"
+
+
+def _load_array(
+    path: Path, dtype: type, tail: tuple[int, ...], expected: str, mmap: bool = True
+) -> np.ndarray:
+    """One array of a split, checked against its contract (docs/architecture.md): a
+    truncated or foreign file is named with what it should hold, not a numpy error."""
+    try:
+        array = np.load(path, mmap_mode="r" if mmap else None, allow_pickle=False)
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: file not found; expected {expected}; {RERUN}") from None
+    except (ValueError, OSError, EOFError) as exc:  # truncated, not .npy, or a pickle
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        if "pickle" in reason:  # numpy reads a file without the .npy magic as a pickle
+            reason = "not in .npy format"
+        raise DatasetError(
+            f"{path}: not a readable {expected} array ({reason}); a kill or a full disk "
+            f"while it was written can truncate it: {RERUN}"
+        ) from None
+    if not isinstance(array, np.ndarray) or array.dtype != dtype or array.shape[1:] != tail:
+        got = f"{array.dtype} {array.shape}" if isinstance(array, np.ndarray) else "an archive"
+        raise DatasetError(f"{path}: expected {expected}, got {got}; {RERUN}")
+    return array
 
 
 def load_normalised(root: str | os.PathLike) -> NormalisedData:
@@ -263,7 +302,7 @@ def normalise_dataset(
 ) -> NormalisedData:
     """Resize every image to ``size`` x ``size``, fit statistics on the training split."""
     if size < 8:
-        raise ValueError(f"--size must be at least 8 pixels, got {size}")
+        raise ConfigError(f"--size must be at least 8 pixels, got {size}")
     check_output_target(out, "--out")
     dataset = load_dataset(source)
     train = dataset.split("train")

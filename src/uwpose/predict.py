@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from uwpose.atomic import atomic_file, check_output_target
+from uwpose.errors import ConfigError, ImageError, InputNotFoundError, RecordingError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg")
@@ -59,7 +60,7 @@ def _image_files(paths: list[Path]) -> FrameSource:
 def _folder(folder: Path) -> FrameSource:
     paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     if not paths:
-        raise ValueError(f"{folder}: no image files ({', '.join(IMAGE_SUFFIXES)})")
+        raise ImageError(f"{folder}: no image files ({', '.join(IMAGE_SUFFIXES)})")
     return _image_files(paths)
 
 
@@ -68,7 +69,7 @@ def _video(path: Path) -> FrameSource:
 
     capture = cv2.VideoCapture(str(path))
     if not capture.isOpened():
-        raise ValueError(f"{path}: cannot open the video (unsupported or corrupt)")
+        raise ImageError(f"{path}: cannot open the video (unsupported or corrupt)")
     expected = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
 
     def frames() -> Iterator[Frame]:
@@ -84,7 +85,7 @@ def _video(path: Path) -> FrameSource:
         finally:
             capture.release()
         if index == 0 or (expected > 0 and index < expected):
-            raise ValueError(
+            raise ImageError(
                 f"{path}: video ended early at frame {index} of {max(expected, 0)} in its "
                 "header (truncated or corrupt)"
             )
@@ -113,7 +114,7 @@ def _image_topic(path: Path, topics: dict, topic: str | None) -> str:
     if topic is not None and topic in images:
         return topic
     what = f"topic {topic!r} is not an image topic" if topic else "several image topics"
-    raise ValueError(f"{path}: {what}; pass --topic, one of: {', '.join(images) or 'none'}")
+    raise RecordingError(f"{path}: {what}; pass --topic, one of: {', '.join(images) or 'none'}")
 
 
 def _bag(path: Path, topic: str | None) -> FrameSource:
@@ -139,7 +140,7 @@ def open_frames(source: Path, topic: str | None = None) -> FrameSource:
     from uwpose.ingest.formats.rosbag import BAG_FILES
 
     if not source.exists():
-        raise FileNotFoundError(f"{source}: input not found")
+        raise InputNotFoundError(f"{source}: input not found")
     if source.suffix in BAG_FILES or (source / "metadata.yaml").is_file():
         return _bag(source, topic)
     if source.is_dir():
@@ -211,7 +212,7 @@ def run_predict(
     from uwpose.inference import load
 
     if batch_size < 1:
-        raise ValueError(f"--batch-size: expected a positive integer, got {batch_size}")
+        raise ConfigError(f"--batch-size: expected a positive integer, got {batch_size}")
     check_output_target(out, "--out", directory=False)
     predictor = load(model)
     frames = open_frames(source, topic)
@@ -228,7 +229,7 @@ def run_predict(
         tum = write_poses(partial, ids, poses)
         kept = f"the {len(poses)} poses before it are in {partial} and {tum}"
     left = f"{out} left as it was" if out.exists() else f"{out} not written"
-    raise ValueError(f"{error}; {kept}; {left}")
+    raise ImageError(f"{error}; {kept}; {left}")
 
 
 def register(subparsers: Any) -> None:

@@ -26,8 +26,9 @@ from pathlib import Path
 from statistics import median
 from typing import Any
 
-from uwpose.atomic import atomic_file, read_json, write_json
+from uwpose.atomic import atomic_file, read_json, read_yaml, write_json
 from uwpose.config import project_root
+from uwpose.errors import ConfigError
 from uwpose.geometry import metre_equivalent_deg
 from uwpose.markdown import NOT_RUN, relative_link, table
 from uwpose.tracking import git_commit
@@ -583,25 +584,23 @@ def write_report(
 
 def _names(value: Any, path: Path, key: str) -> list[str]:
     if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-        raise ValueError(f"{path}, field '{key}': expected a list of names, got {value!r}")
+        raise ConfigError(f"{path}, field '{key}': expected a list of names, got {value!r}")
     return value
 
 
 def read_params(path: Path) -> tuple[list[str], list[str], dict[str, str]]:
     """Datasets, models and own-recording labels (``recordings.<name>.label``) of params.yaml."""
-    import yaml
-
-    params = yaml.safe_load(Path(path).read_text()) or {}
+    params = read_yaml(path) or {}
     if not isinstance(params, dict):
-        raise ValueError(f"{path}: expected a mapping of parameters, got {params!r}")
+        raise ConfigError(f"{path}: expected a mapping of parameters, got {params!r}")
     recordings = params.get("recordings") or {}
     if not isinstance(recordings, dict):
-        raise ValueError(f"{path}, field 'recordings': expected a mapping, got {recordings!r}")
+        raise ConfigError(f"{path}, field 'recordings': expected a mapping, got {recordings!r}")
     labels = {}
     for name, entry in recordings.items():
         label = entry.get("label") if isinstance(entry, dict) else None
         if label is not None and not isinstance(label, str):
-            raise ValueError(
+            raise ConfigError(
                 f"{path}, field 'recordings.{name}.label': expected text, got {label!r}"
             )
         labels[str(name)] = label or str(name)
@@ -611,14 +610,14 @@ def read_params(path: Path) -> tuple[list[str], list[str], dict[str, str]]:
 
 def read_seeds(path: Path) -> tuple[int | None, list[int]]:
     """params.yaml's ``train.seed`` (the main table's) and ``train.seeds`` (further ones)."""
-    import yaml
-
-    train = (yaml.safe_load(Path(path).read_text()) or {}).get("train") or {}
+    train = (read_yaml(path) or {}).get("train") or {}
     seed, extra = train.get("seed"), train.get("seeds") or []
     if seed is not None and not isinstance(seed, int):
-        raise ValueError(f"{path}, field 'train.seed': expected an integer, got {seed!r}")
+        raise ConfigError(f"{path}, field 'train.seed': expected an integer, got {seed!r}")
     if not isinstance(extra, list) or not all(isinstance(s, int) for s in extra):
-        raise ValueError(f"{path}, field 'train.seeds': expected a list of integers, got {extra!r}")
+        raise ConfigError(
+            f"{path}, field 'train.seeds': expected a list of integers, got {extra!r}"
+        )
     return seed, extra
 
 

@@ -17,6 +17,8 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from uwpose.errors import CheckpointError, ConfigError
+
 BEST_NAME = "best.ckpt"
 LAST_NAME = "last.ckpt"
 SUMMARY_NAME = "train_summary.json"
@@ -34,7 +36,7 @@ def check_fresh(run_dir: Path) -> None:
     """A fresh run (no ``resume``) needs a run directory without another run's files."""
     found = run_files(run_dir)
     if found:
-        raise ValueError(
+        raise ConfigError(
             f"run_dir {run_dir}: holds a previous run ({', '.join(found)}); pass resume=auto "
             "to continue it, or choose another run_dir (or delete this one)"
         )
@@ -118,7 +120,7 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
         return torch.load(path, map_location="cpu", weights_only=False, mmap=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, OSError) as exc:
         reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise ValueError(
+        raise CheckpointError(
             f"{path}: cannot read the checkpoint ({reason}); a kill while it was written "
             "can leave it truncated: delete it to start afresh"
         ) from None
@@ -132,14 +134,14 @@ def check_resume(path: Path, current: Mapping[str, Any]) -> None:
     """Refuse to resume ``path`` unless it is a checkpoint of the run described by ``current``."""
     saved = checkpoint_identity(read_checkpoint(path))
     if not saved:
-        raise ValueError(
+        raise CheckpointError(
             f"resume: {path} records no seed, dataset or configuration (written by an older "
             "uwpose), so it cannot be checked against this run; resume it with the release "
             "that wrote it, or start afresh in another run_dir"
         )
     problem = identity_mismatch(saved, current)
     if problem:
-        raise ValueError(
+        raise CheckpointError(
             f"resume: {path} {problem}; resume with the settings it was trained with, or "
             "start afresh in another run_dir"
         )

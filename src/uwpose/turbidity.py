@@ -36,8 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from uwpose.atomic import atomic_file, read_json, write_json
+from uwpose.atomic import atomic_file, read_json, read_yaml, write_json
 from uwpose.config import project_root
+from uwpose.errors import ConfigError
 from uwpose.markdown import NOT_RUN, relative_link, table
 from uwpose.tracking import TRIAL_SUMMARY_NAME, git_commit
 
@@ -123,20 +124,18 @@ def _field(block: dict[str, Any], key: str, kind: type, path: Path) -> Any:
     value = block.get(key)
     if kind is list:
         if not isinstance(value, list) or not value:
-            raise ValueError(f"{path}, field 'turbidity.{key}': expected a non-empty list")
+            raise ConfigError(f"{path}, field 'turbidity.{key}': expected a non-empty list")
     elif not isinstance(value, str) or not value:
-        raise ValueError(f"{path}, field 'turbidity.{key}': expected a name, got {value!r}")
+        raise ConfigError(f"{path}, field 'turbidity.{key}': expected a name, got {value!r}")
     return value
 
 
 def read_study(path: Path) -> Study:
     """The ``turbidity`` block of a DVC params file, checked field by field."""
-    import yaml
-
-    params = yaml.safe_load(Path(path).read_text()) or {}
+    params = read_yaml(path) or {}
     block = params.get("turbidity") if isinstance(params, dict) else None
     if not isinstance(block, dict):
-        raise ValueError(f"{path}, field 'turbidity': expected a mapping (docs/turbidity.md)")
+        raise ConfigError(f"{path}, field 'turbidity': expected a mapping (docs/turbidity.md)")
     models = _field(block, "models", list, path)
     waters = _field(block, "waters", list, path)
     seeds = _field(block, "seeds", list, path)
@@ -147,14 +146,14 @@ def read_study(path: Path) -> Study:
     )
     for key, names in (("models", models), ("waters", waters), ("augmentations", augmentations)):
         if not all(isinstance(n, str) and n for n in names):
-            raise ValueError(f"{path}, field 'turbidity.{key}': expected names, got {names!r}")
+            raise ConfigError(f"{path}, field 'turbidity.{key}': expected names, got {names!r}")
     if len(set(augmentations)) < len(augmentations):
         # DVC would name two matrix stages alike, and the ratio would compare a run with itself.
-        raise ValueError(
+        raise ConfigError(
             f"{path}, field 'turbidity.augmentations': a name twice in {augmentations!r}"
         )
     if not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
-        raise ValueError(f"{path}, field 'turbidity.seeds': expected integers, got {seeds!r}")
+        raise ConfigError(f"{path}, field 'turbidity.seeds': expected integers, got {seeds!r}")
     return Study(_field(block, "scenario", str, path), models, waters, seeds, augmentations)
 
 

@@ -21,6 +21,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from uwpose.data.photometric import augmentation_generator, parse_augmentation
 from uwpose.dataset import DatasetError
+from uwpose.errors import ConfigError
 from uwpose.geometry import position_error
 from uwpose.normalise import NormalisedData, PositionScaler, load_normalised
 
@@ -125,14 +126,14 @@ class PoseDataModule(pl.LightningDataModule):
         self.name = name or str(self.normalised.stats.get("dataset", os.path.basename(root)))
         size = int(self.normalised.stats["image_size"])
         if not 1 <= int(crop) <= size:
-            raise ValueError(
+            raise ConfigError(
                 f"data.crop: expected 1 to the stored image size {size} of "
                 f"{self.normalised.root / 'stats.json'}, got {crop}"
             )
         if int(batch_size) < 1:
-            raise ValueError(f"data.batch_size: expected a positive integer, got {batch_size}")
+            raise ConfigError(f"data.batch_size: expected a positive integer, got {batch_size}")
         if epoch not in EPOCHS:
-            raise ValueError(f"data.epoch: expected one of {', '.join(EPOCHS)}, got {epoch!r}")
+            raise ConfigError(f"data.epoch: expected one of {', '.join(EPOCHS)}, got {epoch!r}")
         self.epoch = epoch
         self.crop = int(crop)
         self.batch_size = int(batch_size)

@@ -22,6 +22,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from uwpose.errors import ConfigError
+
 MAX_BLUR_SIGMA = 3.0  # px; bounds the kernel (2 * ceil(3 sigma) + 1 taps)
 
 
@@ -79,16 +81,16 @@ def _pair(value: Any, rule: Rule, where: str) -> Interval | tuple[float, ...]:
         above = low > rule.lo if rule.lo_open else low >= rule.lo
         ok = above and low <= high <= rule.hi
     if not ok:
-        raise ValueError(f"{where}: expected {rule.describe()}, got {value!r}")
+        raise ConfigError(f"{where}: expected {rule.describe()}, got {value!r}")
     return tuple(float(v) for v in items) if rule.colour else Interval(*map(float, items))
 
 
 def _keys(config: Any, allowed: Sequence[str], where: str) -> Mapping[str, Any]:
     if not isinstance(config, Mapping):
-        raise ValueError(f"{where}: expected a mapping of {', '.join(allowed)}, got {config!r}")
+        raise ConfigError(f"{where}: expected a mapping of {', '.join(allowed)}, got {config!r}")
     unknown = [str(k) for k in config if k not in allowed]
     if unknown:
-        raise ValueError(
+        raise ConfigError(
             f"{where}: unknown key {unknown[0]!r}; expected some of {', '.join(allowed)}"
         )
     return config
@@ -99,10 +101,10 @@ def _op(name: str, config: Any, where: str) -> dict[str, Any]:
     config = _keys(config, ("p", *rules), where)
     missing = [k for k in ("p", *rules) if k not in config]
     if missing:
-        raise ValueError(f"{where}: missing key {missing[0]!r}")
+        raise ConfigError(f"{where}: missing key {missing[0]!r}")
     p = config["p"]
     if not _number(p) or not 0.0 <= p <= 1.0:
-        raise ValueError(f"{where}.p: expected a probability in [0, 1], got {p!r}")
+        raise ConfigError(f"{where}.p: expected a probability in [0, 1], got {p!r}")
     params = {k: _pair(config[k], rule, f"{where}.{k}") for k, rule in rules.items()}
     return {"p": float(p), **params}
 
@@ -116,7 +118,7 @@ def parse_augmentation(
     config = _keys(config, TOP_KEYS, where)
     enabled = config.get("enabled", True)
     if not isinstance(enabled, bool):
-        raise ValueError(f"{where}.enabled: expected true or false, got {enabled!r}")
+        raise ConfigError(f"{where}.enabled: expected true or false, got {enabled!r}")
     # Validated even when disabled: a typo should not wait until someone enables it.
     ops = {
         name: _op(name, config[name], f"{where}.{name}")

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from uwpose.errors import ConfigError, RecordingError
 from uwpose.geometry import Pose, quat_from_matrix
 from uwpose.ingest.model import Calibration
 
@@ -55,7 +56,9 @@ def stereo_from_infos(left: Any, right: Any, where: str) -> Pose:
     """
     P = np.asarray(_field(right, "p"), dtype=np.float64).reshape(3, 4)
     if abs(P[0, 0]) < 1e-12:
-        raise ValueError(f"{where}: right CameraInfo p[0] (fx) is zero; cannot derive the baseline")
+        raise RecordingError(
+            f"{where}: right CameraInfo p[0] (fx) is zero; cannot derive the baseline"
+        )
     baseline = np.array([-P[0, 3] / P[0, 0], -P[1, 3] / P[1, 1] if P[1, 1] else 0.0, 0.0])
     R_l = _rect(left)
     R_r = _rect(right)
@@ -85,7 +88,7 @@ def pose_from_config(value: Any, key: str) -> Pose | None:
             return Pose(list(value["position"]), list(value["quaternion"]))
         return Pose.from_matrix(np.asarray(list(value), dtype=np.float64).reshape(4, 4))
     except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(
+        raise ConfigError(
             f"{key}: expected {{position: [x, y, z], quaternion: [w, x, y, z]}} or a 4x4 "
             f"matrix, got {value!r} ({exc})"
         ) from None
@@ -114,7 +117,7 @@ def _kalibr_camera(entry: dict[str, Any], where: str) -> dict[str, Any]:
         width, height = (int(v) for v in entry["resolution"])
         distortion = entry.get("distortion_coeffs", [])
     except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(
+        raise RecordingError(
             f"{where}: expected intrinsics [fu, fv, cu, cv] and resolution [w, h] ({exc})"
         ) from None
     model = {"radtan": "plumb_bob", "equidistant": "equidistant"}.get(
@@ -128,11 +131,11 @@ def read_camchain(path: Path) -> Calibration:
     try:
         data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise ValueError(
+        raise RecordingError(
             f"{path}: Kalibr camchain file not found (config key 'calibration')"
         ) from None
     if not isinstance(data, dict) or "cam0" not in data:
-        raise ValueError(f"{path}: expected a Kalibr camchain with a 'cam0' entry")
+        raise RecordingError(f"{path}: expected a Kalibr camchain with a 'cam0' entry")
     cameras = {"left": _kalibr_camera(data["cam0"], f"{path}, field 'cam0'")}
     t_lr = None
     if "cam1" in data:
@@ -140,7 +143,7 @@ def read_camchain(path: Path) -> Calibration:
         try:
             t_rl = np.asarray(data["cam1"]["T_cn_cnm1"], dtype=np.float64).reshape(4, 4)
         except (KeyError, ValueError) as exc:
-            raise ValueError(
+            raise RecordingError(
                 f"{path}, field 'cam1.T_cn_cnm1': expected a 4x4 matrix ({exc})"
             ) from None
         t_lr = Pose.from_matrix(t_rl).inverse()

@@ -16,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from uwpose.config import config_dir
+from uwpose.errors import ConfigError
 
 RECORDING_CONFIG = "ingest.yaml"
 
@@ -28,11 +29,11 @@ def _load_yaml(path: Path) -> DictConfig:
     try:
         loaded = OmegaConf.load(path)
     except FileNotFoundError:
-        raise ValueError(f"{path}: ingest config file not found") from None
+        raise ConfigError(f"{path}: ingest config file not found") from None
     except (OmegaConfBaseException, yaml.YAMLError) as exc:
-        raise ValueError(f"{path}: not a valid YAML ingest config ({exc})") from None
+        raise ConfigError(f"{path}: not a valid YAML ingest config ({exc})") from None
     if not isinstance(loaded, DictConfig):
-        raise ValueError(f"{path}: expected a mapping of ingest settings at the top level")
+        raise ConfigError(f"{path}: expected a mapping of ingest settings at the top level")
     return loaded
 
 
@@ -41,7 +42,7 @@ def _merge(base: DictConfig, other: Any, origin: str) -> DictConfig:
         return OmegaConf.merge(base, other)  # type: ignore[return-value]
     except OmegaConfBaseException as exc:
         key = getattr(exc, "full_key", "") or ""
-        raise ValueError(
+        raise ConfigError(
             f"{origin}: invalid ingest setting {key!r}: {str(exc).splitlines()[0]}; "
             f"see {default_config_path()} for the known keys"
         ) from None
@@ -64,7 +65,7 @@ def load_config(
     if overrides:
         bad = [o for o in overrides if "=" not in o]
         if bad:
-            raise ValueError(f"ingest overrides: expected KEY=VALUE, got {bad}")
+            raise ConfigError(f"ingest overrides: expected KEY=VALUE, got {bad}")
         cfg = _merge(cfg, OmegaConf.from_dotlist(list(overrides)), "command-line override")
     return cfg
 

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from uwpose.errors import RecordingError
 from uwpose.geometry import Pose, canonical_quat
 
 
@@ -23,7 +24,7 @@ def check_increasing(stamps_ns: np.ndarray, where: str) -> None:
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
         i = int(bad[0])
-        raise ValueError(
+        raise RecordingError(
             f"{where}: timestamps go backwards or repeat at message {i + 1}: "
             f"{format_stamp(int(stamps_ns[i + 1]))} after {format_stamp(int(stamps_ns[i]))}"
         )
@@ -75,12 +76,12 @@ class PoseTrack:
         pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
         quat = np.asarray(quats_wxyz, dtype=np.float64).reshape(-1, 4)
         if not len(stamps):
-            raise ValueError(f"{where}: no poses")
+            raise RecordingError(f"{where}: no poses")
         bad = ~(np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1))
         bad |= np.linalg.norm(np.nan_to_num(quat), axis=1) < 1e-12
         if np.any(bad):
             i = int(np.flatnonzero(bad)[0])
-            raise ValueError(
+            raise RecordingError(
                 f"{where}: pose at {format_stamp(int(stamps[i]))} is not finite or has a zero "
                 f"quaternion: position {pos[i].tolist()}, "
                 f"quaternion (w, x, y, z) {quat[i].tolist()}"

@@ -27,6 +27,7 @@ from uwpose.dataset import (
     base_metadata,
     write_dataset,
 )
+from uwpose.errors import ConfigError, RecordingError
 from uwpose.geometry import compose_arrays
 from uwpose.ingest import splits as splitting
 from uwpose.ingest.calib import pose_dict, pose_from_config, read_camchain
@@ -48,7 +49,7 @@ def ingest(
     """Ingest ``source`` into the dataset directory ``out``; see conf/ingest/default.yaml."""
     source, out = Path(source).expanduser(), Path(out).expanduser()
     if not source.exists():
-        raise ValueError(f"{source}: source not found")
+        raise RecordingError(f"{source}: source not found")
     check_output_target(out, "--out")  # before reading a frame
     cfg = load_config(source, config, overrides)
     carving = splitting.val_carving(cfg.splits.val_from_train)  # fail before reading
@@ -74,11 +75,11 @@ def _check_out(source: Path, out: Path) -> None:
     """Refuse an --out whose replacement would destroy the source or unrelated files."""
     src, dst = source.resolve(), out.resolve()
     if src == dst or src.is_relative_to(dst):
-        raise ValueError(f"--out {out}: would replace the source {source}; choose another folder")
+        raise ConfigError(f"--out {out}: would replace the source {source}; choose another folder")
     if dst.exists():
         is_dataset = (dst / MANIFEST_NAME).exists() or (dst / METADATA_NAME).exists()
         if not dst.is_dir() or (any(dst.iterdir()) and not is_dataset):
-            raise ValueError(
+            raise ConfigError(
                 f"--out {out}: exists and is not a dataset directory; refusing to replace it"
             )
 
@@ -115,7 +116,7 @@ def _poses(
             if result.method == "nearest"
             else f"max_gap {s.max_gap if s.max_gap is not None else '2.5 pose periods'}"
         )
-        raise ValueError(
+        raise RecordingError(
             f"{seq.pose_source}: only {matched} of {n} images have a pose ({result.method}, "
             f"{limit}); image - nearest pose stamp: median {o['median']:+.3f} s, min "
             f"{o['min']:+.3f} s, max {o['max']:+.3f} s. Check the pose topic, "
@@ -223,7 +224,7 @@ def _assemble(
 ) -> Manifest:
     names = [s.name for s in recording.sequences]
     if len(set(names)) != len(names):
-        raise ValueError(f"sequence names must be unique, got {names}")
+        raise RecordingError(f"sequence names must be unique, got {names}")
     has_native = all(s.native_splits is not None for s in recording.sequences)
     method = splitting.resolve_method(cfg.splits, names, has_native)
     labels = [_label(seq, cfg, method) for seq in recording.sequences]
@@ -235,7 +236,7 @@ def _assemble(
         summary.sequences.append(seq_summary)
     manifest = Manifest.concatenate(parts)
     if not len(manifest):
-        raise ValueError("no frame survived synchronisation and splitting; nothing to write")
+        raise RecordingError("no frame survived synchronisation and splitting; nothing to write")
     if not np.any(manifest.splits == "val"):
         summary.warnings.append(_no_val_warning(summary.val_from_train))
     return manifest

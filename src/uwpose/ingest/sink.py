@@ -22,6 +22,8 @@ from types import TracebackType
 import cv2
 import numpy as np
 
+from uwpose.errors import ImageError
+
 _MAGIC = ((b"\xff\xd8\xff", ".jpg"), (b"\x89PNG\r\n\x1a\n", ".png"), (b"BM", ".bmp"))
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")  # image files a folder format copies
 
@@ -82,7 +84,7 @@ class ImageSink:
         flags = cv2.IMREAD_UNCHANGED if first else cv2.IMREAD_REDUCED_GRAYSCALE_8
         image = cv2.imdecode(buffer, flags) if ext else None
         if image is None:
-            raise ValueError(
+            raise ImageError(
                 f"{where}: corrupt or unsupported compressed image ({buffer.size} bytes; "
                 "expected a complete JPEG or PNG)"
             )
@@ -111,7 +113,7 @@ class ImageSink:
         """Encode decoded pixels (BGR, grey, or 16-bit) losslessly as PNG."""
         ok, encoded = cv2.imencode(".png", pixels)
         if not ok:
-            raise ValueError(f"{where}: cannot encode image of shape {pixels.shape} as PNG")
+            raise ImageError(f"{where}: cannot encode image of shape {pixels.shape} as PNG")
         self.sizes.setdefault(camera, (int(pixels.shape[1]), int(pixels.shape[0])))
         path, rel = self._target(camera, sequence, stem + ".png")
         with open(path, "wb") as handle:
@@ -123,7 +125,7 @@ class ImageSink:
         try:
             data = source.read_bytes()
         except FileNotFoundError:
-            raise ValueError(f"{source}: image file not found") from None
+            raise ImageError(f"{source}: image file not found") from None
         return self.write_encoded(camera, sequence, stem, data, str(source))
 
     def remove(self, rel: str) -> None:

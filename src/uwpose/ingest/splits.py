@@ -17,6 +17,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from uwpose.dataset import SPLITS
+from uwpose.errors import ConfigError
 
 SPLIT_GUARD = "split_guard"
 NO_SPLIT = "no_split"
@@ -33,7 +34,7 @@ def split_by_name(name: str, patterns: dict[str, list[str]]) -> list[str]:
 def resolve_method(cfg: Any, names: list[str], has_native: bool) -> str:
     method = cfg.method
     if method not in METHODS:
-        raise ValueError(f"splits.method: expected one of {METHODS}, got {method!r}")
+        raise ConfigError(f"splits.method: expected one of {METHODS}, got {method!r}")
     if method != "auto":
         return method
     if all(len(split_by_name(n, cfg.names)) == 1 for n in names):
@@ -53,14 +54,14 @@ def assign(
     if method == "names":
         matches = split_by_name(name, cfg.names)
         if len(matches) != 1:
-            raise ValueError(
+            raise ConfigError(
                 f"splits.names: sequence {name!r} matches {len(matches) or 'no'} split(s) "
                 f"{matches or ''}; patterns are {dict(cfg.names)}"
             )
         return np.full(n, matches[0], dtype=object), np.full(n, "", dtype=object)
     if method == "native":
         if native is None:
-            raise ValueError(f"splits.method native: the format gives sequence {name!r} no split")
+            raise ConfigError(f"splits.method native: the format gives sequence {name!r} no split")
         return np.asarray(native, dtype=object), np.full(n, "", dtype=object)
     relative = stamps_s - stamps_s[0] if n else stamps_s
     if method == "time":
@@ -70,16 +71,16 @@ def assign(
 
 def _by_time(ranges: Any, relative: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
     if not ranges:
-        raise ValueError("splits.time: expected {split: [[t0, t1], ...]} for splits.method time")
+        raise ConfigError("splits.time: expected {split: [[t0, t1], ...]} for splits.method time")
     split = np.full(len(relative), "", dtype=object)
     for s, spans in ranges.items():
         if s not in SPLITS:
-            raise ValueError(f"splits.time: unknown split {s!r}, expected one of {SPLITS}")
+            raise ConfigError(f"splits.time: unknown split {s!r}, expected one of {SPLITS}")
         for span in spans:
             t0, t1 = (float(v) for v in span)
             inside = (relative >= t0) & (relative < t1)
             if np.any(inside & (split != "") & (split != s)):
-                raise ValueError(f"splits.time: ranges of different splits overlap in {name!r}")
+                raise ConfigError(f"splits.time: ranges of different splits overlap in {name!r}")
             split[inside] = s
     return split, np.where(split == "", NO_SPLIT, "").astype(object)
 
@@ -89,7 +90,7 @@ def _by_fraction(
 ) -> tuple[np.ndarray, np.ndarray]:
     values = [float(fractions.get(s, 0.0)) for s in SPLITS]
     if min(values) < 0 or abs(sum(values) - 1.0) > 1e-6:
-        raise ValueError(
+        raise ConfigError(
             f"splits.fractions: expected non-negative fractions summing to 1, got {fractions}"
         )
     # Only splits with a share get a block: a zero-width last block would take the final frame.
@@ -149,12 +150,12 @@ def val_carving(cfg: Any) -> ValCarving:
     """The splits.val_from_train block; a bad value names its key and what was expected."""
     enabled = cfg.enabled
     if not (isinstance(enabled, bool) or enabled == "auto"):
-        raise ValueError(f"{VAL_KEY}.enabled: expected auto, true or false, got {enabled!r}")
+        raise ConfigError(f"{VAL_KEY}.enabled: expected auto, true or false, got {enabled!r}")
     fraction = _number(cfg, "fraction", "a number strictly between 0 and 1", lambda v: 0 < v < 1)
     guard = _number(cfg, "guard", "a number of seconds >= 0", lambda v: v >= 0)
     blocks = cfg.blocks
     if isinstance(blocks, bool) or not isinstance(blocks, int) or blocks < 1:
-        raise ValueError(f"{VAL_KEY}.blocks: expected an integer >= 1, got {blocks!r}")
+        raise ConfigError(f"{VAL_KEY}.blocks: expected an integer >= 1, got {blocks!r}")
     return ValCarving(enabled, fraction, blocks, guard)
 
 
@@ -164,7 +165,7 @@ def _number(cfg: Any, key: str, expected: str, ok: Callable[[float], bool]) -> f
     if isinstance(value, int | float) and not isinstance(value, bool):
         number = float(value)
     if not (np.isfinite(number) and ok(number)):
-        raise ValueError(f"{VAL_KEY}.{key}: expected {expected}, got {value!r}")
+        raise ConfigError(f"{VAL_KEY}.{key}: expected {expected}, got {value!r}")
     return number
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uwpose.errors import ConfigError
 from uwpose.geometry import interpolate_poses
 from uwpose.ingest.model import PoseTrack
 
@@ -72,9 +73,9 @@ def synchronise(
         return _nearest(track, nearest, offsets, tolerance_s)
     if method == "interpolate":
         if len(track) < 2:
-            raise ValueError("sync.method interpolate needs at least two poses; use nearest")
+            raise ConfigError("sync.method interpolate needs at least two poses; use nearest")
         return _interpolate(query, track, offsets, max_gap_s)
-    raise ValueError(f"sync.method: expected auto, interpolate or nearest, got {method!r}")
+    raise ConfigError(f"sync.method: expected auto, interpolate or nearest, got {method!r}")
 
 
 def _nearest(track: PoseTrack, nearest: np.ndarray, offsets: np.ndarray, tol: float) -> SyncResult:
@@ -136,7 +137,7 @@ def pair_stereo(
         pairs[hit] = pos[hit]
         return pairs
     if pairing != "nearest":
-        raise ValueError(f"stereo.pairing: expected exact or nearest, got {pairing!r}")
+        raise ConfigError(f"stereo.pairing: expected exact or nearest, got {pairing!r}")
     if tolerance_s is None:
         tolerance_s = 0.5 * median_period_s(left_ns)
     nearest = nearest_index(right_ns, left_ns)

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from uwpose.errors import RecordingError
 from uwpose.geometry import Pose, interpolate_poses, quat_from_rotation, rotation_from_quat
 from uwpose.ingest.model import PoseTrack
 
@@ -57,7 +58,7 @@ class TfBuffer:
                     previous[nxt] = (frame, edge, inverted)
                     queue.append(nxt)
         if child not in previous or parent not in graph:
-            raise ValueError(
+            raise RecordingError(
                 f"{where}: no tf chain from {parent!r} to {child!r}; frames in the tf tree: "
                 f"{self.frames()}"
             )
@@ -72,7 +73,9 @@ class TfBuffer:
         pose = Pose.identity()
         for edge, inverted in self._path(parent, child, where):
             if edge not in self.static:
-                raise ValueError(f"{where}: tf {edge[0]} -> {edge[1]} is not static (/tf_static)")
+                raise RecordingError(
+                    f"{where}: tf {edge[0]} -> {edge[1]} is not static (/tf_static)"
+                )
             step = self.static[edge]
             pose = pose * (step.inverse() if inverted else step)
         return pose
@@ -93,7 +96,7 @@ class TfBuffer:
         path = self._path(parent, child, where)
         tracks = {e: self._edge_track(e, where) for e, _ in path if e not in self.static}
         if not tracks:
-            raise ValueError(
+            raise RecordingError(
                 f"{where}: the tf chain {parent!r} -> {child!r} holds no /tf transform"
             )
         ref = max(tracks.values(), key=len).stamps_ns
@@ -101,7 +104,7 @@ class TfBuffer:
         hi = min(t.stamps_ns[-1] for t in tracks.values())
         ref = ref[(ref >= lo) & (ref <= hi)]
         if not len(ref):
-            raise ValueError(
+            raise RecordingError(
                 f"{where}: the /tf transforms of the chain {parent!r} -> {child!r} "
                 "do not overlap in time"
             )

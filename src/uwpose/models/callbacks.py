@@ -24,16 +24,18 @@ import lightning.pytorch as pl
 from lightning.pytorch.callbacks import ModelCheckpoint
 from torch import Tensor
 
+from uwpose.errors import ConfigError
+
 
 class LastCheckpoint(ModelCheckpoint):
     def __init__(self, *, min_interval_s: float = 60.0, **kwargs: Any):
         if kwargs.get("monitor") is not None:
-            raise ValueError(
+            raise ConfigError(
                 "callbacks.last_checkpoint.monitor: expected null (the latest epoch), "
                 f"got {kwargs['monitor']!r}"
             )
         if not min_interval_s >= 0:
-            raise ValueError(
+            raise ConfigError(
                 "callbacks.last_checkpoint.min_interval_s: expected seconds >= 0, "
                 f"got {min_interval_s!r}"
             )

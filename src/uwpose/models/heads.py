@@ -17,6 +17,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from uwpose.errors import ConfigError
+
 HEADS = ("affine", "lstm")
 
 
@@ -103,4 +105,4 @@ def build_head(
         return AffineHead(in_dim, hidden=hidden, dropout=dropout)
     if name == "lstm":
         return LSTMHead(in_dim, grid=lstm_grid, lstm_hidden=lstm_hidden, dropout=dropout)
-    raise ValueError(f"model.head: unknown head {name!r}; known heads: {', '.join(HEADS)}")
+    raise ConfigError(f"model.head: unknown head {name!r}; known heads: {', '.join(HEADS)}")

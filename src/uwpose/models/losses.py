@@ -25,6 +25,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from uwpose.errors import ConfigError
+
 LOSSES = ("fixed", "learned")
 POSITION_UNITS = ("metric", "normalised")
 
@@ -60,7 +62,7 @@ class FixedWeightLoss(nn.Module):
     def __init__(self, beta: float = 30.0):
         super().__init__()
         if beta < 0:
-            raise ValueError(f"loss.beta: expected a non-negative weight, got {beta}")
+            raise ConfigError(f"loss.beta: expected a non-negative weight, got {beta}")
         self.beta = float(beta)
 
     def forward(self, lp: torch.Tensor, lq: torch.Tensor) -> torch.Tensor:
@@ -81,7 +83,7 @@ def position_units(config: dict) -> str:
     """The ``loss.position_units`` setting, checked (default metric)."""
     units = config.get("position_units", "metric")
     if units not in POSITION_UNITS:
-        raise ValueError(
+        raise ConfigError(
             f"loss.position_units: expected one of {', '.join(POSITION_UNITS)}, got {units!r}"
         )
     return units
@@ -100,5 +102,5 @@ def build_loss(config: dict) -> nn.Module:
         if kind == "learned":
             return LearnedWeightLoss(**config)
     except TypeError as exc:
-        raise ValueError(f"loss: bad settings for loss kind {kind!r} ({exc})") from None
-    raise ValueError(f"loss.kind: unknown loss {kind!r}; known losses: {', '.join(LOSSES)}")
+        raise ConfigError(f"loss: bad settings for loss kind {kind!r} ({exc})") from None
+    raise ConfigError(f"loss.kind: unknown loss {kind!r}; known losses: {', '.join(LOSSES)}")

@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from uwpose.errors import CheckpointError, ConfigError
 from uwpose.geometry import orientation_error_deg, position_error
 from uwpose.models.backbones import build_backbone
 from uwpose.models.heads import HEADS, AuxRegressor, build_head
@@ -59,14 +60,16 @@ class SelectionConfig:
         values = dict(config or {})
         unknown = sorted(set(values) - {f.name for f in fields(cls)})
         if unknown:
-            raise ValueError(
+            raise ConfigError(
                 f"selection: unknown setting(s) {unknown}; known: score, view_distance_m"
             )
         selection = cls(**values)
         if selection.score not in ("pose", "position"):
-            raise ValueError(f"selection.score: expected pose or position, got {selection.score!r}")
+            raise ConfigError(
+                f"selection.score: expected pose or position, got {selection.score!r}"
+            )
         if not selection.view_distance_m >= 0:
-            raise ValueError(
+            raise ConfigError(
                 f"selection.view_distance_m: expected a distance >= 0 (m), "
                 f"got {selection.view_distance_m!r}"
             )
@@ -101,7 +104,7 @@ class ModelConfig:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(config) - known)
         if unknown:
-            raise ValueError(f"model: unknown setting(s) {unknown}; known: {sorted(known)}")
+            raise ConfigError(f"model: unknown setting(s) {unknown}; known: {sorted(known)}")
         values = dict(config)
         if "lstm_grid" in values:
             values["lstm_grid"] = tuple(int(v) for v in values["lstm_grid"])
@@ -120,7 +123,7 @@ def model_name(config: dict[str, Any]) -> str:
 def _check_normalisation(normalisation: dict[str, Any]) -> None:
     missing = [k for k in NORMALISATION_KEYS if k not in normalisation]
     if missing:
-        raise ValueError(f"normalisation: missing field(s) {missing}")
+        raise CheckpointError(f"normalisation: missing field(s) {missing}")
 
 
 def validation_errors(
@@ -173,7 +176,7 @@ class PoseRegressor(pl.LightningModule):
     def _build_network(self, load_pretrained: bool) -> None:
         cfg = self.config
         if cfg.head not in HEADS:
-            raise ValueError(
+            raise ConfigError(
                 f"model.head: unknown head {cfg.head!r}; known heads: {', '.join(HEADS)}"
             )
         pretrained = cfg.pretrained if load_pretrained else "none"
@@ -366,7 +369,7 @@ class PoseRegressor(pl.LightningModule):
         pct_start = config.get("pct_start", default)
         if "total_steps" in params and isinstance(pct_start, float) and pct_start * steps == 1:
             # OneCycleLR divides by the warm-up's length in steps less one: zero here.
-            raise ValueError(
+            raise ConfigError(
                 f"scheduler.pct_start {pct_start:g} of {steps} training steps is a one-step "
                 "warm-up, which one-cycle cannot schedule; change scheduler.pct_start, the "
                 "epochs or data.batch_size"

@@ -11,6 +11,7 @@ from dataclasses import replace
 import numpy as np
 from scipy.stats import norm
 
+from uwpose.errors import ConfigError
 from uwpose.geometry import matrix_from_quat
 from uwpose.synth.camera import Intrinsics, StereoRig
 from uwpose.synth.render import Renderer, Sensor, lighting_from_config
@@ -64,7 +65,7 @@ def make_scene(settings: Settings) -> Scene:
     try:
         return build_scene(spec, np.random.default_rng([settings.seed, SEED_TEXTURES]), folder)
     except ValueError as exc:
-        raise ValueError(f"scene {settings.scene!r}: {exc}") from None
+        raise ConfigError(f"scene {settings.scene!r}: {exc}") from None
 
 
 def make_renderer(
@@ -112,7 +113,7 @@ def particle_loads(settings: Settings) -> dict[str, list[float]]:
 def _train_water(settings: Settings) -> tuple[int, int]:
     levels, blocks = settings.spec.train_water.levels, settings.spec.train_water.blocks
     if levels < 1 or blocks < levels:
-        raise ValueError(
+        raise ConfigError(
             f"scenario {settings.scenario!r}: train_water: expected 1 <= levels <= blocks, "
             f"got levels {levels}, blocks {blocks}"
         )
@@ -149,7 +150,7 @@ def plan_passes(settings: Settings) -> dict[str, tuple[PassMotion, np.ndarray]]:
         try:
             plan = make_plan(traj, name)
         except TrajectoryError as exc:
-            raise ValueError(f"scenario {settings.scenario!r}: {exc}") from None
+            raise ConfigError(f"scenario {settings.scenario!r}: {exc}") from None
         length, turning = plan.extent()
         duration = max(
             (n - 1) / rate,

@@ -24,7 +24,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from uwpose.atomic import OutputError, atomic_dir, check_output_target
+from uwpose.atomic import atomic_dir, check_output_target
+from uwpose.errors import ConfigError, OutputError
 from uwpose.geometry import matrix_from_quat
 from uwpose.synth import plots, sidecar, writers
 from uwpose.synth.build import (
@@ -238,7 +239,7 @@ def encoding(settings: Settings) -> dict[str, Any]:
     where = f"scenario {settings.scenario!r}: png"
     level = png.compression
     if not 0 <= level <= 9:
-        raise ValueError(f"{where}.compression must be a zlib level 0..9, got {level!r}")
+        raise ConfigError(f"{where}.compression must be a zlib level 0..9, got {level!r}")
     params = [cv2.IMWRITE_PNG_COMPRESSION, level]
     for key, names, cv_key in (
         ("filter", PNG_FILTERS, cv2.IMWRITE_PNG_FILTER),
@@ -246,7 +247,7 @@ def encoding(settings: Settings) -> dict[str, Any]:
     ):
         name = getattr(png, key)
         if name not in names:
-            raise ValueError(f"{where}.{key} must be one of {sorted(names)}, got {name!r}")
+            raise ConfigError(f"{where}.{key} must be one of {sorted(names)}, got {name!r}")
         params += [cv_key, names[name]]
     return {"ext": ".png", "params": params}
 
@@ -326,7 +327,7 @@ def generate(
     try:
         with_exposure(settings, renderer, passes)
     except SceneError as exc:
-        raise ValueError(
+        raise ConfigError(
             f"scenario {scenario!r}: the trajectory leaves the scene ({exc})"
         ) from None
     loads = particle_loads(settings)  # set-up, as the exposure: not in the passes' time
@@ -345,7 +346,7 @@ def generate(
             )
     except OutputError as exc:
         message = str(exc)  # a full disk or a second writer: it names out already
-        raise ValueError(
+        raise OutputError(
             message if message.startswith(f"{out}:") else f"--out {out}: {message}"
         ) from None
     except BaseException:

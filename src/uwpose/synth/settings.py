@@ -19,9 +19,9 @@ import numpy as np
 import yaml
 
 from uwpose.config import config_dir
+from uwpose.errors import ConfigError
 from uwpose.synth import strict
 from uwpose.synth.schema import Scenario, SceneSpec, WaterSpec
-from uwpose.synth.strict import ConfigError
 from uwpose.synth.water import Water, WaterError, mix_turbidity, water_from_spec
 
 # One pass per split. ``test`` re-inspects the trained route (offset lanes, phase or
@@ -173,15 +173,15 @@ def parse_size(value: str | tuple[int, int] | list[int]) -> tuple[int, int]:
     if isinstance(value, str):
         match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", value)
         if not match:
-            raise ValueError(f"--size must be WIDTHxHEIGHT, e.g. 640x480, got {value!r}")
+            raise ConfigError(f"--size must be WIDTHxHEIGHT, e.g. 640x480, got {value!r}")
         w, h = int(match[1]), int(match[2])
     else:
         try:
             w, h = (int(v) for v in value)
         except (TypeError, ValueError):
-            raise ValueError(f"size must be [width, height], got {value!r}") from None
+            raise ConfigError(f"size must be [width, height], got {value!r}") from None
     if not (16 <= w <= 4096 and 16 <= h <= 4096):
-        raise ValueError(f"--size must be between 16x16 and 4096x4096 pixels, got {w}x{h}")
+        raise ConfigError(f"--size must be between 16x16 and 4096x4096 pixels, got {w}x{h}")
     return w, h
 
 
@@ -189,7 +189,7 @@ def split_frames(total: int, fractions: dict[str, float], minimum: int) -> dict[
     """Frames per pass: the held-out passes by fraction (rounded, at least ``minimum``),
     train the rest."""
     if total <= 0:
-        raise ValueError(f"--frames must be a positive number of stereo pairs, got {total}")
+        raise ConfigError(f"--frames must be a positive number of stereo pairs, got {total}")
     counts = split_frames_unchecked(total, fractions, minimum)
     if min(counts.values()) < minimum:
         needed = next(
@@ -200,7 +200,7 @@ def split_frames(total: int, fractions: dict[str, float], minimum: int) -> dict[
             ),
             "more",
         )
-        raise ValueError(
+        raise ConfigError(
             f"--frames {total} is too few for {len(PASSES)} passes ("
             + ", ".join(f"{p} {n}" for p, n in counts.items())
             + f"); each pass needs at least "
@@ -252,28 +252,28 @@ def resolve(
     fractions = {p: getattr(spec.splits, p) for p in PASSES}
     counts = split_frames(total, fractions, spec.min_frames_per_pass)
     if water is not None and turbidity is not None:
-        raise ValueError("give --water PRESET or --turbidity T, not both")
+        raise ConfigError("give --water PRESET or --turbidity T, not both")
     if turbidity is not None:
         clear_name, turbid_name = spec.turbidity_range
         try:
             body = mix_turbidity(load_water(clear_name), load_water(turbid_name), float(turbidity))
         except WaterError as exc:
-            raise ValueError(str(exc)) from None
+            raise ConfigError(str(exc)) from None
         label = f"turbidity {float(turbidity):g} ({clear_name} -> {turbid_name})"
     else:
         label = str(water or spec.water)
         body = load_water(label)
     b = float(spec.rig.baseline_m if baseline is None else baseline)
     if not np.isfinite(b) or not 0.0 < b <= 1.0:
-        raise ValueError(f"--baseline must be in (0, 1] metres, got {b}")
+        raise ConfigError(f"--baseline must be in (0, 1] metres, got {b}")
     if caustics is not None and not (np.isfinite(caustics) and 0.0 <= caustics <= 2.0):
-        raise ValueError(f"--caustics must be in [0, 2], got {caustics}")
+        raise ConfigError(f"--caustics must be in [0, 2], got {caustics}")
     variation = float(spec.water_variation if water_variation is None else water_variation)
     if not np.isfinite(variation) or not 0.0 <= variation <= 1.0:
-        raise ValueError(f"--water-variation must be in [0, 1], got {variation}")
+        raise ConfigError(f"--water-variation must be in [0, 1], got {variation}")
     seed_value = int(spec.seed if seed is None else seed)
     if seed_value < 0:
-        raise ValueError(f"--seed must be a non-negative integer, got {seed_value}")
+        raise ConfigError(f"--seed must be a non-negative integer, got {seed_value}")
     return Settings(
         scenario=scenario_file(scenario).stem,
         config=cfg,

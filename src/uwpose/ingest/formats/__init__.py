@@ -17,6 +17,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING
 
+from uwpose.errors import ConfigError, RecordingError
+
 if TYPE_CHECKING:
     from omegaconf import DictConfig
 
@@ -32,20 +34,22 @@ READERS = {
 
 def load_reader(name: str) -> ModuleType:
     if name not in READERS:
-        raise ValueError(f"unknown ingest format {name!r}; known formats: {', '.join(READERS)}")
+        raise ConfigError(f"unknown ingest format {name!r}; known formats: {', '.join(READERS)}")
     return importlib.import_module(READERS[name])
 
 
 def detect_format(source: Path, cfg: DictConfig) -> str:
     """The one format that recognises ``source``; an error when none or several do."""
     if not source.exists():
-        raise ValueError(f"{source}: source not found")
+        raise RecordingError(f"{source}: source not found")
     found = [name for name in READERS if load_reader(name).detect(source, cfg)]
     if len(found) == 1:
         return found[0]
     if not found:
-        raise ValueError(
+        raise RecordingError(
             f"{source}: unknown format: not recognised as any of {', '.join(READERS)}; "
             "pass --format or set 'format' in the ingest config"
         )
-    raise ValueError(f"{source}: ambiguous format, it looks like each of {found}; pass --format")
+    raise RecordingError(
+        f"{source}: ambiguous format, it looks like each of {found}; pass --format"
+    )

@@ -17,6 +17,7 @@ from typing import NamedTuple
 import numpy as np
 from omegaconf import DictConfig
 
+from uwpose.errors import RecordingError
 from uwpose.geometry import quat_from_rotation, rotation_from_quat
 from uwpose.ingest.formats.common import floats, frame_ns, select_sequences
 from uwpose.ingest.model import Calibration, Frames, PoseTrack, RawSequence, Recording
@@ -54,18 +55,18 @@ def _rows(source: Path) -> list[_Row]:
             if not fields:
                 continue
             if len(fields) != 8:
-                raise ValueError(
+                raise RecordingError(
                     f"{path}: line {number}: expected 'image X Y Z W P Q R', got {line!r}"
                 )
             image = fields[0]
             match = _FRAME.search(Path(image).stem)
             if "/" not in image or match is None:
-                raise ValueError(
+                raise RecordingError(
                     f"{path}: line {number}: expected seqN/frameNNNNN.png, got {image!r}"
                 )
             values = floats(fields, slice(1, 8), path, number)
             if not np.all(np.isfinite(values)) or not any(values[3:]):
-                raise ValueError(
+                raise RecordingError(
                     f"{path}: line {number}: pose of {image} is not finite or has a zero "
                     f"quaternion: {values}"
                 )

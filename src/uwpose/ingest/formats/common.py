@@ -6,19 +6,21 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from uwpose.errors import ConfigError, RecordingError
+
 
 def select_sequences(
     found: list[tuple[str, Path]], wanted: Sequence[str] | None, source: Path
 ) -> list[tuple[str, Path]]:
     """Keep the sequences named in config 'sequences' (all when null), in that order."""
     if not found:
-        raise ValueError(f"{source}: no sequences found")
+        raise RecordingError(f"{source}: no sequences found")
     if not wanted:
         return found
     by_name = dict(found)
     missing = [w for w in wanted if w not in by_name]
     if missing:
-        raise ValueError(
+        raise ConfigError(
             f"config 'sequences': {missing} not found in {source}; sequences present: "
             f"{[n for n, _ in found]}"
         )
@@ -31,7 +33,7 @@ def seconds_to_ns(text: str) -> int:
     sign = -1 if text.startswith("-") else 1
     whole, _, frac = text.lstrip("+-").partition(".")
     if not (whole or frac) or not (whole or "0").isdigit() or (frac and not frac.isdigit()):
-        raise ValueError(f"expected a time in seconds, got {text!r}")
+        raise RecordingError(f"expected a time in seconds, got {text!r}")
     return sign * (int(whole or 0) * 1_000_000_000 + int((frac + "000000000")[:9]))
 
 
@@ -42,7 +44,7 @@ def read_table(
     try:
         lines = path.read_text(encoding="utf-8").splitlines()
     except FileNotFoundError:
-        raise ValueError(f"{path}: file not found") from None
+        raise RecordingError(f"{path}: file not found") from None
     rows = []
     for number, line in enumerate(lines, start=1):
         line = line.strip()
@@ -50,7 +52,7 @@ def read_table(
             continue
         fields = [f.strip() for f in (line.split(delimiter) if delimiter else line.split())]
         if len(fields) < min_columns:
-            raise ValueError(
+            raise RecordingError(
                 f"{path}: line {number}: expected at least {min_columns} columns, got {len(fields)}"
             )
         rows.append((number, fields))
@@ -61,7 +63,9 @@ def floats(fields: list[str], columns: slice, path: Path, line: int) -> list[flo
     try:
         return [float(v) for v in fields[columns]]
     except ValueError:
-        raise ValueError(f"{path}: line {line}: expected numbers, got {fields[columns]}") from None
+        raise RecordingError(
+            f"{path}: line {line}: expected numbers, got {fields[columns]}"
+        ) from None
 
 
 def frame_ns(index: int, fps: float) -> int:
@@ -77,8 +81,8 @@ def body_camera_from_config(cfg: Any) -> Any:
     if cfg.pose.of == "camera":
         return None
     if cfg.pose.of != "body":
-        raise ValueError(f"pose.of: expected camera or body, got {cfg.pose.of!r}")
+        raise ConfigError(f"pose.of: expected camera or body, got {cfg.pose.of!r}")
     pose = pose_from_config(plain(cfg.pose.T_body_camera), "pose.T_body_camera")
     if pose is None:
-        raise ValueError("pose.of is body: set pose.T_body_camera (the camera in the body frame)")
+        raise ConfigError("pose.of is body: set pose.T_body_camera (the camera in the body frame)")
     return pose

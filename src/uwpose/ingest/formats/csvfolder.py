@@ -18,6 +18,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from uwpose.dataset import SPLITS
+from uwpose.errors import ConfigError, RecordingError
 from uwpose.geometry import compose_arrays, quat_from_rotation, rotation_from_quat
 from uwpose.ingest.formats.common import (
     body_camera_from_config,
@@ -49,7 +50,7 @@ def _read_rows(path: Path, opts: DictConfig) -> list[dict[str, str]]:
         needed += [c for c in (opts.timestamp, opts.sequence, opts.split, opts.right_image) if c]
         missing = [c for c in needed if c not in header]
         if missing:
-            raise ValueError(
+            raise RecordingError(
                 f"{path}: missing column(s) {missing} (config csv.*); header is {header}"
             )
         return list(reader)
@@ -59,7 +60,7 @@ def _number(row: dict[str, str], column: str, path: Path, line: int) -> float:
     try:
         return float(row[column])
     except (TypeError, ValueError):
-        raise ValueError(
+        raise RecordingError(
             f"{path}: line {line}, column {column!r}: expected a number, got {row[column]!r}"
         ) from None
 
@@ -70,12 +71,12 @@ def _stamp(row: dict[str, str], opts: DictConfig, index: int, path: Path, line: 
     try:
         return seconds_to_ns(row[opts.timestamp])
     except ValueError as exc:
-        raise ValueError(f"{path}: line {line}, column {opts.timestamp!r}: {exc}") from None
+        raise RecordingError(f"{path}: line {line}, column {opts.timestamp!r}: {exc}") from None
 
 
 def _to_camera_to_world(positions: np.ndarray, quats: np.ndarray, direction: str) -> tuple:
     if direction not in DIRECTIONS:
-        raise ValueError(f"csv.direction: expected one of {DIRECTIONS}, got {direction!r}")
+        raise ConfigError(f"csv.direction: expected one of {DIRECTIONS}, got {direction!r}")
     if direction == "camera_to_world":
         return positions, quats
     r_wc = rotation_from_quat(quats).inv()
@@ -129,7 +130,7 @@ def _splits(rows: list[tuple[int, dict[str, str]]], column: str | None, path: Pa
         return None
     for line, row in rows:
         if row[column] not in SPLITS:
-            raise ValueError(
+            raise RecordingError(
                 f"{path}: line {line}, column {column!r}: expected one of {SPLITS}, "
                 f"got {row[column]!r}"
             )

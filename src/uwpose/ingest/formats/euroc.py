@@ -17,6 +17,7 @@ import numpy as np
 import yaml
 from omegaconf import DictConfig
 
+from uwpose.errors import RecordingError
 from uwpose.geometry import Pose
 from uwpose.ingest.calib import camera_entry, pose_from_config, same_calibration
 from uwpose.ingest.config import plain
@@ -54,12 +55,12 @@ def read_sensor(path: Path) -> dict[str, Any]:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ValueError(f"{path}: sensor.yaml not found") from None
+        raise RecordingError(f"{path}: sensor.yaml not found") from None
     # Some ASL files start with an OpenCV '%YAML:1.0' directive that PyYAML rejects.
     text = "\n".join(line for line in text.splitlines() if not line.startswith("%YAML"))
     data = yaml.safe_load(text)
     if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a YAML mapping")
+        raise RecordingError(f"{path}: expected a YAML mapping")
     return data
 
 
@@ -69,7 +70,9 @@ def sensor_pose(sensor: dict[str, Any], path: Path) -> Pose:
         data = t_bs["data"] if isinstance(t_bs, dict) else t_bs
         return Pose.from_matrix(np.asarray(data, dtype=np.float64).reshape(4, 4))
     except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"{path}, field 'T_BS': expected 16 row-major values ({exc})") from None
+        raise RecordingError(
+            f"{path}, field 'T_BS': expected 16 row-major values ({exc})"
+        ) from None
 
 
 def sensor_camera(sensor: dict[str, Any], path: Path) -> dict[str, Any]:
@@ -77,7 +80,7 @@ def sensor_camera(sensor: dict[str, Any], path: Path) -> dict[str, Any]:
         fu, fv, cu, cv = (float(v) for v in sensor["intrinsics"])
         width, height = (int(v) for v in sensor["resolution"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(
+        raise RecordingError(
             f"{path}, fields 'intrinsics' / 'resolution': expected [fu, fv, cu, cv] and "
             f"[w, h] ({exc})"
         ) from None
@@ -102,14 +105,14 @@ def read_camera(
         try:
             stamps.append(int(fields[0]))
         except ValueError:
-            raise ValueError(
+            raise RecordingError(
                 f"{table}: line {line}: expected a timestamp in ns, got {fields[0]!r}"
             ) from None
         paths.append(
             sink.copy_file(side, sequence, f"{stem}{index:06d}", folder / "data" / fields[1])
         )
     if not paths:
-        raise ValueError(f"{table}: no images listed")
+        raise RecordingError(f"{table}: no images listed")
     frames = Frames(np.asarray(stamps, dtype=np.int64), paths)
     check_increasing(frames.stamps_ns, str(table))
     return frames, read_sensor(folder / "sensor.yaml")
@@ -121,12 +124,12 @@ def read_groundtruth(path: Path) -> PoseTrack:
         try:
             stamps.append(int(fields[0]))
         except ValueError:
-            raise ValueError(
+            raise RecordingError(
                 f"{path}: line {line}: expected a timestamp in ns, got {fields[0]!r}"
             ) from None
         rows.append(floats(fields, slice(1, 8), path, line))
     if not rows:
-        raise ValueError(f"{path}: no ground-truth poses")
+        raise RecordingError(f"{path}: no ground-truth poses")
     data = np.asarray(rows, dtype=np.float64)
     return PoseTrack.build(stamps, data[:, :3], data[:, 3:7], str(path))
 
@@ -167,7 +170,9 @@ def read(source: Path, cfg: DictConfig, sink: ImageSink) -> Recording:
         if calibration is None:
             calibration = calib
         elif not same_calibration(calibration, calib):
-            raise ValueError(f"{mav0}: sensor.yaml calibration differs from that of {passes[0][1]}")
+            raise RecordingError(
+                f"{mav0}: sensor.yaml calibration differs from that of {passes[0][1]}"
+            )
     return Recording(
         sequences=sequences,
         calibration=calibration or Calibration(),

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
+from uwpose.errors import ConfigError, RecordingError
 from uwpose.geometry import Pose
 from uwpose.ingest.calib import (
     camera_from_info,
@@ -94,7 +95,7 @@ def _open(path: Path) -> Iterator[Any]:
         reader = AnyReader([path], default_typestore=get_typestore(store))
         reader.open()
     except Exception as exc:  # rosbags raises several types for damaged files
-        raise ValueError(
+        raise RecordingError(
             f"{path}: cannot open the bag; it may be truncated or corrupt "
             f"({type(exc).__name__}: {exc})"
         ) from None
@@ -114,7 +115,7 @@ def _messages(reader: Any, connections: list, path: Path) -> Iterator[tuple[Any,
         except StopIteration:
             return
         except Exception as exc:
-            raise ValueError(
+            raise RecordingError(
                 f"{path}: cannot read the bag's messages; it may be truncated or corrupt "
                 f"({type(exc).__name__}: {exc})"
             ) from None
@@ -141,7 +142,7 @@ _ENCODINGS = {  # ROS encoding -> (channels, dtype, cv2 colour conversion to BGR
 def pixels_from_image(msg: Any, where: str) -> np.ndarray:
     """sensor_msgs/Image -> an array cv2 can write (BGR, BGRA, grey, 16-bit grey)."""
     if msg.encoding not in _ENCODINGS:
-        raise ValueError(
+        raise RecordingError(
             f"{where}: unsupported image encoding {msg.encoding!r}; "
             f"expected one of {list(_ENCODINGS)}"
         )
@@ -150,7 +151,7 @@ def pixels_from_image(msg: Any, where: str) -> np.ndarray:
     row = msg.width * channels * itemsize
     data = np.asarray(msg.data, dtype=np.uint8)
     if msg.step < row or data.size < msg.step * msg.height:
-        raise ValueError(
+        raise RecordingError(
             f"{where}: image data is {data.size} bytes, expected {msg.step * msg.height}"
         )
     rows = data[: msg.step * msg.height].reshape(msg.height, msg.step)[:, :row]
@@ -190,7 +191,7 @@ class _Images:
 
     def frames(self) -> Frames:
         if not self.paths:
-            raise ValueError(f"{self.where}: no image messages")
+            raise RecordingError(f"{self.where}: no image messages")
         stamps = np.asarray(self.stamps, dtype=np.int64)
         check_increasing(stamps, self.where)
         return Frames(stamps, self.paths, self.frame_id)
@@ -221,7 +222,7 @@ class _Poses:
 
     def track(self) -> PoseTrack:
         if not self.rows:
-            raise ValueError(f"{self.where}: no pose messages")
+            raise RecordingError(f"{self.where}: no pose messages")
         data = np.asarray(self.rows, dtype=np.float64)
         return PoseTrack.build(
             self.stamps, data[:, :3], data[:, 3:], self.where, self.frame_id, self.child
@@ -245,12 +246,12 @@ def _topic_list(topics: dict[str, Any]) -> str:
 
 def _check_topic(path: Path, topics: dict, key: str, topic: str, types: tuple[str, ...]) -> None:
     if topic not in topics:
-        raise ValueError(
+        raise RecordingError(
             f"{path}: topic {topic!r} (config topics.{key}) not in the bag; topics present: "
             f"{_topic_list(topics) or 'none'}"
         )
     if topics[topic].msgtype not in types:
-        raise ValueError(
+        raise RecordingError(
             f"{path}: topic {topic!r} (config topics.{key}) is {topics[topic].msgtype}, "
             f"expected one of {list(types)}"
         )
@@ -259,7 +260,7 @@ def _check_topic(path: Path, topics: dict, key: str, topic: str, types: tuple[st
 def _wanted(cfg: DictConfig) -> dict[str, tuple[str, tuple[str, ...]]]:
     t = cfg.topics
     if not t.left_image or not t.pose:
-        raise ValueError("config topics.left_image and topics.pose must name bag topics")
+        raise ConfigError("config topics.left_image and topics.pose must name bag topics")
     wanted = {"left_image": (t.left_image, IMAGE_TYPES), "pose": (t.pose, POSE_TYPES)}
     for key, types in (
         ("right_image", IMAGE_TYPES),
@@ -308,7 +309,7 @@ def _pose_track(read: _BagRead, cfg: DictConfig, path: Path) -> PoseTrack:
         return read.poses.track()
     parent, child = cfg.pose.tf_parent, cfg.pose.tf_child
     if not parent or not child:
-        raise ValueError(
+        raise RecordingError(
             f"{path}: pose topic {cfg.topics.pose!r} is a tf2_msgs/TFMessage; set pose.tf_parent "
             f"(world frame) and pose.tf_child (camera or body frame); frames: {read.tf.frames()}"
         )
@@ -322,13 +323,13 @@ def _body_camera(
     if cfg.pose.of == "camera":
         return None
     if cfg.pose.of != "body":
-        raise ValueError(f"pose.of: expected camera or body, got {cfg.pose.of!r}")
+        raise ConfigError(f"pose.of: expected camera or body, got {cfg.pose.of!r}")
     configured = pose_from_config(plain(cfg.pose.T_body_camera), "pose.T_body_camera")
     if configured is not None:
         return configured
     body = track.child_frame_id or cfg.pose.tf_child
     if not body or not camera_frame:
-        raise ValueError(
+        raise RecordingError(
             f"{path}: pose.of is body but the body frame or the image frame_id is unknown; "
             "set pose.T_body_camera"
         )
@@ -356,7 +357,9 @@ def read_bag(name: str, path: Path, cfg: DictConfig, sink: ImageSink) -> tuple[R
     infos = {k.split("_")[0]: c.msg for k, c in read.infos.items()}
     for side, msg in infos.items():
         if msg is None:
-            raise ValueError(f"{path}: topic {cfg.topics[side + '_info']!r} holds no CameraInfo")
+            raise RecordingError(
+                f"{path}: topic {cfg.topics[side + '_info']!r} holds no CameraInfo"
+            )
     return sequence, infos
 
 
@@ -378,7 +381,7 @@ def read(source: Path, cfg: DictConfig, sink: ImageSink) -> Recording:
         if calibration is None:
             calibration = calib
         elif not (cfg.calibration or cfg.cameras) and not same_calibration(calibration, calib):
-            raise ValueError(
+            raise RecordingError(
                 f"{path}: CameraInfo differs from that of {bags[0][1]}; one dataset has one "
                 "calibration: ingest the bags separately or set 'calibration' / 'cameras'"
             )

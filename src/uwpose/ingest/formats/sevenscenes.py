@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig
 
+from uwpose.errors import RecordingError
 from uwpose.geometry import quat_from_matrix
 from uwpose.ingest.calib import camera_entry
 from uwpose.ingest.config import plain
@@ -50,7 +51,7 @@ def native_splits(source: Path) -> dict[str, str]:
         for number, line in enumerate(path.read_text(encoding="utf-8").split(), start=1):
             match = re.fullmatch(r"sequence(\d+)", line.strip())
             if match is None:
-                raise ValueError(f"{path}: entry {number}: expected 'sequenceN', got {line!r}")
+                raise RecordingError(f"{path}: entry {number}: expected 'sequenceN', got {line!r}")
             out[f"seq-{int(match.group(1)):02d}"] = split
     return out
 
@@ -59,9 +60,9 @@ def _pose(path: Path) -> tuple[np.ndarray, np.ndarray]:
     try:
         matrix = np.loadtxt(path, dtype=np.float64).reshape(4, 4)
     except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: expected a 4x4 camera-to-world matrix ({exc})") from None
+        raise RecordingError(f"{path}: expected a 4x4 camera-to-world matrix ({exc})") from None
     if not np.all(np.isfinite(matrix)):
-        raise ValueError(f"{path}: the pose matrix has non-finite values")
+        raise RecordingError(f"{path}: the pose matrix has non-finite values")
     return matrix[:3, 3], quat_from_matrix(matrix[:3, :3])
 
 
@@ -70,7 +71,7 @@ def _sequence(
 ) -> RawSequence:
     images = sorted(folder.glob("frame-*.color.png"))
     if not images:
-        raise ValueError(f"{folder}: no frame-*.color.png images")
+        raise RecordingError(f"{folder}: no frame-*.color.png images")
     frames = [int(_FRAME.search(p.name).group(1)) for p in images]  # type: ignore[union-attr]
     poses = [_pose(folder / f"frame-{f:06d}.pose.txt") for f in frames]
     paths = [

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig
 
+from uwpose.errors import RecordingError
 from uwpose.ingest.formats.common import (
     body_camera_from_config,
     floats,
@@ -54,7 +55,7 @@ def _stamp(text: str, path: Path, line: int) -> int:
     try:
         return seconds_to_ns(text)
     except ValueError as exc:
-        raise ValueError(f"{path}: line {line}: {exc}") from None
+        raise RecordingError(f"{path}: line {line}: {exc}") from None
 
 
 def read_images(folder: Path, listing: str, side: str, name: str, sink: ImageSink) -> Frames:
@@ -65,7 +66,7 @@ def read_images(folder: Path, listing: str, side: str, name: str, sink: ImageSin
         stamps.append(_stamp(fields[0], path, line))
         paths.append(sink.copy_file(side, name, f"{stem}{index:06d}", folder / fields[1]))
     if not paths:
-        raise ValueError(f"{path}: no images listed")
+        raise RecordingError(f"{path}: no images listed")
     frames = Frames(np.asarray(stamps, dtype=np.int64), paths)
     check_increasing(frames.stamps_ns, str(path))
     return frames
@@ -77,7 +78,7 @@ def read_trajectory(path: Path) -> PoseTrack:
         stamps.append(_stamp(fields[0], path, line))
         rows.append(floats(fields, slice(1, 8), path, line))
     if not rows:
-        raise ValueError(f"{path}: no poses")
+        raise RecordingError(f"{path}: no poses")
     data = np.asarray(rows, dtype=np.float64)
     quats = data[:, [6, 3, 4, 5]]  # qx qy qz qw -> w, x, y, z
     return PoseTrack.build(stamps, data[:, :3], quats, str(path))
