@@ -15,6 +15,7 @@ stages:
         - src/uwpose/__init__.py
         - src/uwpose/atomic.py
         - src/uwpose/config.py
+        - src/uwpose/errors.py
         - src/uwpose/geometry.py
         - conf/scenarios
         - conf/scenes
@@ -33,6 +34,7 @@ stages:
         - src/uwpose/atomic.py
         - src/uwpose/config.py
         - src/uwpose/dataset.py
+        - src/uwpose/errors.py
         - src/uwpose/geometry.py
         - conf/ingest
       outs:
@@ -53,6 +55,7 @@ stages:
         - src/uwpose/atomic.py
         - src/uwpose/config.py
         - src/uwpose/dataset.py
+        - src/uwpose/errors.py
         - src/uwpose/geometry.py
         - conf/ingest/default.yaml    # the defaults the recording's config is merged onto
       outs:
@@ -66,6 +69,7 @@ stages:
       - src/uwpose/__init__.py
       - src/uwpose/atomic.py
       - src/uwpose/dataset.py
+      - src/uwpose/errors.py
       - src/uwpose/geometry.py
     outs:
       - data/datasets/tank1_aug
@@ -80,6 +84,7 @@ stages:
         - src/uwpose/__init__.py
         - src/uwpose/atomic.py
         - src/uwpose/dataset.py
+        - src/uwpose/errors.py
       outs:
         - data/normalised/${item}
 
@@ -104,6 +109,8 @@ stages:
       - src/uwpose/atomic.py
       - src/uwpose/config.py
       - src/uwpose/dataset.py
+      - src/uwpose/entry.py
+      - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - src/uwpose/markdown.py
       - src/uwpose/normalise.py
@@ -169,6 +176,8 @@ stages:
       - src/uwpose/atomic.py
       - src/uwpose/config.py
       - src/uwpose/dataset.py
+      - src/uwpose/entry.py
+      - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - src/uwpose/normalise.py
       - conf/evaluate.yaml
@@ -215,6 +224,8 @@ stages:
       - src/uwpose/atomic.py
       - src/uwpose/config.py
       - src/uwpose/dataset.py
+      - src/uwpose/entry.py
+      - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - src/uwpose/normalise.py
       - src/uwpose/rundir.py
@@ -235,6 +246,7 @@ stages:
       - src/uwpose/__init__.py
       - src/uwpose/atomic.py
       - src/uwpose/config.py
+      - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - src/uwpose/markdown.py
       - src/uwpose/tracking.py

@@ -32,8 +32,9 @@ PACKAGE = "uwpose"
 
 # Modules not walked nor required: they cannot change a stage's outputs.
 EXEMPT_MODULES = {
-    # Argument parsing and dispatch; the stage modules import it only for UserError.
-    # Walking it would also pull in every verb through the VERBS table.
+    # Argument parsing and dispatch, above the stages: no stage module imports it
+    # (test_no_stage_module_imports_the_cli). Walking it would pull in every verb
+    # through the VERBS table.
     "uwpose.cli",
 }
 # Imports (importer, imported) that never run in a stage.
@@ -337,7 +338,22 @@ def test_checker_follows_lazy_relative_and_submodule_imports() -> None:
     # `from uwpose import tracking`: the submodule, and the package that runs first.
     assert "src/uwpose/tracking.py" in needs
     assert "src/uwpose/__init__.py" in needs
-    # Exempt: cli (imported for UserError) and inference (only for uwpose.load).
+    # The error policy's modules: the Hydra entry's wrapper and the error classes.
+    assert "src/uwpose/entry.py" in needs and "src/uwpose/errors.py" in needs
+    # Exempt: cli (no stage imports it) and inference (only for uwpose.load).
     assert "src/uwpose/cli.py" not in needs
     assert "src/uwpose/inference.py" not in needs
     assert "conf/train.yaml" in needs and "conf/model" in needs
+
+
+def test_no_stage_module_imports_the_cli() -> None:
+    # The CLI sits above the stages: they share uwpose.entry and uwpose.errors instead.
+    for verb_module in sorted(set(cli.VERBS.values())):
+        for need in closure(verb_module):
+            path = Path(need.path)
+            if path.suffix != ".py":
+                continue
+            parts = path.relative_to("src").with_suffix("").parts
+            module = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            imported = {name for name, _ in scan(module)[0]}
+            assert "uwpose.cli" not in imported, f"{module} ({need.chain}) imports uwpose.cli"

@@ -28,6 +28,7 @@ stages:
       - src/uwpose/__init__.py
       - src/uwpose/atomic.py
       - src/uwpose/config.py
+      - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - conf/scenarios
       - conf/scenes
@@ -52,6 +53,7 @@ stages:
       - src/uwpose/atomic.py
       - src/uwpose/config.py
       - src/uwpose/dataset.py
+      - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - conf/ingest
     outs:
@@ -71,6 +73,7 @@ stages:
       - src/uwpose/__init__.py
       - src/uwpose/atomic.py
       - src/uwpose/dataset.py
+      - src/uwpose/errors.py
     outs:
       - data/turbidity/normalised/${item.water}-seed${item.seed}
 
@@ -101,6 +104,8 @@ stages:
       - src/uwpose/atomic.py
       - src/uwpose/config.py
       - src/uwpose/dataset.py
+      - src/uwpose/entry.py
+      - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - src/uwpose/markdown.py
       - src/uwpose/normalise.py
@@ -148,6 +153,8 @@ stages:
       - src/uwpose/atomic.py
       - src/uwpose/config.py
       - src/uwpose/dataset.py
+      - src/uwpose/entry.py
+      - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - src/uwpose/normalise.py
       - conf/evaluate.yaml
@@ -174,6 +181,7 @@ stages:
       - src/uwpose/__init__.py
       - src/uwpose/atomic.py
       - src/uwpose/config.py
+      - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - src/uwpose/markdown.py
       - src/uwpose/metrics.py
