@@ -20,6 +20,7 @@ import pytest
 import torch
 
 from conftest import tiny_cfg, write_toy_dataset
+from uwpose import entry
 from uwpose.normalise import normalise_dataset
 from uwpose.train import _task, fit, prepare
 
@@ -265,9 +266,8 @@ def test_an_unwritable_run_dir_is_refused_before_any_work(toy: Path, tmp_path: P
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     run_dir = blocker / "run"
-    with pytest.raises(SystemExit) as info:
-        _task(tiny_cfg(toy, "toy", run_dir, ONE_THREAD))
-    assert info.value.code == 2
+    cfg = tiny_cfg(toy, "toy", run_dir, ONE_THREAD)
+    assert entry.run("train", lambda: _task(cfg)) == 2  # the wrapper of uwpose train
     assert capsys.readouterr().err == (
         f"uwpose train: error: run_dir {run_dir}: cannot create it, {blocker} is not a writable "
         "directory\n"
