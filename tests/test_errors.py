@@ -358,3 +358,17 @@ def test_input_error_message_is_one_line() -> None:
     assert entry.input_error_message(ConfigError("a: b\n  c")) == "a: b c"
     assert entry.input_error_message(ZeroDivisionError("x")) is None
     assert entry.input_error_message(OSError("disk")) is None  # not the user's input
+
+
+def test_a_target_that_names_no_class_is_an_input_error() -> None:
+    from hydra.errors import InstantiationException
+
+    typo = InstantiationException(
+        "Error locating target 'torch.optim.Adamm', set env var HYDRA_FULL_ERROR=1 to see "
+        "chained exception.\nfull_key: optimizer"
+    )
+    assert entry.input_error_message(typo) == (
+        "optimizer._target_: Error locating target 'torch.optim.Adamm'"
+    )
+    # Any other instantiation error wraps a constructor's exception: a bug, a traceback.
+    assert entry.input_error_message(InstantiationException("Error in call to target")) is None

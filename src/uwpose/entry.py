@@ -52,8 +52,16 @@ def input_error_message(exc: BaseException) -> str | None:
     if "hydra" in sys.modules:
         from hydra.errors import CompactHydraException, InstantiationException
 
-        # An instantiation error wraps a constructor's exception: uwpose's, or a bug.
-        if isinstance(exc, CompactHydraException) and not isinstance(exc, InstantiationException):
+        # An instantiation error wraps a constructor's exception (uwpose's, or a bug),
+        # except a `_target_` that names no class: a typo in the user's config.
+        if isinstance(exc, InstantiationException):
+            lines = str(exc).splitlines()
+            if not lines or not lines[0].startswith("Error locating target"):
+                return None
+            what = lines[0].split(", set env var HYDRA_FULL_ERROR")[0]
+            keys = [ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("full_key:")]
+            return f"{keys[0]}._target_: {what}" if keys else what
+        if isinstance(exc, CompactHydraException):
             cause = exc.__cause__
             parts = [str(exc), str(cause) if cause is not None else ""]
             return _one_line("\n".join(parts)) or type(exc).__name__

@@ -42,7 +42,7 @@ CLOSE_FIELDS = ("position_min", "position_max", "image_mean", "image_std")
 
 
 def check_normalisation(norm: dict[str, Any], stats: dict[str, Any], where: str, stats_path: Path):
-    """Raise ValueError unless the checkpoint was trained on these statistics."""
+    """Raise CheckpointError unless the checkpoint was trained on these statistics."""
     for key in EXACT_FIELDS + CLOSE_FIELDS:
         if key not in norm:
             raise CheckpointError(f"{where}: hparams.normalisation has no field {key!r}")

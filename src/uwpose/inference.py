@@ -40,7 +40,7 @@ class Pose(geometry.Pose):
 
 
 def check_image(image: Any, where: str = "image") -> np.ndarray:
-    """``image`` if it is uint8 (H, W, 3); else a ValueError that says what it is."""
+    """``image`` if it is uint8 (H, W, 3); else an ImageError that says what it is."""
     if not isinstance(image, np.ndarray):
         raise ImageError(f"{where}: expected a numpy array, got {type(image).__name__}")
     if image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 1):

@@ -8,7 +8,7 @@ optics (blur), sensor (brightness, contrast, noise), then uint8 quantisation.
 
 Every op is ``{p: probability per image, <name>: [min, max], ...}`` and is drawn per
 image from the caller's ``torch.Generator``, so the global RNG is never advanced.
-An absent or null op is off; unknown keys and bad ranges raise ValueError naming the key.
+An absent or null op is off; unknown keys and bad ranges raise ConfigError naming the key.
 """
 
 from __future__ import annotations

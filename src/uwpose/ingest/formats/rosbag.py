@@ -106,7 +106,7 @@ def _open(path: Path) -> Iterator[Any]:
 
 
 def _messages(reader: Any, connections: list, path: Path) -> Iterator[tuple[Any, Any]]:
-    """(connection, deserialised message) in log order; damage becomes a ValueError."""
+    """(connection, deserialised message) in log order; damage becomes a RecordingError."""
     stream = reader.messages(connections=connections)
     while True:
         try:
