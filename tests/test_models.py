@@ -310,6 +310,11 @@ def test_beta_in_words() -> None:
     _, lq = pose_terms(q[:, :3], turned, q[:, :3], q)
     assert 3.0 * lq.item() == pytest.approx(1.0, rel=1e-5)  # costs as much as 1 m
     assert metre_equivalent_deg(0.25) == 180.0
+    assert metre_equivalent_deg(0.7) == 180.0  # sqrt(2) * 0.7 < 1: no turn costs 1 m
+    assert metre_equivalent_deg(0.75) == pytest.approx(167.2, abs=0.1)
+    # Per centimetre: beta 0.5 -> 2.29 deg, beta 1 -> 1.15 deg (small angles: 2 cm / beta rad).
+    assert metre_equivalent_deg(0.5, 0.01) == pytest.approx(2.292, abs=0.001)
+    assert metre_equivalent_deg(1.0, 0.01) == pytest.approx(1.146, abs=0.001)
 
 
 def test_loss_configs_compose_and_position_units_are_checked() -> None:

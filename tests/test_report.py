@@ -214,7 +214,14 @@ def test_orientation_check_retrieval_and_beta_in_words(evals: Path, tmp_path: Pa
     assert "best model posenet_googlenet 0.05 m against retrieval's 0.08 m" in retrieval
     assert "beats it by 1.60x" in retrieval
     assert "- **Simulator**: best model poselstm_resnet50 0.02 m" in retrieval
-    assert "beta 3 on metres: 1 m of position error costs as much as 38.4°" in text
+    assert (
+        "beta 3 on metres: 1 cm of position error costs as much as 0.382° of orientation "
+        "error, 1 m as much as 38.4°." in text
+    )
+    assert report.beta_in_words(0.5) == (
+        "- beta 0.5 on metres: 1 cm of position error costs as much as 2.29° of orientation "
+        "error, 1 m more than any rotation (180° costs as much as 0.71 m)."
+    )
 
 
 def test_orientation_is_not_checked_where_the_dataset_hardly_rotates(tmp_path: Path):

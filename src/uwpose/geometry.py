@@ -187,12 +187,16 @@ def euler_rpy_deg(q_wxyz: ArrayLike) -> np.ndarray:
     return rotation_from_quat(q_wxyz).as_euler("xyz", degrees=True)
 
 
-def metre_equivalent_deg(beta: float) -> float:
-    """The rotation angle (deg) whose quaternion distance, times beta, costs as much as 1.
+def metre_equivalent_deg(beta: float, metres: float = 1.0) -> float:
+    """The rotation angle (deg) whose quaternion distance, times beta, costs as much as
+    ``metres`` of position error (metric loss): "1 cm costs as much as this many degrees".
 
-    With metric positions: "1 m of position error costs as much as this many degrees".
-    beta * 2 sin(theta / 4) = 1; beyond beta < 0.5 no rotation costs that much (180 deg).
+    beta * 2 sin(theta / 4) = metres. Quaternions on one hemisphere are at most sqrt(2)
+    apart (180 deg), so where metres / beta exceeds that, no rotation costs as much: 180.
     """
-    if beta <= 0.5:
-        return 180.0 if beta > 0 else math.inf
-    return math.degrees(4.0 * math.asin(1.0 / (2.0 * beta)))
+    if beta <= 0:
+        return math.inf
+    ratio = metres / (2.0 * beta)
+    if ratio >= math.sqrt(0.5):
+        return 180.0
+    return math.degrees(4.0 * math.asin(ratio))

@@ -20,6 +20,7 @@ main table's seed (``train.seed``).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -337,6 +338,21 @@ def retrieval_lines(results: Results) -> list[str]:
     return lines
 
 
+def beta_in_words(beta: float) -> str:
+    """What a metric-loss beta trades: per centimetre, and per metre where a turn can."""
+    per_cm = f"{metre_equivalent_deg(beta, 0.01):.3g}°"
+    per_m = metre_equivalent_deg(beta)
+    metre = (
+        f"1 m as much as {per_m:.3g}°"
+        if per_m < 180.0
+        else f"1 m more than any rotation (180° costs as much as {beta * math.sqrt(2):.2g} m)"
+    )
+    return (
+        f"- beta {beta:g} on metres: 1 cm of position error costs as much as {per_cm} of "
+        f"orientation error, {metre}."
+    )
+
+
 def beta_lines(results: Results) -> list[str]:
     """What the loss weight meant for the models in the table."""
     seen = sorted({(str(b.get("position_units", "normalised")), b.get("beta"))
@@ -346,11 +362,7 @@ def beta_lines(results: Results) -> list[str]:
         if beta is None:
             lines.append("- learned weights (Kendall and Cipolla): no fixed beta.")
         elif units == "metric":
-            lines.append(
-                f"- beta {float(beta):g} on metres: 1 m of position error costs as much as "
-                f"{metre_equivalent_deg(float(beta)):.3g}° of orientation error "
-                f"(1 cm as much as {metre_equivalent_deg(float(beta)) / 100:.2g}°)."
-            )
+            lines.append(beta_in_words(float(beta)))
         else:
             lines.append(
                 f"- beta {float(beta):g} on normalised positions (`loss=paper`): one unit is "
