@@ -24,7 +24,7 @@ train:
   crop: 56                 # centre crop (paper: 224)
   batch_size: 32
   max_epochs: 10
-  beta: 1                  # metric loss (conf/loss/metric.yaml): 1 m costs like 120 deg
+  beta: 0.5                # metric loss (conf/loss/metric.yaml): 1 cm costs like 2.3 deg
   seed: 42                 # the results table's training seed
   seeds: []                # further seeds: every model is trained and tested again with
                            # each (dvc.yaml train_seed); the report shows the spread

@@ -9,7 +9,7 @@ defaults:
   - override /trainer: cpu
 
 # The recipe is the winner of benchmarks/ablate_recipe.py (docs/recipe.md), chosen on
-# validation medians: metric loss with beta 1 (conf/loss/metric.yaml), batch 32, no
+# validation medians: metric loss with beta 0.5 (conf/loss/metric.yaml), batch 32, no
 # gradient clipping, no auxiliary heads.
 data:
   batch_size: 32         # 16 was unstable under the one-cycle peak (tank 2: 4.6 -> 25 cm)
