@@ -107,7 +107,7 @@ def test_each_run_file_alone_makes_the_run_dir_used(toy: Path, tmp_path: Path) -
     ("override", "message"),
     [
         ("seed=7", "was trained with seed 42, this run has seed 7"),
-        ("loss.beta=10", "was trained with loss.beta=1.0, this run has loss.beta=10"),
+        ("loss.beta=10", "was trained with loss.beta=0.5, this run has loss.beta=10"),
         ("data.name=tank1", 'was trained with data.name="toy", this run has data.name="tank1"'),
         (
             "+optimizer.amsgrad=true",
@@ -166,7 +166,7 @@ def test_checkpoints_and_summary_record_the_run(finished: Path) -> None:
         assert run["seed"] == 42 and summary["seed"] == 42
         assert run["dataset_fingerprint"] == summary["dataset_fingerprint"]
         assert run["config_sha256"] == summary["config_sha256"]
-        assert "run_dir" not in run["config"] and run["config"]["loss.beta"] == 1.0
+        assert "run_dir" not in run["config"] and run["config"]["loss.beta"] == 0.5
     best = torch.load(finished / "best.ckpt", weights_only=False)
     assert best["epoch"] == summary["best_epoch"] == 0
 
