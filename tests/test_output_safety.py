@@ -304,3 +304,44 @@ def test_a_killed_writers_orphaned_child_does_not_keep_the_lock(tmp_path) -> Non
     assert done.returncode == -9 and (tmp_path / ".out.json.lock").exists()
     write_json(target, {"again": True})  # refused while the orphan held the lock
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.json"]
+
+
+RUN_HOLDER = """
+import sys, time
+from pathlib import Path
+from uwpose.atomic import exclusive
+run_dir, ready, go = (Path(a) for a in sys.argv[1:])
+with exclusive(run_dir, "run_dir"):
+    ready.write_text("")
+    while not go.exists():
+        time.sleep(0.02)
+"""
+
+
+def test_a_training_run_holds_its_run_dir_from_start_to_end(toy_dataset, tmp_path) -> None:
+    """A second `uwpose train` into a run_dir being trained is refused before any work,
+    and a finished run leaves no lock file beside its run_dir."""
+    from conftest import tiny_cfg
+    from uwpose.train import run_train
+
+    normalised = normalise_dataset(toy_dataset(), tmp_path / "norm", size=40).root
+    run_dir, ready, go = tmp_path / "models" / "run", tmp_path / "ready", tmp_path / "go"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    child = subprocess.Popen(
+        [sys.executable, "-c", RUN_HOLDER, str(run_dir), str(ready), str(go)], env=env
+    )
+    try:
+        wait_for(ready, child)
+        with pytest.raises(OutputError) as info:
+            run_train(tiny_cfg(normalised, "toy", run_dir, "threads=1"))
+        assert str(info.value) == (
+            f"{run_dir}: another uwpose process (pid {child.pid} on {socket.gethostname()}) is "
+            "writing it; wait for it or choose another output"
+        )
+        assert not run_dir.exists()
+    finally:
+        go.write_text("")
+        assert child.wait(timeout=60) == 0
+    summary = run_train(tiny_cfg(normalised, "toy", run_dir, "threads=1"))
+    assert summary["checkpoint"] == "best.ckpt"
+    assert sorted(p.name for p in run_dir.parent.iterdir()) == ["run"]

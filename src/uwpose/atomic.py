@@ -221,6 +221,21 @@ def _locked(target: Path) -> Iterator[None]:
         _release(fd, _lock_path(target))
 
 
+@contextlib.contextmanager
+def exclusive(target: str | os.PathLike, what: str) -> Iterator[None]:
+    """Hold ``target``'s writer lock for a whole job (a training run over its run_dir).
+
+    The lock is the one every atomic write of ``target`` takes (``.NAME.lock`` beside
+    it), so a second job, or a stage replacing the folder whole, is refused with an
+    OutputError naming the holder while this one runs. ``what`` names the setting.
+    """
+    target = Path(target)
+    check_output_target(target, what)
+    _make_parent(target)
+    with _locked(target):
+        yield
+
+
 def _full_error(exc: BaseException, target: Path) -> OutputError | None:
     """The OutputError naming ``target`` for a full file system; None for other errors."""
     if not isinstance(exc, OSError) or exc.errno not in _FULL_ERRNOS:

@@ -15,6 +15,7 @@ training step; a run that ends without a finite validation result fails.
 
 from __future__ import annotations
 
+import os
 import sys
 import warnings
 from collections.abc import Iterator
@@ -117,6 +118,7 @@ def run_tags(cfg: DictConfig, model: Any, datamodule: Any) -> dict[str, str]:
         "git_commit": tracking.git_commit(),
         "dataset_fingerprint": str(datamodule.normalised.stats.get("source_fingerprint")),
         "uwpose.run_dir": str(cfg.run_dir),
+        **tracking.source_tags("uwpose train"),
     }
     parent = tracking.sweep_parent_run_id()
     if parent:
@@ -389,9 +391,24 @@ def fit(prep: Prepared) -> dict[str, Any]:
     return summary
 
 
+@contextmanager
+def holding_run_dir(cfg: DictConfig) -> Iterator[None]:
+    """The whole run holds run_dir's lock: a second `uwpose train` into the same run_dir
+    is refused while this one runs (two runs writing one folder mixed their checkpoints
+    and summaries). DDP ranks started as processes of their own run under rank 0's."""
+    from uwpose.atomic import exclusive
+
+    if int(os.environ.get("LOCAL_RANK", "0")) > 0 or int(os.environ.get("RANK", "0")) > 0:
+        yield
+        return
+    with exclusive(Path(str(cfg.run_dir)), "run_dir"):
+        yield
+
+
 def run_train(cfg: DictConfig) -> dict[str, Any]:
     """Train one model as ``cfg`` says; returns train_summary.json's content."""
-    return fit(prepare(cfg))
+    with holding_run_dir(cfg):
+        return fit(prepare(cfg))
 
 
 def _is_sweep_trial() -> bool:
@@ -402,8 +419,9 @@ def _is_sweep_trial() -> bool:
 
 
 def _task(cfg: DictConfig) -> float:
-    prep = prepare(cfg)  # input errors: uwpose.entry reports them (one line, exit 2)
-    summary = fit(prep)
+    with holding_run_dir(cfg):
+        prep = prepare(cfg)  # input errors: uwpose.entry reports them (one line, exit 2)
+        summary = fit(prep)
     if summary["failure"]:
         print(f"uwpose train: error: {prep.run_dir}: {summary['failure']}", file=sys.stderr)
         if _is_sweep_trial():
