@@ -415,6 +415,9 @@ def test_mlflow_run_has_tags_params_metrics_and_artifacts(trained: Trained) -> N
     assert tags["head"] == "affine" and tags["dataset"] == "floor"
     assert tags["beta"] == str(float(prep.cfg.loss.beta)) and tags["position_units"] == "metric"
     assert tags["dataset_fingerprint"] == summary["dataset_fingerprint"] and tags["git_commit"]
+    # MLflow's own source tags, which its UI shows beside the run.
+    assert tags["mlflow.source.name"] == "uwpose train"
+    assert tags["mlflow.source.git.commit"] == tags["git_commit"].removesuffix("-dirty")
     assert run.data.params["model.backbone"] == "googlenet"
     assert run.data.params["loss.beta"] == str(float(prep.cfg.loss.beta))
     assert all(len(v) <= 250 for v in run.data.params.values())
