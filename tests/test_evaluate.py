@@ -146,7 +146,7 @@ def test_evaluate_writes_every_output_with_metrics(setup, tmp_path: Path):
     assert saved == json.loads(json.dumps(result))
     assert saved["n"] == 7 and saved["model"] == "posenet_resnet18" and saved["split"] == "test"
     assert saved["backbone"] == "resnet18" and saved["mlflow_run_id"] is None
-    assert set(saved["position_error_m"]) == {"mean", "median", "p75", "p90", "p95", "max"}
+    assert set(saved["position_error_m"]) == {"mean", "median", "rmse", "p75", "p90", "p95", "max"}
     assert set(saved["rpy_error_deg"]) == {"roll", "pitch", "yaw"}
     assert list(saved["accuracy"]) == ["1cm_1deg", "2.5cm_2deg", "5cm_5deg"]
     assert saved["inference_ms_per_image"] > 0
@@ -387,3 +387,28 @@ def test_one_multirun_evaluates_each_pass_into_its_folder(setup, tmp_path, monke
     assert "skip_missing_split: expected true, false or a list of splits, got 'maybe'" in (
         capsys.readouterr().err
     )
+
+
+def test_evos_ape_on_the_tum_files_matches_metrics_json(setup, tmp_path: Path):
+    """The trajectories evaluate writes for evo, read back by evo itself: its APE (no
+    alignment, the default of `evo_ape`) gives the position and rotation statistics of
+    metrics.json, so uwpose's numbers and the field's tool agree."""
+    from evo.core import metrics as evo_metrics
+    from evo.core import sync
+    from evo.tools import file_interface
+
+    out = tmp_path / "eval"
+    result = run_evaluate(_cfg(setup, out))
+    reference = file_interface.read_tum_trajectory_file(str(out / "true.tum"))
+    estimate = file_interface.read_tum_trajectory_file(str(out / "pred.tum"))
+    reference, estimate = sync.associate_trajectories(reference, estimate, max_diff=1e-6)
+    assert reference.num_poses == estimate.num_poses == result["n"] == 7
+    for relation, ours in (
+        (evo_metrics.PoseRelation.translation_part, result["position_error_m"]),
+        (evo_metrics.PoseRelation.rotation_angle_deg, result["orientation_error_deg"]),
+    ):
+        ape = evo_metrics.APE(relation)
+        ape.process_data((reference, estimate))
+        theirs = ape.get_all_statistics()
+        for key in ("mean", "median", "rmse", "max"):
+            assert ours[key] == pytest.approx(theirs[key], rel=1e-6, abs=1e-7), (relation, key)

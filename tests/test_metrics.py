@@ -82,9 +82,11 @@ def test_roll_pitch_yaw_error_in_degrees_and_wrapped():
 
 def test_summary_statistics_of_known_array():
     stats = metrics.summary(np.arange(1, 101, dtype=float))
+    rmse = (101 * 201 / 6) ** 0.5  # sqrt of the mean of k^2 over 1..100
     assert stats == pytest.approx(
-        {"mean": 50.5, "median": 50.5, "p75": 75.25, "p90": 90.1, "p95": 95.05, "max": 100.0}
-    )
+        {"mean": 50.5, "median": 50.5, "rmse": rmse, "p75": 75.25, "p90": 90.1, "p95": 95.05,
+         "max": 100.0}
+    )  # fmt: skip
     with pytest.raises(ValueError, match="finite"):
         metrics.summary(np.array([1.0, np.nan]))
 

@@ -19,7 +19,7 @@ import numpy as np
 from uwpose.errors import CheckpointError, ConfigError
 from uwpose.geometry import euler_rpy_deg, orientation_error_deg, position_error
 
-STAT_NAMES = ("mean", "median", "p75", "p90", "p95", "max")
+STAT_NAMES = ("mean", "median", "rmse", "p75", "p90", "p95", "max")
 AXES = ("x", "y", "z")
 RPY = ("roll", "pitch", "yaw")
 
@@ -103,7 +103,8 @@ def pose_errors(
 
 
 def summary(errors: np.ndarray) -> dict[str, float]:
-    """mean, median, p75, p90, p95, max of a 1-D error array (all values counted)."""
+    """mean, median, RMSE (as evo's APE reports it), p75, p90, p95, max of a 1-D error
+    array (all values counted)."""
     errors = np.asarray(errors, dtype=np.float64)
     if errors.size == 0 or not np.all(np.isfinite(errors)):
         raise ValueError("error statistics need a non-empty array of finite errors")
@@ -111,6 +112,7 @@ def summary(errors: np.ndarray) -> dict[str, float]:
     return {
         "mean": float(errors.mean()),
         "median": float(np.median(errors)),
+        "rmse": float(np.sqrt(np.mean(errors**2))),
         "p75": float(p75),
         "p90": float(p90),
         "p95": float(p95),
