@@ -218,6 +218,9 @@ def test_orientation_check_retrieval_and_beta_in_words(evals: Path, tmp_path: Pa
         "beta 3 on metres: 1 cm of position error costs as much as 0.382° of orientation "
         "error, 1 m as much as 38.4°." in text
     )
+    details = text.split("## Details")[1].splitlines()
+    assert details[2].startswith("| Dataset | Model | n | RMSE position | p90 position |")
+    assert "| Tank 1 | Baseline model (GoogLeNet) | 5 | 0.05 m | 0.05 m |" in text
     assert report.beta_in_words(0.5) == (
         "- beta 0.5 on metres: 1 cm of position error costs as much as 2.29° of orientation "
         "error, 1 m more than any rotation (180° costs as much as 0.71 m)."

@@ -385,7 +385,7 @@ def details_table(results: Results) -> list[str]:
     thresholds: list[str] = []
     for block in results.metrics.values():
         thresholds += [k for k in block.get("accuracy", {}) if k not in thresholds]
-    header = ["Dataset", "Model", "n", "p90 position", "p90 orientation"]
+    header = ["Dataset", "Model", "n", "RMSE position", "p90 position", "p90 orientation"]
     header += [f"within {t.replace('_', ' / ')}" for t in thresholds] + ["ms / image"]
     rows = []
     for dataset in results.datasets:
@@ -398,6 +398,7 @@ def details_table(results: Results) -> list[str]:
             ms = block.get("inference_ms_per_image")
             rows.append(
                 [results.label(dataset), _label(name, MODELS), str(block.get("n", "?"))]
+                + [fmt(block["position_error_m"].get("rmse"), "m")]  # evo's APE figure
                 + [fmt(block["position_error_m"].get("p90"), "m")]
                 + [fmt(block["orientation_error_deg"].get("p90"), "deg")]
                 + [f"{accuracy[t]['fraction']:.1%}" if t in accuracy else "-" for t in thresholds]
