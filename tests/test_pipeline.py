@@ -90,6 +90,7 @@ def scratch_project(work: Path, params: dict) -> dict[str, str]:
     run(["git", "init", "-q"], work, env)
     run([DVC, "init", "-q"], work, env)
     shutil.copytree(ROOT / ".dvc" / "plots", work / ".dvc" / "plots")  # plot templates
+    shutil.copy2(ROOT / ".dvc" / "config", work / ".dvc" / "config")  # the offline page
     return env
 
 
@@ -190,6 +191,9 @@ def test_plots_show_renders_vega_and_png_files(project, tmp_path):
     out = tmp_path / "plots"
     run([DVC, "plots", "show", "--out", str(out)], work, env)
     html = (out / "index.html").read_text()
+    # Offline: the Vega scripts are inline (.dvc/plots/offline.html), nothing is fetched.
+    assert not re.search(r"<script[^>]+src=", html) and "cdn.jsdelivr" not in html
+    assert "<!-- vega-embed 6." in html and html.count("vegaEmbed(") >= len(CELLS)
     images = re.findall(r'<img src="([^"]+\.png)"', html)
     for cell in CELLS:
         for figure in ("trajectory", "error_cdf", "error_time"):
