@@ -412,3 +412,34 @@ def test_evos_ape_on_the_tum_files_matches_metrics_json(setup, tmp_path: Path):
         theirs = ape.get_all_statistics()
         for key in ("mean", "median", "rmse", "max"):
             assert ours[key] == pytest.approx(theirs[key], rel=1e-6, abs=1e-7), (relation, key)
+
+
+def test_a_split_of_several_passes_gets_one_trajectory_per_pass(setup, tmp_path: Path):
+    """Passes of one split may share stamps (two dives both starting at 0 s): the split's
+    true.tum / pred.tum would let evo pair poses across passes, so each pass gets its own."""
+    from evo.tools import file_interface
+
+    normalised = tmp_path / "normalised" / "toy"
+    shutil.copytree(setup["normalised"], normalised)
+    frames_csv = normalised / "test" / "frames.csv"
+    with open(frames_csv, newline="", encoding="utf-8") as handle:
+        frames = list(csv.DictReader(handle))
+    for i, frame in enumerate(frames):  # dive 1 (rows 0-3) and dive/2 (rows 4-6), both from 0 s
+        frame["sequence"], frame["timestamp"] = ("dive 1", f"{i:.1f}") if i < 4 else (
+            "dive/2", f"{i - 4:.1f}")  # fmt: skip
+    with open(frames_csv, "w", newline="", encoding="utf-8") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(frames[0]))
+        writer.writeheader()
+        writer.writerows(frames)
+    out = tmp_path / "eval"
+    run_evaluate(_cfg(setup, out, f"data.root={normalised}"))
+    assert sorted(p.name for p in (out / "sequences").iterdir()) == [
+        "dive_1.pred.tum", "dive_1.true.tum", "dive_2.pred.tum", "dive_2.true.tum"]  # fmt: skip
+    truth = np.load(normalised / "test" / "poses.npy")
+    for name, rows in (("dive_1", slice(0, 4)), ("dive_2", slice(4, 7))):
+        trajectory = file_interface.read_tum_trajectory_file(
+            str(out / "sequences" / f"{name}.true.tum")
+        )
+        np.testing.assert_allclose(trajectory.positions_xyz, truth[rows, :3], atol=1e-8)
+    run_evaluate(_cfg(setup, tmp_path / "one"))  # one pass: no sequences folder
+    assert not (tmp_path / "one" / "sequences").exists()

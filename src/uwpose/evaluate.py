@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import os
 import pickle
+import re
 import sys
 import time
 from pathlib import Path
@@ -236,6 +237,19 @@ def write_tum(path: Path, timestamps: np.ndarray, poses: np.ndarray) -> None:
             handle.write(f"{t:.9f} " + " ".join(f"{v:.9f}" for v in (*p, *q)) + "\n")
 
 
+def sequence_rows(frames: list[dict[str, str]]) -> dict[str, np.ndarray]:
+    """Row indices of each sequence (pass) of a split, by a file-safe name; {} where the
+    split holds a single sequence (its true.tum / pred.tum are that pass already)."""
+    names = np.array([frame.get("sequence", "") for frame in frames], dtype=object)
+    unique = list(dict.fromkeys(names))
+    if len(unique) < 2:
+        return {}
+    safe = {name: re.sub(r"[^A-Za-z0-9._-]", "_", str(name)) or "sequence" for name in unique}
+    if len(set(safe.values())) < len(unique):  # two names alike once made safe: number them
+        safe = {name: f"{i:02d}-{safe[name]}" for i, name in enumerate(unique)}
+    return {safe[name]: np.flatnonzero(names == name) for name in unique}
+
+
 def _train_summary(checkpoint: Path, cfg: DictConfig, model) -> dict[str, Any] | None:
     """The training summary of the checkpoint's run; None only under allow_missing_summary.
 
@@ -382,6 +396,13 @@ def _write_outputs(
         write_predictions(tmp / "predictions.csv", split.frames, split.poses, pred, errors, nn_ids)
         write_tum(tmp / "true.tum", split.timestamps, split.poses)
         write_tum(tmp / "pred.tum", split.timestamps, pred)
+        for name, rows in sequence_rows(split.frames).items():
+            # One trajectory per pass as well: passes of one split may share stamps,
+            # which evo would pair across passes in the split's files.
+            write_tum(
+                tmp / "sequences" / f"{name}.true.tum", split.timestamps[rows], split.poses[rows]
+            )
+            write_tum(tmp / "sequences" / f"{name}.pred.tum", split.timestamps[rows], pred[rows])
         plots.write_all(tmp, split.timestamps, split.poses, pred, curves, title, cfg.plots.dpi)
         if cfg.mlflow.enabled and _run_id(summary):
             # Logged from the temporary directory: a failed log leaves no output either.
