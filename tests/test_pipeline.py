@@ -178,6 +178,48 @@ def test_mlflow_store_holds_one_run_per_model_and_dataset(project):
     assert all("test_position_error_m_median" in r.data.metrics for r in runs)
 
 
+@pytest.mark.server
+def test_the_mlflow_ui_lists_every_run_of_the_pipeline(project):
+    """`mlflow ui` on the pipeline's store, as the README says to start it, answers its
+    page and, through the REST API its page reads, every model x dataset run with its
+    test metrics and MLflow's source tags."""
+    import urllib.request
+
+    from conftest import mlflow_on_loopback
+
+    work, _ = project
+
+    def post(uri: str, path: str, body: dict) -> dict:
+        request = urllib.request.Request(
+            f"{uri}/api/2.0/mlflow/{path}",
+            data=json.dumps(body).encode(),
+            headers={"Content-Type": "application/json"},
+        )
+        with urllib.request.urlopen(request, timeout=30) as response:
+            return json.loads(response.read())
+
+    store = f"sqlite:///{work / 'mlflow.db'}"
+    with mlflow_on_loopback("ui", "--backend-store-uri", store, cwd=work) as uri:
+        with urllib.request.urlopen(uri, timeout=30) as response:
+            assert "<title>MLflow</title>" in response.read().decode()
+        experiments = post(uri, "experiments/search", {"max_results": 100})["experiments"]
+        ids = [e["experiment_id"] for e in experiments]
+        runs = post(uri, "runs/search", {"experiment_ids": ids, "max_results": 1000})["runs"]
+    tags = [{t["key"]: t["value"] for t in r["data"].get("tags", [])} for r in runs]
+    metrics = [{m["key"] for m in r["data"].get("metrics", [])} for r in runs]
+    ours = [i for i, t in enumerate(tags) if t.get("beta") == "30.0"]  # the fixture's repro
+    assert sorted(tags[i]["mlflow.runName"] for i in ours) == sorted(CELLS)
+    for i in ours:
+        assert "test_position_error_m_median" in metrics[i]
+        cell = tags[i]["mlflow.runName"]
+        unexplored = json.loads(
+            (work / "reports/eval-unexplored" / cell / "metrics.json").read_text()
+        )
+        # A dataset without an unexplored pass: its metrics.json says so, nothing is logged.
+        assert (unexplored["n"] > 0) == ("unexplored_position_error_m_median" in metrics[i])
+        assert tags[i]["mlflow.source.name"] == "uwpose train"
+
+
 def test_second_repro_runs_nothing(project):
     work, env = project
     status = run([DVC, "status"], work, env).stdout

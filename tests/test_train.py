@@ -726,52 +726,15 @@ def test_ddp_on_two_cpu_processes(floor: Path, tmp_path: Path) -> None:
     assert model.hparams.normalisation["dataset"] == "floor"
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.server
 def test_training_logs_to_a_real_mlflow_server(floor: Path, tmp_path: Path) -> None:
-    import time
-    import urllib.request
-
     from mlflow import MlflowClient
 
-    port = _free_port()
-    server = subprocess.Popen(
-        [
-            str(Path(sys.executable).parent / "mlflow"),
-            "server",
-            "--backend-store-uri",
-            f"sqlite:///{tmp_path / 'server.db'}",
-            "--artifacts-destination",
-            str(tmp_path / "server-artifacts"),
-            "--host",
-            "127.0.0.1",
-            "--port",
-            str(port),
-            "--workers",
-            "1",
-        ],
-        cwd=tmp_path,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    uri = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                urllib.request.urlopen(f"{uri}/health", timeout=2)
-                break
-            except OSError:
-                if time.monotonic() > deadline or server.poll() is not None:
-                    pytest.fail("mlflow server did not start")
-                time.sleep(0.5)
+    from conftest import mlflow_on_loopback
+
+    store = ["--backend-store-uri", f"sqlite:///{tmp_path / 'server.db'}"]
+    store += ["--artifacts-destination", str(tmp_path / "server-artifacts")]
+    with mlflow_on_loopback("server", *store, cwd=tmp_path) as uri:
         cfg = train_cfg(
             floor,
             tmp_path / "run",
@@ -784,6 +747,3 @@ def test_training_logs_to_a_real_mlflow_server(floor: Path, tmp_path: Path) -> N
         assert run.data.tags["model"] == "posenet_googlenet"
         assert "val/position_median_m" in run.data.metrics
         assert (tmp_path / "server-artifacts").is_dir()  # artifacts went through the server
-    finally:
-        server.terminate()
-        server.wait(timeout=30)
