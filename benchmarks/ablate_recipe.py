@@ -79,7 +79,7 @@ def val_baselines(normalised: Path) -> dict[str, float]:
     """Mean-pose and nearest-neighbour medians on the validation split (m, deg)."""
     from uwpose import baselines
     from uwpose.geometry import orientation_error_deg, position_error
-    from uwpose.normalise import load_normalised
+    from uwpose.normalised import load_normalised
 
     data = load_normalised(normalised)
     train, val = data.split("train"), data.split("val")

@@ -283,7 +283,7 @@ def normalised(toy_dataset, tmp_path: Path) -> Path:
 
 
 def test_a_truncated_images_npy_is_named_with_what_it_should_hold(normalised: Path) -> None:
-    from uwpose.normalise import load_normalised
+    from uwpose.normalised import load_normalised
 
     images = normalised / "train" / "images.npy"
     data = images.read_bytes()
@@ -308,7 +308,7 @@ def test_a_truncated_images_npy_is_named_with_what_it_should_hold(normalised: Pa
 def test_a_garbage_poses_npy_is_named_with_what_it_should_hold(
     normalised: Path, content, reason
 ) -> None:
-    from uwpose.normalise import load_normalised
+    from uwpose.normalised import load_normalised
 
     poses = normalised / "train" / "poses.npy"
     if content is None:
@@ -332,7 +332,7 @@ def test_an_oversized_crop_names_the_setting_and_the_stored_size(normalised: Pat
 
 
 def test_a_plain_state_dict_is_not_taken_for_a_checkpoint(tmp_path: Path) -> None:
-    from uwpose.evaluate import load_model
+    from uwpose.checkpoint import load_model
 
     path = plain_state_dict(tmp_path / "weights.pt")
     with pytest.raises(CheckpointError, match=r"a plain state dict \(1 tensors, e\.g\. "):

@@ -18,9 +18,10 @@ from scipy.spatial.transform import Rotation
 
 from uwpose import plots
 from uwpose.atomic import read_json, write_json
+from uwpose.checkpoint import load_model
 from uwpose.config import project_root, register_resolvers
 from uwpose.data import PoseDataModule
-from uwpose.evaluate import load_model, run_evaluate
+from uwpose.evaluate import run_evaluate
 from uwpose.geometry import quat_from_rotation
 from uwpose.models import PoseRegressor
 from uwpose.normalise import normalise_dataset

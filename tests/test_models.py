@@ -24,7 +24,7 @@ from uwpose.models import (
     quaternion_distance,
 )
 from uwpose.models.losses import pose_terms
-from uwpose.normalise import PositionScaler
+from uwpose.normalised import PositionScaler
 
 NORMALISATION = {
     "position_min": [-0.2, -0.3, 0.5],
@@ -186,6 +186,34 @@ def test_model_normalises_images_inside_and_denormalises_positions_exactly() -> 
     np.testing.assert_array_equal(position_m.numpy(), scaler.inverse(position.numpy()))
     with pytest.raises(TypeError, match="uint8 RGB images"):
         model(x.float())
+
+
+def test_torch_and_numpy_denormalisation_agree() -> None:
+    # One torch definition (uwpose.models.positions), shared by the model and the export,
+    # equals PositionScaler.inverse (uwpose.normalised), the zero-range axis included.
+    from uwpose.export import build_pipeline
+    from uwpose.models.positions import denormalise_positions, position_scaling
+
+    scaler = PositionScaler(
+        np.array(NORMALISATION["position_min"]), np.array(NORMALISATION["position_max"])
+    )
+    minimum, scale = position_scaling(NORMALISATION)
+    assert minimum.dtype == scale.dtype == torch.float64
+    np.testing.assert_array_equal(minimum.numpy(), scaler.minimum)
+    np.testing.assert_array_equal(scale.numpy(), scaler.scale)
+    assert scale[2] == 1.0  # zero range: only shifted
+    rng = np.random.default_rng(0)
+    normalised = torch.tensor(rng.uniform(-1.5, 1.5, (64, 3)), dtype=torch.float32)
+    metric = denormalise_positions(normalised, minimum, scale)
+    assert metric.dtype == torch.float64
+    np.testing.assert_array_equal(metric.numpy(), scaler.inverse(normalised.numpy()))
+    np.testing.assert_allclose(scaler.transform(metric.numpy()), normalised.numpy(), atol=1e-6)
+    # The exported graph de-normalises with the same buffers as the model.
+    model = make("resnet18").eval()
+    pipeline = build_pipeline(model)
+    for buffers in (pipeline, model):
+        assert torch.equal(buffers.position_min, minimum)
+        assert torch.equal(buffers.position_scale, scale)
 
 
 def test_unknown_backbone_and_head_name_the_known_ones() -> None:

@@ -11,7 +11,8 @@ from uwpose.augment import augment_stereo
 from uwpose.cli import main
 from uwpose.dataset import DatasetError, load_dataset
 from uwpose.geometry import Pose
-from uwpose.normalise import PositionScaler, load_normalised, normalise_dataset
+from uwpose.normalise import normalise_dataset
+from uwpose.normalised import PositionScaler, load_normalised
 
 
 def test_position_scaler_maps_training_range_to_unit_box_and_inverts_exactly():

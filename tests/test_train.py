@@ -39,7 +39,8 @@ from uwpose.dataset import DatasetError, Manifest, base_metadata, write_dataset
 from uwpose.geometry import canonical_quat
 from uwpose.models import PoseRegressor, WeightsError
 from uwpose.models.checkpoint_io import AtomicCheckpointIO
-from uwpose.normalise import load_normalised, normalise_dataset
+from uwpose.normalise import normalise_dataset
+from uwpose.normalised import load_normalised
 from uwpose.train import Prepared, fit, prepare
 
 IMAGE = 48  # rendered size; normalised to 40, cropped to 32

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import csv
 import os
-import pickle
 import sys
 import time
 from pathlib import Path
@@ -27,38 +26,17 @@ from omegaconf import DictConfig, OmegaConf
 
 from uwpose import baselines, metrics, plots, rundir
 from uwpose.atomic import atomic_dir, atomic_file, check_output_target, read_json, write_json
+from uwpose.checkpoint import CROP, DATASET, SOURCE_FINGERPRINT, check_normalisation, load_model
 from uwpose.config import project_root
-from uwpose.errors import CheckpointError, ConfigError, InputNotFoundError
-from uwpose.geometry import canonical_quat, quat_wxyz_to_xyzw
-from uwpose.normalise import STATS_NAME, NormalisedData, NormalisedSplit, load_normalised
+from uwpose.errors import CheckpointError, ConfigError
+from uwpose.geometry import canonical_quat
+from uwpose.normalised import STATS_NAME, NormalisedData, NormalisedSplit, load_normalised
 from uwpose.rundir import SUMMARY_NAME
+from uwpose.trajectory_io import write_tum
 
 FORMAT_NAME = "uwpose-metrics"
 FORMAT_VERSION = 1
 POSE_COLUMNS = ("px", "py", "pz", "qw", "qx", "qy", "qz")
-# Checkpoint normalisation fields that must equal the normalised directory's stats.json.
-EXACT_FIELDS = ("source_fingerprint", "image_size")
-CLOSE_FIELDS = ("position_min", "position_max", "image_mean", "image_std")
-
-
-def check_normalisation(norm: dict[str, Any], stats: dict[str, Any], where: str, stats_path: Path):
-    """Raise CheckpointError unless the checkpoint was trained on these statistics."""
-    for key in EXACT_FIELDS + CLOSE_FIELDS:
-        if key not in norm:
-            raise CheckpointError(f"{where}: hparams.normalisation has no field {key!r}")
-    for key in EXACT_FIELDS:
-        if norm[key] != stats.get(key):
-            raise CheckpointError(
-                f"{where}: normalisation.{key} is {norm[key]!r} but {stats_path} has "
-                f"{stats.get(key)!r}; evaluate the checkpoint on the data it was trained on "
-                "(retrain after re-normalising)"
-            )
-    for key in CLOSE_FIELDS:
-        if not np.allclose(norm[key], stats[key], rtol=0.0, atol=1e-9):
-            raise CheckpointError(
-                f"{where}: normalisation.{key} {norm[key]} differs from {stats_path} "
-                f"{stats[key]}; de-normalised positions would be wrong"
-            )
 
 
 def resolve_device(name: str):
@@ -69,64 +47,6 @@ def resolve_device(name: str):
     if name.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"device={name!r} but no CUDA device is available (use device=cpu)")
     return torch.device(name)
-
-
-def _numpy_safe_globals() -> list:
-    core = np._core if hasattr(np, "_core") else np.core  # numpy 2 renamed core to _core
-    dtypes = [getattr(np.dtypes, name) for name in np.dtypes.__all__]
-    return [core.multiarray._reconstruct, np.ndarray, np.dtype, *dtypes]
-
-
-def _foreign_checkpoint(checkpoint: Path) -> str | None:
-    """What a loadable file that Lightning cannot restore holds instead of a checkpoint."""
-    import torch
-
-    try:
-        with torch.serialization.safe_globals(_numpy_safe_globals()):
-            data = torch.load(checkpoint, map_location="cpu", weights_only=True)
-    except Exception:  # noqa: BLE001 - unreadable: the caller reports Lightning's reason
-        return None
-    if not isinstance(data, dict):
-        return f"holds a {type(data).__name__}, not a Lightning checkpoint"
-    if "state_dict" not in data:
-        tensors = [k for k, v in data.items() if isinstance(v, torch.Tensor)]
-        if tensors:
-            return (
-                f"a plain state dict ({len(tensors)} tensors, e.g. {tensors[0]!r}), not a "
-                "Lightning checkpoint"
-            )
-        return f"a mapping of {sorted(map(str, data))[:5]}, not a Lightning checkpoint"
-    missing = [k for k in ("hyper_parameters", "pytorch-lightning_version") if k not in data]
-    return f"a checkpoint without {' and '.join(missing)}" if missing else None
-
-
-def load_model(checkpoint: Path, device):
-    import torch
-
-    from uwpose.models import PoseRegressor
-
-    if not checkpoint.is_file():
-        raise InputNotFoundError(f"checkpoint {checkpoint}: file not found")
-    try:
-        # weights_only loading (torch's default): a checkpoint is data, never code to run.
-        # numpy arrays (e.g. an RNG state saved for resuming) are data too: allow them.
-        with torch.serialization.safe_globals(_numpy_safe_globals()):
-            model = PoseRegressor.load_from_checkpoint(str(checkpoint), map_location="cpu")
-    except (pickle.UnpicklingError, RuntimeError, EOFError, KeyError, TypeError) as exc:
-        # Lightning indexes what it loaded: a file of the wrong kind fails with a KeyError
-        # or TypeError; say what it holds (a TypeError otherwise is a bug: traceback).
-        if isinstance(exc, (KeyError, TypeError)) and (foreign := _foreign_checkpoint(checkpoint)):
-            raise CheckpointError(
-                f"checkpoint {checkpoint}: {foreign}; expected a checkpoint written by "
-                "`uwpose train` (best.ckpt: keys state_dict, hyper_parameters, "
-                "pytorch-lightning_version)"
-            ) from None
-        if isinstance(exc, TypeError):
-            raise
-        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()] or [type(exc).__name__]
-        reason = next((ln for ln in lines if "Unsupported global" in ln), lines[0])[:300]
-        raise CheckpointError(f"checkpoint {checkpoint}: cannot load it ({reason})") from None
-    return model.to(device).eval()
 
 
 def _numpy(value: Any) -> np.ndarray:
@@ -143,7 +63,7 @@ def predict_split(
 
     from uwpose.data import PoseDataModule
 
-    crop = int(model.hparams["normalisation"]["crop"])
+    crop = int(model.hparams["normalisation"][CROP])
     module = PoseDataModule(
         str(root), crop=crop, batch_size=cfg.data.batch_size, num_workers=cfg.data.num_workers
     )
@@ -227,15 +147,6 @@ def write_predictions(
             writer.writerow(row)
 
 
-def write_tum(path: Path, timestamps: np.ndarray, poses: np.ndarray) -> None:
-    """TUM trajectory: `timestamp tx ty tz qx qy qz qw` (scalar last), as evo reads it."""
-    xyzw = quat_wxyz_to_xyzw(poses[:, 3:7])
-    with atomic_file(path) as handle:
-        handle.write("# timestamp tx ty tz qx qy qz qw\n")
-        for t, p, q in zip(timestamps, poses[:, :3], xyzw, strict=True):
-            handle.write(f"{t:.9f} " + " ".join(f"{v:.9f}" for v in (*p, *q)) + "\n")
-
-
 def _train_summary(checkpoint: Path, cfg: DictConfig, model) -> dict[str, Any] | None:
     """The training summary of the checkpoint's run; None only under allow_missing_summary.
 
@@ -255,7 +166,7 @@ def _train_summary(checkpoint: Path, cfg: DictConfig, model) -> dict[str, Any] |
         summary = read_json(path)
         norm = model.hparams["normalisation"]
         mismatch = rundir.summary_mismatch(
-            summary, model.checkpoint_epoch, norm.get("source_fingerprint"), model.run_identity
+            summary, model.checkpoint_epoch, norm.get(SOURCE_FINGERPRINT), model.run_identity
         )
         if mismatch is None:
             return summary
@@ -364,9 +275,9 @@ def _load_checked(cfg: DictConfig) -> tuple[Path, NormalisedData, Any, Any]:
     model = load_model(checkpoint, device)
     norm = dict(model.hparams["normalisation"])
     check_normalisation(norm, data.stats, str(checkpoint), data.root / STATS_NAME)
-    if norm.get("dataset") != cfg.data.name:
+    if norm.get(DATASET) != cfg.data.name:
         raise ConfigError(
-            f"{checkpoint}: trained on dataset {norm.get('dataset')!r}, "
+            f"{checkpoint}: trained on dataset {norm.get(DATASET)!r}, "
             f"but data.name={cfg.data.name!r}"
         )
     return checkpoint, data, model, device

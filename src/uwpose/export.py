@@ -33,16 +33,20 @@ import numpy as np
 
 from uwpose import __version__
 from uwpose.atomic import atomic_file, check_output_target
+from uwpose.checkpoint import CROP, IMAGE_SIZE, check_normalisation, load_model
 from uwpose.config import config_dir
 from uwpose.errors import ConfigError
+from uwpose.export_format import (
+    EXTRA_FILE,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    INPUT_NAME,
+    METADATA_KEY,
+    OUTPUT_NAMES,
+)
+from uwpose.normalised import STATS_NAME, load_normalised
 
-FORMAT_NAME = "uwpose-export"
-FORMAT_VERSION = 1
-METADATA_KEY = "uwpose"  # ONNX metadata_props key / TorchScript extra file stem
-EXTRA_FILE = "uwpose.json"
 FORMATS = ("onnx", "torchscript")
-INPUT_NAME = "image"
-OUTPUT_NAMES = ("position", "quaternion")
 NAME_SCOPES = "pkg.torch.onnx.name_scopes"  # node metadata torch.onnx writes: module paths
 INT8_CHOICES = {  # conf/export/int8.yaml keys with a fixed set of values
     "lstm": ("dynamic", "fp32"),
@@ -77,6 +81,8 @@ def _pipeline_class():
     import torch
     from torch import nn
 
+    from uwpose.models.positions import denormalise_positions, position_scaling
+
     def area_weights(n_in: int, n_out: int, start: int, count: int) -> torch.Tensor:
         """(count, n_in) INTER_AREA weights of output pixels start .. start + count."""
         scale = n_in / n_out  # no float(): it would fix a dynamic size in torch.export
@@ -92,15 +98,13 @@ def _pipeline_class():
         def __init__(self, network: nn.Module, normalisation: dict[str, Any]):
             super().__init__()
             self.network = network  # uint8 (1, 3, crop, crop) -> (normalised p, unit q)
-            self.size = int(normalisation["image_size"])
-            self.crop = int(normalisation["crop"])
+            self.size = int(normalisation[IMAGE_SIZE])
+            self.crop = int(normalisation[CROP])
             self.offset = (self.size - self.crop) // 2
-            lo = torch.tensor(normalisation["position_min"], dtype=torch.float64)
-            hi = torch.tensor(normalisation["position_max"], dtype=torch.float64)
-            span = hi - lo
-            scale = torch.where(span > 1e-9, span / 2.0, torch.ones_like(span))
-            self.register_buffer("position_min", lo)
-            self.register_buffer("position_scale", scale)
+            # float64 minimum and scale, as PositionScaler computes them (uwpose.normalised).
+            position_min, position_scale = position_scaling(normalisation)
+            self.register_buffer("position_min", position_min)
+            self.register_buffer("position_scale", position_scale)
 
         def crop_image(self, image: torch.Tensor) -> torch.Tensor:
             """uint8 (H, W, 3) -> the uint8 (1, 3, crop, crop) network input."""
@@ -135,10 +139,11 @@ def _pipeline_class():
 
         def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
             position, quaternion = self.network(self.crop_image(image))
-            metric = (position[0].to(torch.float64) + 1.0) * self.position_scale
+            # The model's own de-normalisation (= PositionScaler.inverse), in float64.
+            metric = denormalise_positions(position[0], self.position_min, self.position_scale)
             q = quaternion[0]
             q = torch.where(q[0] < 0.0, -q, q)
-            return metric + self.position_min, q
+            return metric, q
 
     return ExportPipeline
 
@@ -152,7 +157,7 @@ def example_image(model):
     """A raw uint8 image of the normalised size, as the graph would see from a camera."""
     import torch
 
-    size = int(model.hparams["normalisation"]["image_size"])
+    size = int(model.hparams["normalisation"][IMAGE_SIZE])
     generator = torch.Generator().manual_seed(0)
     return torch.randint(0, 256, (size, size, 3), dtype=torch.uint8, generator=generator)
 
@@ -196,7 +201,7 @@ def export_torchscript(model, out: Path, metadata: dict[str, Any]) -> None:
         # tracer's note on the network's static input check is expected.
         for category in (FutureWarning, DeprecationWarning, torch.jit.TracerWarning):
             warnings.simplefilter("ignore", category)
-        crop = int(model.hparams["normalisation"]["crop"])
+        crop = int(model.hparams["normalisation"][CROP])
         example = torch.zeros((1, 3, crop, crop), dtype=torch.uint8)
         # Trace the network (fixed crop), script the size-dependent pre/post-processing,
         # then freeze: constants folded, batch norm folded into the convolutions.
@@ -305,9 +310,6 @@ def quantize_onnx(
 
 def calibration_images(normalised: Path, model, frames: int) -> np.ndarray:
     """``frames`` evenly spaced training images of the checkpoint's normalised dataset."""
-    from uwpose.evaluate import check_normalisation
-    from uwpose.normalise import STATS_NAME, load_normalised
-
     data = load_normalised(normalised)
     norm = dict(model.hparams["normalisation"])
     check_normalisation(norm, data.stats, "checkpoint", data.root / STATS_NAME)
@@ -331,8 +333,6 @@ def export_model(
     file) apply with ``quantize="int8"`` only.
     """
     import tempfile
-
-    from uwpose.evaluate import load_model
 
     if fmt not in FORMATS:
         raise ConfigError(f"--format: expected one of {FORMATS}, got {fmt!r}")

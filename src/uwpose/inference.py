@@ -9,7 +9,7 @@ export and returns a ``Predictor``::
     pose.position, pose.quaternion     # metres; w, x, y, z with w >= 0 (T_wc)
 
 For a checkpoint the image goes through evaluation's path exactly: cv2.resize with
-INTER_AREA to the normalised size S x S (uwpose.normalise), centre crop (the data
+INTER_AREA to the normalised size S x S (uwpose.normalised), centre crop (the data
 module), then the model (mean/std inside it) and the exact inverse of the position
 scaling. An export carries the same steps inside its graph (uwpose.export); its
 predictor still resizes with cv2 first, so all three agree with evaluation.
@@ -29,7 +29,16 @@ import cv2
 import numpy as np
 
 from uwpose import geometry
+from uwpose.checkpoint import CROP, IMAGE_SIZE, load_model
 from uwpose.errors import CheckpointError, ImageError, InputNotFoundError
+from uwpose.export_format import (
+    EXTRA_FILE,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    INPUT_NAME,
+    METADATA_KEY,
+)
+from uwpose.normalised import resize_square
 
 
 @dataclass(frozen=True)
@@ -81,8 +90,6 @@ def read_image(path: str | Path) -> np.ndarray:
 
 def model_resize(image: np.ndarray, size: int) -> np.ndarray:
     """uint8 RGB (H, W, 3) -> (size, size, 3), as uwpose.normalise resizes training images."""
-    from uwpose.normalise import resize_square
-
     return resize_square(image, size)
 
 
@@ -134,16 +141,15 @@ class Predictor:
         The graph itself takes any size (for callers without cv2); its in-graph
         INTER_AREA can differ from cv2's by one grey level where a pixel falls on .5.
         """
-        return np.ascontiguousarray(model_resize(image, int(self.normalisation["image_size"])))
+        return np.ascontiguousarray(model_resize(image, int(self.normalisation[IMAGE_SIZE])))
 
 
 class CheckpointPredictor(Predictor):
-    """A Lightning checkpoint, loaded with weights_only safety (uwpose.evaluate.load_model)."""
+    """A Lightning checkpoint, loaded with weights_only safety (uwpose.checkpoint.load_model)."""
 
     def __init__(self, path: Path, device: str = "cpu"):
         import torch
 
-        from uwpose.evaluate import load_model
         from uwpose.models import model_name
 
         try:
@@ -165,7 +171,7 @@ class CheckpointPredictor(Predictor):
     def _infer(self, images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         import torch
 
-        size, crop = int(self.normalisation["image_size"]), int(self.normalisation["crop"])
+        size, crop = int(self.normalisation[IMAGE_SIZE]), int(self.normalisation[CROP])
         crops = np.stack([model_crop(im, size, crop) for im in images]).transpose(0, 3, 1, 2)
         batch = torch.from_numpy(np.ascontiguousarray(crops)).to(self.model.device)
         with torch.inference_mode():
@@ -175,10 +181,8 @@ class CheckpointPredictor(Predictor):
 
 def check_export_metadata(raw: str | bytes | None, path: Path) -> dict[str, Any]:
     """The embedded metadata of an export, checked to be a format this uwpose reads."""
-    from uwpose.export import FORMAT_NAME, FORMAT_VERSION
-
     if not raw:
-        raise CheckpointError(f"{path}: not a uwpose export (no 'uwpose' metadata)")
+        raise CheckpointError(f"{path}: not a uwpose export (no {METADATA_KEY!r} metadata)")
     try:
         metadata = json.loads(raw)
     except json.JSONDecodeError as exc:
@@ -208,11 +212,11 @@ class OnnxPredictor(Predictor):
         except Exception as exc:  # onnxruntime raises its own types for bad files
             reason = str(exc).splitlines()[0][:300]
             raise CheckpointError(f"{path}: cannot load the ONNX model ({reason})") from None
-        raw = self.session.get_modelmeta().custom_metadata_map.get("uwpose")
+        raw = self.session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
         super().__init__(path, check_export_metadata(raw, path))
 
     def _infer(self, images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        outputs = [self.session.run(None, {"image": self._graph_input(im)}) for im in images]
+        outputs = [self.session.run(None, {INPUT_NAME: self._graph_input(im)}) for im in images]
         return np.stack([o[0] for o in outputs]), np.stack([o[1] for o in outputs])
 
 
@@ -221,8 +225,6 @@ class TorchScriptPredictor(Predictor):
 
     def __init__(self, path: Path):
         import torch
-
-        from uwpose.export import EXTRA_FILE
 
         extra = {EXTRA_FILE: ""}
         try:
@@ -246,8 +248,6 @@ class TorchScriptPredictor(Predictor):
 
 
 def _is_torchscript(path: Path) -> bool:
-    from uwpose.export import EXTRA_FILE
-
     if not zipfile.is_zipfile(path):
         return False
     with zipfile.ZipFile(path) as archive:

@@ -19,11 +19,12 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from uwpose.checkpoint import normalisation_record
 from uwpose.data.photometric import augmentation_generator, parse_augmentation
 from uwpose.dataset import DatasetError
 from uwpose.errors import ConfigError
 from uwpose.geometry import position_error
-from uwpose.normalise import NormalisedData, PositionScaler, load_normalised
+from uwpose.normalised import STATS_NAME, NormalisedData, PositionScaler, load_normalised
 
 
 class PoseSplitDataset(Dataset):
@@ -128,7 +129,7 @@ class PoseDataModule(pl.LightningDataModule):
         if not 1 <= int(crop) <= size:
             raise ConfigError(
                 f"data.crop: expected 1 to the stored image size {size} of "
-                f"{self.normalised.root / 'stats.json'}, got {crop}"
+                f"{self.normalised.root / STATS_NAME}, got {crop}"
             )
         if int(batch_size) < 1:
             raise ConfigError(f"data.batch_size: expected a positive integer, got {batch_size}")
@@ -150,7 +151,7 @@ class PoseDataModule(pl.LightningDataModule):
     def require_split(self, split: str) -> None:
         if not self.normalised.has_split(split):
             raise DatasetError(
-                f"{self.normalised.root / 'stats.json'}, field 'counts': the {split!r} split "
+                f"{self.normalised.root / STATS_NAME}, field 'counts': the {split!r} split "
                 f"is empty; training needs 'train' and 'val' rows (model selection uses val)"
             )
 
@@ -226,17 +227,7 @@ class PoseDataModule(pl.LightningDataModule):
 
     def normalisation(self) -> dict[str, Any]:
         """What a checkpoint needs to rebuild preprocessing and de-normalisation."""
-        stats = self.normalised.stats
-        return {
-            "position_min": list(stats["position_min"]),
-            "position_max": list(stats["position_max"]),
-            "image_mean": list(stats["image_mean"]),
-            "image_std": list(stats["image_std"]),
-            "crop": self.crop,
-            "image_size": int(stats["image_size"]),
-            "dataset": self.name,
-            "source_fingerprint": stats.get("source_fingerprint"),
-        }
+        return normalisation_record(self.normalised.stats, self.crop, self.name)
 
     def mean_position_baseline(self, split: str = "val") -> float:
         """Median error (m) of always predicting the training split's mean position."""

@@ -3,8 +3,9 @@
 The module takes uint8 RGB images and does the image normalisation itself (buffers
 from stats.json), so a checkpoint or an exported graph needs no preprocessing code.
 It predicts normalised positions; ``predict_metric`` inverts the min-max scaling
-exactly like ``uwpose.normalise.PositionScaler.inverse``. All hyperparameters,
-including the normalisation statistics, are saved, so
+exactly like ``uwpose.normalised.PositionScaler.inverse`` (one torch definition,
+uwpose.models.positions, shared with the export). All hyperparameters, including the
+normalisation statistics (field names: uwpose.checkpoint), are saved, so
 ``PoseRegressor.load_from_checkpoint(path)`` rebuilds it with no other input.
 """
 
@@ -20,23 +21,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from uwpose.checkpoint import IMAGE_MEAN, IMAGE_STD, missing_fields
 from uwpose.errors import CheckpointError, ConfigError
 from uwpose.geometry import orientation_error_deg, position_error
 from uwpose.models.backbones import build_backbone
 from uwpose.models.heads import HEADS, AuxRegressor, build_head
 from uwpose.models.losses import build_loss, pose_terms, position_units
-from uwpose.normalise import PositionScaler
+from uwpose.models.positions import denormalise_positions, position_scaling
 
-NORMALISATION_KEYS = (
-    "position_min",
-    "position_max",
-    "image_mean",
-    "image_std",
-    "crop",
-    "image_size",
-    "dataset",
-    "source_fingerprint",
-)
 # best.ckpt and early stopping follow this validation score (see ``SelectionConfig``).
 MONITOR = "val/score"
 
@@ -121,7 +113,7 @@ def model_name(config: dict[str, Any]) -> str:
 
 
 def _check_normalisation(normalisation: dict[str, Any]) -> None:
-    missing = [k for k in NORMALISATION_KEYS if k not in normalisation]
+    missing = missing_fields(normalisation)
     if missing:
         raise CheckpointError(f"normalisation: missing field(s) {missing}")
 
@@ -196,18 +188,14 @@ class PoseRegressor(pl.LightningModule):
         self.aux = nn.ModuleList(AuxRegressor(c) for c in taps)
 
     def _register_normalisation(self, norm: dict[str, Any]) -> None:
-        mean = torch.tensor(norm["image_mean"], dtype=torch.float32).view(1, 3, 1, 1)
-        std = torch.tensor(norm["image_std"], dtype=torch.float32).view(1, 3, 1, 1)
-        scaler = PositionScaler(np.asarray(norm["position_min"]), np.asarray(norm["position_max"]))
+        mean = torch.tensor(norm[IMAGE_MEAN], dtype=torch.float32).view(1, 3, 1, 1)
+        std = torch.tensor(norm[IMAGE_STD], dtype=torch.float32).view(1, 3, 1, 1)
+        position_min, position_scale = position_scaling(norm)
         # Non-persistent: the hyperparameters are the source of truth on reload.
         self.register_buffer("image_mean", mean, persistent=False)
         self.register_buffer("image_std", std, persistent=False)
-        self.register_buffer(
-            "position_min", torch.tensor(scaler.minimum, dtype=torch.float64), persistent=False
-        )
-        self.register_buffer(
-            "position_scale", torch.tensor(scaler.scale, dtype=torch.float64), persistent=False
-        )
+        self.register_buffer("position_min", position_min, persistent=False)
+        self.register_buffer("position_scale", position_scale, persistent=False)
 
     # -- inference ------------------------------------------------------------------
     def _prepare(self, images: torch.Tensor) -> torch.Tensor:
@@ -236,7 +224,7 @@ class PoseRegressor(pl.LightningModule):
 
     def denormalise(self, position: torch.Tensor) -> torch.Tensor:
         """Normalised -> metric positions (float64), as PositionScaler.inverse."""
-        return (position.double() + 1.0) * self.position_scale + self.position_min
+        return denormalise_positions(position, self.position_min, self.position_scale)
 
     @torch.no_grad()
     def predict_metric(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
