@@ -97,7 +97,7 @@ def _bag_image(msg: Any, where: str) -> np.ndarray:
     import cv2
 
     from uwpose.inference import check_image, decode_image
-    from uwpose.ingest.formats.rosbag import pixels_from_image
+    from uwpose.rosbag_io import pixels_from_image
 
     if hasattr(msg, "format"):  # CompressedImage
         return decode_image(np.asarray(msg.data, dtype=np.uint8), where)
@@ -106,7 +106,7 @@ def _bag_image(msg: Any, where: str) -> np.ndarray:
 
 
 def _image_topic(path: Path, topics: dict, topic: str | None) -> str:
-    from uwpose.ingest.formats.rosbag import IMAGE_TYPES
+    from uwpose.rosbag_io import IMAGE_TYPES
 
     images = sorted(t for t, info in topics.items() if info.msgtype in IMAGE_TYPES)
     if topic is None and len(images) == 1:
@@ -118,17 +118,17 @@ def _image_topic(path: Path, topics: dict, topic: str | None) -> str:
 
 
 def _bag(path: Path, topic: str | None) -> FrameSource:
-    from uwpose.ingest.formats.rosbag import _messages, _open, _stamp
+    from uwpose.rosbag_io import header_stamp, messages, open_bag
 
-    with _open(path) as reader:  # checks the topic before the progress bar starts
+    with open_bag(path) as reader:  # checks the topic before the progress bar starts
         name = _image_topic(path, reader.topics, topic)
         total = reader.topics[name].msgcount
 
     def frames() -> Iterator[Frame]:
-        with _open(path) as reader:
+        with open_bag(path) as reader:
             connections = [c for c in reader.connections if c.topic == name]
-            for index, (_, msg) in enumerate(_messages(reader, connections, path)):
-                stamp = _stamp(msg) / 1e9
+            for index, (_, msg) in enumerate(messages(reader, connections, path)):
+                stamp = header_stamp(msg) / 1e9
                 where = f"{path}: topic {name}, message {index}"
                 yield Frame(f"{path.stem}_{index:06d}", stamp, _bag_image(msg, where))
 
@@ -137,7 +137,7 @@ def _bag(path: Path, topic: str | None) -> FrameSource:
 
 def open_frames(source: Path, topic: str | None = None) -> FrameSource:
     """The frames of an image file, an image folder, a video or a ROS bag."""
-    from uwpose.ingest.formats.rosbag import BAG_FILES
+    from uwpose.rosbag_io import BAG_FILES
 
     if not source.exists():
         raise InputNotFoundError(f"{source}: input not found")
@@ -186,7 +186,7 @@ def predict_frames(predictor, source: FrameSource, batch_size: int = 8, progress
 def write_poses(out: Path, ids: list[str], poses: list) -> Path:
     """The CSV at ``out`` and the TUM trajectory beside it, both replaced only once both
     are complete; returns the TUM path."""
-    from uwpose.evaluate import write_tum
+    from uwpose.trajectory_io import write_tum
 
     tum = out.with_suffix(".tum")
     stamps = np.array([i if p.timestamp is None else p.timestamp for i, p in enumerate(poses)])

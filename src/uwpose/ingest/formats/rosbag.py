@@ -11,8 +11,7 @@ chain. Stamps are header stamps, never the bag's receive time.
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -40,11 +39,17 @@ from uwpose.ingest.model import (
 )
 from uwpose.ingest.sink import ImageSink
 from uwpose.ingest.tf import TfBuffer
+from uwpose.rosbag_io import (
+    BAG_FILES,
+    IMAGE_TYPES,
+    header_stamp,
+    messages,
+    open_bag,
+    pixels_from_image,
+)
 
 NAME = "rosbag"
 DESCRIPTION = "ROS 1 .bag, ROS 2 sqlite3 and MCAP bags"
-BAG_FILES = (".bag", ".mcap", ".db3")
-IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
 INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 POSE_TYPES = (
@@ -82,87 +87,7 @@ def detect(source: Path, cfg: DictConfig) -> bool:
     return bool(find_bags(source))
 
 
-# --- reading --------------------------------------------------------------------------
-
-
-@contextlib.contextmanager
-def _open(path: Path) -> Iterator[Any]:
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
-    store = Stores.ROS1_NOETIC if path.suffix == ".bag" else Stores.ROS2_HUMBLE
-    try:
-        reader = AnyReader([path], default_typestore=get_typestore(store))
-        reader.open()
-    except Exception as exc:  # rosbags raises several types for damaged files
-        raise RecordingError(
-            f"{path}: cannot open the bag; it may be truncated or corrupt "
-            f"({type(exc).__name__}: {exc})"
-        ) from None
-    try:
-        yield reader
-    finally:
-        reader.close()
-
-
-def _messages(reader: Any, connections: list, path: Path) -> Iterator[tuple[Any, Any]]:
-    """(connection, deserialised message) in log order; damage becomes a RecordingError."""
-    stream = reader.messages(connections=connections)
-    while True:
-        try:
-            conn, _, raw = next(stream)
-            msg = reader.deserialize(raw, conn.msgtype)
-        except StopIteration:
-            return
-        except Exception as exc:
-            raise RecordingError(
-                f"{path}: cannot read the bag's messages; it may be truncated or corrupt "
-                f"({type(exc).__name__}: {exc})"
-            ) from None
-        yield conn, msg
-
-
-def _stamp(msg: Any) -> int:
-    stamp = msg.header.stamp
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-_ENCODINGS = {  # ROS encoding -> (channels, dtype, cv2 colour conversion to BGR or None)
-    "bgr8": (3, np.uint8, None),
-    "rgb8": (3, np.uint8, "rgb"),
-    "bgra8": (4, np.uint8, None),
-    "rgba8": (4, np.uint8, "rgba"),
-    "mono8": (1, np.uint8, None),
-    "8UC1": (1, np.uint8, None),
-    "mono16": (1, np.uint16, None),
-    "16UC1": (1, np.uint16, None),
-}
-
-
-def pixels_from_image(msg: Any, where: str) -> np.ndarray:
-    """sensor_msgs/Image -> an array cv2 can write (BGR, BGRA, grey, 16-bit grey)."""
-    if msg.encoding not in _ENCODINGS:
-        raise RecordingError(
-            f"{where}: unsupported image encoding {msg.encoding!r}; "
-            f"expected one of {list(_ENCODINGS)}"
-        )
-    channels, dtype, convert = _ENCODINGS[msg.encoding]
-    itemsize = np.dtype(dtype).itemsize
-    row = msg.width * channels * itemsize
-    data = np.asarray(msg.data, dtype=np.uint8)
-    if msg.step < row or data.size < msg.step * msg.height:
-        raise RecordingError(
-            f"{where}: image data is {data.size} bytes, expected {msg.step * msg.height}"
-        )
-    rows = data[: msg.step * msg.height].reshape(msg.height, msg.step)[:, :row]
-    order = ">" if msg.is_bigendian else "<"
-    pixels = np.ascontiguousarray(rows).view(np.dtype(dtype).newbyteorder(order))
-    pixels = pixels.reshape(msg.height, msg.width, channels).astype(dtype, copy=False)
-    if convert == "rgb":
-        pixels = pixels[..., ::-1]
-    elif convert == "rgba":
-        pixels = pixels[..., [2, 1, 0, 3]]
-    return np.ascontiguousarray(pixels.squeeze(-1) if channels == 1 else pixels)
+# --- reading: bags are opened and read through uwpose.rosbag_io (shared with predict) ---
 
 
 class _Images:
@@ -176,7 +101,7 @@ class _Images:
         self.frame_id = ""
 
     def __call__(self, msg: Any) -> None:
-        stamp = _stamp(msg)
+        stamp = header_stamp(msg)
         where = f"{self.where}, stamp {format_stamp(stamp)}"
         name = f"{self.stem}{len(self.paths):06d}"
         if hasattr(msg, "format"):
@@ -217,7 +142,7 @@ class _Poses:
         if not self.stamps:
             self.frame_id = msg.header.frame_id.lstrip("/")
             self.child = getattr(msg, "child_frame_id", "").lstrip("/")
-        self.stamps.append(_stamp(msg))
+        self.stamps.append(header_stamp(msg))
         self.rows.append((p.x, p.y, p.z, q.w, q.x, q.y, q.z))
 
     def track(self) -> PoseTrack:
@@ -337,11 +262,11 @@ def _body_camera(
 
 
 def read_bag(name: str, path: Path, cfg: DictConfig, sink: ImageSink) -> tuple[RawSequence, dict]:
-    with _open(path) as reader:
+    with open_bag(path) as reader:
         read = _BagRead(name, path, cfg, sink, reader.topics)
         connections = [c for c in reader.connections if c.topic in read.handlers]
         handlers = read.handlers
-        for conn, msg in _messages(reader, connections, path):
+        for conn, msg in messages(reader, connections, path):
             handlers[conn.topic](msg)
     left = read.left.frames()
     track = _pose_track(read, cfg, path)
