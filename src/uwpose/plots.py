@@ -28,7 +28,8 @@ TRUE_STYLE = {"color": "black", "linewidth": 1.2, "label": "true"}
 PRED_STYLE = {"color": "tab:red", "linewidth": 0.9, "alpha": 0.85, "label": "predicted"}
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (no display), for every figure uwpose writes."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -37,7 +38,8 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path: str | os.PathLike, dpi: int) -> None:
+def save_figure(fig, path: str | os.PathLike, dpi: int) -> None:
+    """Write ``fig`` as a PNG at ``path`` atomically."""
     with atomic_file(path, "wb") as handle:
         fig.savefig(handle, format="png", dpi=dpi, bbox_inches="tight")
 
@@ -65,7 +67,7 @@ def trajectory_figure(
     dpi: int = 120,
 ) -> None:
     """Figure 4 of the seed paper for (N, 7) metric poses px py pz qw qx qy qz."""
-    plt = _pyplot()
+    plt = pyplot()
     t, order = relative_time(timestamps)
     t, true_poses, pred_poses = t[order], true_poses[order], pred_poses[order]
     rpy_true, rpy_pred = rpy_for_plot(true_poses[:, 3:7], pred_poses[:, 3:7])
@@ -91,7 +93,7 @@ def trajectory_figure(
         ax.plot(t, pred, **PRED_STYLE)
         ax.set(ylabel=label, xlabel="time (s)" if i >= 4 else None)
     fig.suptitle(title or "predicted vs true trajectory")
-    _save(fig, path, dpi)
+    save_figure(fig, path, dpi)
     plt.close(fig)
 
 
@@ -108,7 +110,7 @@ def error_cdf_figure(
     dpi: int = 120,
 ) -> None:
     """CDFs of (position_m, orientation_deg) errors per predictor name (model first)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
     for name, (position, orientation) in curves.items():
         for ax, errors in zip(axes, (position, orientation), strict=True):
@@ -122,7 +124,7 @@ def error_cdf_figure(
         ax.grid(alpha=0.3)
     axes[1].legend(loc="lower right", fontsize="small")
     fig.suptitle(title or "error CDF")
-    _save(fig, path, dpi)
+    save_figure(fig, path, dpi)
     plt.close(fig)
 
 
@@ -134,7 +136,7 @@ def error_time_figure(
     title: str = "",
     dpi: int = 120,
 ) -> None:
-    plt = _pyplot()
+    plt = pyplot()
     t, order = relative_time(timestamps)
     t, position_m, orientation_deg = t[order], position_m[order], orientation_deg[order]
     fig, axes = plt.subplots(2, 1, figsize=(11, 5), sharex=True, layout="constrained")
@@ -146,7 +148,7 @@ def error_time_figure(
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
     fig.suptitle(title or "error over time")
-    _save(fig, path, dpi)
+    save_figure(fig, path, dpi)
     plt.close(fig)
 
 

@@ -410,9 +410,9 @@ def _baseline_curve(ax, results: StudyResults, c, scale: float) -> None:
 def write_figure(
     results: StudyResults, path: Path, normalised_dir: Path | None, dpi: int = 120
 ) -> None:
-    from uwpose.plots import _pyplot, _save
+    from uwpose.plots import pyplot, save_figure
 
-    plt = _pyplot()
+    plt = pyplot()
     waters = results.study.waters
     frames = _example_frames(normalised_dir, results.study)
     show_frames = any(f is not None for f in frames)
@@ -450,7 +450,7 @@ def write_figure(
                 ax.imshow(frame)
             ax.set_title(f"{water} (test frame)", fontsize="small")
     fig.suptitle(f"{results.study.scenario}: test error against turbidity")
-    _save(fig, path, dpi)
+    save_figure(fig, path, dpi)
     plt.close(fig)
 
 

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from uwpose.synth.scene import EPS_T, Part, Primitive, SceneError, _box_corners, _vec
+from uwpose.synth.scene import EPS_T, Part, Primitive, SceneError, box_corners, finite_vector
 from uwpose.synth.schema import MeshSpec
 
 NEAR_Z = 0.02  # triangles with a vertex closer than this to the camera plane: no culling
@@ -128,12 +128,12 @@ class Mesh(Primitive):
             raise SceneError(f"object {name!r}: 'file' (an OBJ mesh) is required")
         vertices, self.triangles = read_obj(Path(spec.file))
         scale = spec.scale
-        scale = _vec([scale] * 3 if isinstance(scale, float) else scale, f"{name}.scale")
+        scale = finite_vector([scale] * 3 if isinstance(scale, float) else scale, f"{name}.scale")
         if np.any(scale <= 0):
             raise SceneError(f"object {name!r}: scale must be positive, got {spec.scale!r}")
-        angles = _vec(spec.rotation_deg, f"{name}.rotation_deg")
+        angles = finite_vector(spec.rotation_deg, f"{name}.rotation_deg")
         self.frame = Rotation.from_euler("xyz", angles, degrees=True).as_matrix()
-        self.position = _vec(spec.position, f"{name}.position")
+        self.position = finite_vector(spec.position, f"{name}.position")
         local = vertices * scale
         self.vertices = self.position + local @ self.frame.T  # world (V, 3)
         a, b, c = (self.vertices[self.triangles[:, k]] for k in range(3))
@@ -166,7 +166,7 @@ class Mesh(Primitive):
     def bounding_corners(self):
         half = (self.hi - self.lo) / 2 + 1e-6
         centre = self.position + self.frame @ ((self.hi + self.lo) / 2)
-        return _box_corners(centre, self.frame, half)
+        return box_corners(centre, self.frame, half)
 
     def intersect(self, o, dx, dy, dz, inv=None, project: Callable | None = None):
         """(t, part 0, face index or -1); ``project`` maps world points to (u, v, z) in the

@@ -44,7 +44,8 @@ EPS_T = 1e-4  # rays start this far from the camera centre (m)
 _I16 = [np.int16(k) for k in range(6)]  # typed part numbers: int16 planes stay int16
 
 
-def _vec(value: Any, where: str, n: int = 3) -> np.ndarray:
+def finite_vector(value: Any, where: str, n: int = 3) -> np.ndarray:
+    """``value`` as ``n`` finite float64 numbers, or a SceneError naming ``where``."""
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != (n,) or not np.all(np.isfinite(arr)):
         raise SceneError(f"{where}: expected {n} finite numbers, got {value!r}")
@@ -199,7 +200,8 @@ class Primitive:
         raise NotImplementedError
 
 
-def _box_corners(centre: np.ndarray, frame: np.ndarray, half: np.ndarray) -> np.ndarray:
+def box_corners(centre: np.ndarray, frame: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """The 8 corners of the box of half sizes ``half`` along the columns of ``frame``."""
     signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
     return centre + (signs * half) @ frame.T
 
@@ -250,7 +252,7 @@ class Room(Primitive):
 
     def __init__(self, name: str, spec: schema.Room) -> None:
         self.name = name
-        lo, hi = _vec(spec.min, f"{name}.min"), _vec(spec.max, f"{name}.max")
+        lo, hi = finite_vector(spec.min, f"{name}.min"), finite_vector(spec.max, f"{name}.max")
         if np.any(hi <= lo):
             raise SceneError(f"object {name!r}: max must exceed min on every axis")
         self.lo, self.hi = lo, hi
@@ -297,8 +299,8 @@ class Box(Primitive):
 
     def __init__(self, name: str, spec: schema.Box) -> None:
         self.name = name
-        self.centre = _vec(spec.centre, f"{name}.centre")
-        size = _vec(spec.size, f"{name}.size")
+        self.centre = finite_vector(spec.centre, f"{name}.centre")
+        size = finite_vector(spec.size, f"{name}.size")
         if np.any(size <= 0):
             raise SceneError(f"object {name!r}: size must be positive")
         self.half = size / 2
@@ -329,7 +331,7 @@ class Box(Primitive):
         ]
 
     def bounding_corners(self):
-        return _box_corners(self.centre, self.frame, self.half)
+        return box_corners(self.centre, self.frame, self.half)
 
     def intersect(self, o, dx, dy, dz, inv=None):
         ol, lx, ly, lz = _to_local(self.frame, o, self.centre, dx, dy, dz)
@@ -358,8 +360,8 @@ class Box(Primitive):
 class Rect(Primitive):
     def __init__(self, name: str, spec: schema.Rect) -> None:
         self.name = name
-        origin = _vec(spec.origin, f"{name}.origin")
-        u_vec, v_vec = _vec(spec.u, f"{name}.u"), _vec(spec.v, f"{name}.v")
+        origin = finite_vector(spec.origin, f"{name}.origin")
+        u_vec, v_vec = finite_vector(spec.u, f"{name}.u"), finite_vector(spec.v, f"{name}.v")
         if abs(np.dot(u_vec, v_vec)) > 1e-6 * np.linalg.norm(u_vec) * np.linalg.norm(v_vec):
             raise SceneError(f"object {name!r}: edge vectors u and v must be perpendicular")
         face = Face(None, spec.emission, spec.caustics, None)
@@ -394,8 +396,8 @@ class Cylinder(Primitive):
 
     def __init__(self, name: str, spec: schema.Cylinder) -> None:
         self.name = name
-        self.base = _vec(spec.base, f"{name}.base")
-        axis = _vec(spec.axis, f"{name}.axis")
+        self.base = finite_vector(spec.base, f"{name}.base")
+        axis = finite_vector(spec.axis, f"{name}.axis")
         if np.linalg.norm(axis) < 1e-9:
             raise SceneError(f"object {name!r}: axis must be non-zero")
         self.frame = _frame_from_axis(axis)
@@ -432,7 +434,7 @@ class Cylinder(Primitive):
 
     def bounding_corners(self):
         centre = self.base + self.frame[:, 2] * self.height / 2
-        return _box_corners(
+        return box_corners(
             centre, self.frame, np.array([self.radius, self.radius, self.height / 2])
         )
 
@@ -467,8 +469,8 @@ class Cylinder(Primitive):
 class Ellipsoid(Primitive):
     def __init__(self, name: str, spec: schema.Ellipsoid) -> None:
         self.name = name
-        self.centre = _vec(spec.centre, f"{name}.centre")
-        self.radii = _vec(spec.radii, f"{name}.radii")
+        self.centre = finite_vector(spec.centre, f"{name}.centre")
+        self.radii = finite_vector(spec.radii, f"{name}.radii")
         if np.any(self.radii <= 0):
             raise SceneError(f"object {name!r}: radii must be positive")
         self.frame = _yaw_matrix(spec.yaw_deg)
@@ -489,7 +491,7 @@ class Ellipsoid(Primitive):
         ]
 
     def bounding_corners(self):
-        return _box_corners(self.centre, self.frame, self.radii)
+        return box_corners(self.centre, self.frame, self.radii)
 
     def intersect(self, o, dx, dy, dz, inv=None):
         ol, lx, ly, lz = _to_local(self.frame, o, self.centre, dx, dy, dz)
@@ -598,7 +600,7 @@ def _place_marker(
         raise SceneError(f"{where}: 'surface' must name a planar surface, got {spec.surface!r}")
     part = target[0]
     size = _positive(spec.size, f"{where}.size")
-    cu, cv = _vec(spec.centre, f"{where}.centre", 2)
+    cu, cv = finite_vector(spec.centre, f"{where}.centre", 2)
     marker_id = spec.id
     try:
         tex.paint_marker(images[part.index], part.ppm, (cu, cv), size, marker_id)
