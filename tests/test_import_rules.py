@@ -1,0 +1,300 @@
+"""The import rules of docs/architecture.md ("Modules, imports and errors").
+
+A *stage module* implements one verb (the modules of ``uwpose.cli.VERBS``; a stage
+package such as ``uwpose.ingest`` with all its submodules); ``uwpose.cli`` sits above
+them; every other module is a *contract module* that the stages share. The rules:
+
+- a stage module imports no other stage module, and not the cli;
+- a contract module imports no stage module, and not the cli;
+- no module imports a private name (``_name``) of another uwpose module, by
+  ``from M import _name`` or as an attribute ``M._name`` of a module it imported.
+
+Imports are read with ``ast`` from the source: module-level ones and those inside
+functions (the verbs import lazily), relative ones, and module names given to
+importlib as strings. Names of third-party modules are not checked.
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from uwpose import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src"
+PACKAGE = "uwpose"
+CLI = "uwpose.cli"
+MODULE_NAME = re.compile(rf"{PACKAGE}(\.\w+)+")
+
+# The verbs, in the order of docs/architecture.md; each a module or a package.
+STAGES = (
+    "uwpose.generate",
+    "uwpose.ingest",
+    "uwpose.augment",
+    "uwpose.normalise",
+    "uwpose.train",
+    "uwpose.evaluate",
+    "uwpose.report",
+    "uwpose.compare",
+    "uwpose.turbidity",
+    "uwpose.predict",
+    "uwpose.export",
+)
+# What the stages share (a package with all its submodules). docs/architecture.md says
+# why each is shared; a new module goes into one of the two lists.
+CONTRACTS = (
+    "uwpose",  # the package: __version__ and the lazy uwpose.load
+    "uwpose.atomic",
+    "uwpose.baselines",
+    "uwpose.checkpoint",
+    "uwpose.config",
+    "uwpose.data",
+    "uwpose.dataset",
+    "uwpose.entry",
+    "uwpose.errors",
+    "uwpose.export_format",
+    "uwpose.geometry",
+    "uwpose.inference",
+    "uwpose.markdown",
+    "uwpose.metrics",
+    "uwpose.models",
+    "uwpose.normalised",
+    "uwpose.plots",
+    "uwpose.rosbag_io",
+    "uwpose.rundir",
+    "uwpose.synth",
+    "uwpose.tracking",
+    "uwpose.trajectory_io",
+)
+
+
+def module_file(name: str) -> Path | None:
+    base = SRC.joinpath(*name.split("."))
+    for path in (base / "__init__.py", base.with_suffix(".py")):
+        if path.is_file():
+            return path
+    return None
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(SRC).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def all_modules() -> list[str]:
+    return sorted(module_name(p) for p in (SRC / PACKAGE).rglob("*.py"))
+
+
+def _owner(module: str, names: tuple[str, ...]) -> str | None:
+    """The entry of ``names`` that is ``module`` or a package holding it (longest)."""
+    found = [n for n in names if module == n or module.startswith(f"{n}.")]
+    return max(found, key=len) if found else None
+
+
+def stage_of(module: str) -> str | None:
+    return _owner(module, STAGES)
+
+
+def kind(module: str) -> str | None:
+    if module == CLI:
+        return "cli"
+    if stage_of(module):
+        return "stage"
+    # "uwpose" itself matches every name: only the package's own __init__ counts for it.
+    if module == PACKAGE or _owner(module, CONTRACTS[1:]):
+        return "contract"
+    return None
+
+
+@dataclass(frozen=True)
+class Import:
+    module: str  # the uwpose module imported, or the one a name is taken from
+    name: str | None  # ``from module import name`` / ``module.name``; None: the module
+    line: int
+
+
+def _longest_module(dotted: str) -> tuple[str, str | None] | None:
+    """`uwpose.plots._save` -> (`uwpose.plots`, `_save`): the module part and the next name."""
+    parts = dotted.split(".")
+    for end in range(len(parts), 0, -1):
+        if module_file(name := ".".join(parts[:end])):
+            return name, parts[end] if end < len(parts) else None
+    return None
+
+
+def _dotted(node: ast.expr) -> str | None:
+    names = []
+    while isinstance(node, ast.Attribute):
+        names.append(node.attr)
+        node = node.value
+    if not isinstance(node, ast.Name):
+        return None
+    return ".".join([node.id, *reversed(names)])
+
+
+def imports(source: str, module: str, is_package: bool = False) -> list[Import]:
+    """The uwpose imports of ``source`` (the text of ``module``), wherever they are."""
+    tree = ast.parse(source)
+    package = module if is_package else module.rpartition(".")[0]
+    bound: dict[str, str] = {}  # local name -> the uwpose module it is bound to
+    found: list[Import] = []
+    nodes = list(ast.walk(tree))
+    for node in nodes:
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                found.append(Import(alias.name, None, node.lineno))
+                if alias.asname:
+                    bound[alias.asname] = alias.name
+                else:  # `import a.b` binds a
+                    bound[alias.name.split(".")[0]] = alias.name.split(".")[0]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                base = f"{anchor}.{base}" if base else anchor
+            for alias in node.names:
+                sub = f"{base}.{alias.name}"
+                if module_file(sub):  # `from pkg import sub`: the submodule
+                    found.append(Import(sub, None, node.lineno))
+                    bound[alias.asname or alias.name] = sub
+                else:
+                    found.append(Import(base, alias.name, node.lineno))
+        elif (
+            isinstance(node, ast.Constant)
+            and isinstance(node.value, str)
+            and MODULE_NAME.fullmatch(node.value)  # a module name as data, for importlib
+            and module_file(node.value)
+        ):
+            found.append(Import(node.value, None, node.lineno))
+    for node in nodes:  # `plots._save(...)` after `from uwpose import plots`
+        if isinstance(node, ast.Attribute):
+            dotted = _dotted(node)
+            head = dotted.split(".")[0] if dotted else None
+            if head in bound:
+                resolved = _longest_module(bound[head] + dotted[len(head) :])
+                if resolved and resolved[1] is not None:
+                    found.append(Import(resolved[0], resolved[1], node.lineno))
+    own = [i for i in found if i.module == PACKAGE or i.module.startswith(f"{PACKAGE}.")]
+    return list(dict.fromkeys(own))  # a chain `a.b._c` is seen once per attribute
+
+
+def _private(name: str | None) -> bool:
+    dunder = bool(name) and name.startswith("__") and name.endswith("__")
+    return bool(name) and name.startswith("_") and not dunder
+
+
+def violations(module: str, source: str, is_package: bool = False) -> list[str]:
+    """What ``source``, the text of ``module``, breaks of the rules, one line each."""
+    problems = []
+    mine = kind(module)
+    for imp in imports(source, module, is_package):
+        where = f"{module}:{imp.line}"
+        target = imp.module
+        if _private(imp.name) and target != module:
+            problems.append(f"{where}: imports the private name {imp.name} of {target}")
+        if target == CLI and mine != "cli":
+            problems.append(f"{where}: imports {CLI}, which sits above every stage")
+        target_stage = stage_of(target)
+        if mine == "stage" and target_stage and target_stage != stage_of(module):
+            problems.append(f"{where}: stage {stage_of(module)} imports stage {target_stage}")
+        if mine == "contract" and target_stage:
+            problems.append(f"{where}: contract module imports stage {target_stage}")
+    return list(dict.fromkeys(problems))  # `from m import a, b`: one line for m
+
+
+def _source(module: str) -> tuple[str, bool]:
+    path = module_file(module)
+    assert path is not None, module
+    return path.read_text(encoding="utf-8"), path.name == "__init__.py"
+
+
+def test_stages_are_the_cli_verbs() -> None:
+    assert set(STAGES) == set(cli.VERBS.values())
+
+
+def test_every_module_is_a_stage_the_cli_or_a_contract() -> None:
+    unknown = [m for m in all_modules() if kind(m) is None]
+    assert not unknown, f"add these to STAGES or CONTRACTS (and docs/architecture.md): {unknown}"
+    for name in (*STAGES, *CONTRACTS, CLI):
+        assert module_file(name), f"{name}: no such module"
+
+
+@pytest.mark.parametrize("module", all_modules())
+def test_module_keeps_the_import_rules(module: str) -> None:
+    source, is_package = _source(module)
+    problems = violations(module, source, is_package)
+    assert not problems, "\n".join(problems)
+
+
+# --- the checker itself ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("module", "source", "expected"),
+    [
+        # A stage importing another stage, at module level and inside a function.
+        ("uwpose.predict", "from uwpose.evaluate import write_tum\n", "stage uwpose.evaluate"),
+        ("uwpose.export", "def f():\n    from uwpose import evaluate\n", "stage uwpose.evaluate"),
+        ("uwpose.export", "import uwpose.evaluate as ev\n", "stage uwpose.evaluate"),
+        # A submodule of a stage package is that stage.
+        (
+            "uwpose.predict",
+            "def f():\n    from uwpose.ingest.formats.rosbag import find_bags\n",
+            "stage uwpose.ingest",
+        ),
+        # Relative, from inside a stage package.
+        ("uwpose.ingest.formats.rosbag", "from ...normalise import x\n", "stage uwpose.normalise"),
+        # By name, through importlib.
+        (
+            "uwpose.report",
+            "import importlib\nimportlib.import_module('uwpose.train')\n",
+            "stage uwpose.train",
+        ),
+        # The cli, from a stage and from a contract module.
+        ("uwpose.train", "from uwpose.cli import VERBS\n", "imports uwpose.cli"),
+        ("uwpose.entry", "def f():\n    import uwpose.cli\n", "imports uwpose.cli"),
+        # A contract module importing a stage.
+        ("uwpose.data.module", "from uwpose.normalise import x\n", "contract module imports"),
+        ("uwpose.inference", "def f():\n    from uwpose.export import y\n", "contract module"),
+        # Private names, imported or used as an attribute of an imported module.
+        ("uwpose.turbidity", "def f():\n    from uwpose.plots import _save\n", "name _save"),
+        (
+            "uwpose.turbidity",
+            "from uwpose import plots\n\ndef f(fig):\n    plots._save(fig, 'a', 1)\n",
+            "private name _save",
+        ),
+        (
+            "uwpose.synth.mesh",
+            "import uwpose.synth.scene as scene\nv = scene._vec\n",
+            "private name _vec",
+        ),
+    ],
+)
+def test_checker_reports_a_broken_rule(module: str, source: str, expected: str) -> None:
+    problems = violations(module, source)
+    assert problems, f"no violation found in {source!r}"
+    assert any(expected in p for p in problems), problems
+
+
+def test_checker_accepts_what_the_rules_allow() -> None:
+    allowed = {
+        # Contract modules, from a stage or a contract module, at any depth.
+        "uwpose.export": "from uwpose.checkpoint import load_model\nfrom uwpose import plots",
+        "uwpose.predict": "def f():\n    from uwpose.rosbag_io import open_bag\n",
+        "uwpose.inference": "from uwpose.normalised import resize_square\n",
+        "uwpose.generate": "from uwpose import __version__\n",  # a dunder is not private
+        # A stage package's own modules, absolute and relative.
+        "uwpose.ingest.pipeline": "from uwpose.ingest import splits\nfrom .formats import x\n",
+        # A module's own private names and third-party ones are not checked.
+        "uwpose.plots": "from uwpose.plots import _save\n",
+        "uwpose.checkpoint": "import numpy as np\nx = np._core\n",
+        # The cli above the stages imports them by name.
+        "uwpose.cli": "VERBS = {'train': 'uwpose.train'}\nfrom uwpose import entry\n",
+    }
+    for module, source in allowed.items():
+        assert violations(module, source) == [], (module, violations(module, source))
