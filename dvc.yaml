@@ -36,6 +36,7 @@ stages:
         - src/uwpose/dataset.py
         - src/uwpose/errors.py
         - src/uwpose/geometry.py
+        - src/uwpose/rosbag_io.py
         - conf/ingest
       outs:
         - data/datasets/${key}
@@ -57,6 +58,7 @@ stages:
         - src/uwpose/dataset.py
         - src/uwpose/errors.py
         - src/uwpose/geometry.py
+        - src/uwpose/rosbag_io.py
         - conf/ingest/default.yaml    # the defaults the recording's config is merged onto
       outs:
         - data/datasets/${key}
@@ -85,6 +87,7 @@ stages:
         - src/uwpose/atomic.py
         - src/uwpose/dataset.py
         - src/uwpose/errors.py
+        - src/uwpose/normalised.py
       outs:
         - data/normalised/${item}
 
@@ -113,7 +116,8 @@ stages:
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - src/uwpose/markdown.py
-      - src/uwpose/normalise.py
+      - src/uwpose/checkpoint.py
+      - src/uwpose/normalised.py
       # The config groups the train app composes (not conf/ingest, conf/scenes...: a
       # change there must not retrain every model).
       - conf/train.yaml
@@ -179,7 +183,9 @@ stages:
       - src/uwpose/entry.py
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
-      - src/uwpose/normalise.py
+      - src/uwpose/checkpoint.py
+      - src/uwpose/normalised.py
+      - src/uwpose/trajectory_io.py
       - conf/evaluate.yaml
       - conf/paths
     # File by file (not the folder) so that the figures and the CDF table are DVC plots.
@@ -227,7 +233,9 @@ stages:
       - src/uwpose/entry.py
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
-      - src/uwpose/normalise.py
+      - src/uwpose/checkpoint.py
+      - src/uwpose/normalised.py
+      - src/uwpose/trajectory_io.py
       - src/uwpose/rundir.py
       - conf/evaluate.yaml
       - conf/paths

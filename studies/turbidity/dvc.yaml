@@ -55,6 +55,7 @@ stages:
       - src/uwpose/dataset.py
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
+      - src/uwpose/rosbag_io.py
       - conf/ingest
     outs:
       - data/turbidity/datasets/${item.water}-seed${item.seed}
@@ -74,6 +75,7 @@ stages:
       - src/uwpose/atomic.py
       - src/uwpose/dataset.py
       - src/uwpose/errors.py
+      - src/uwpose/normalised.py
     outs:
       - data/turbidity/normalised/${item.water}-seed${item.seed}
 
@@ -108,7 +110,8 @@ stages:
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - src/uwpose/markdown.py
-      - src/uwpose/normalise.py
+      - src/uwpose/checkpoint.py
+      - src/uwpose/normalised.py
       - conf/train.yaml
       - conf/data
       - conf/augmentation
@@ -156,7 +159,9 @@ stages:
       - src/uwpose/entry.py
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
-      - src/uwpose/normalise.py
+      - src/uwpose/checkpoint.py
+      - src/uwpose/normalised.py
+      - src/uwpose/trajectory_io.py
       - conf/evaluate.yaml
       - conf/paths
     outs:
