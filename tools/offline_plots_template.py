@@ -78,10 +78,10 @@ def fetch(name: str, version: str, member: str, integrity: str) -> tuple[str, st
 
 def main() -> None:
     fetched = [fetch(*package) for package in PACKAGES]
-    licenses = {text.strip() for _, text in fetched if text}
+    licence = next(text.strip() for _, text in fetched if text)
     # vega's tarball ships no LICENSE file; its package.json says BSD-3-Clause, the
-    # licence of vega-lite and vega-embed (one text, the same copyright holder).
-    notice = "vega, vega-lite and vega-embed, BSD-3-Clause:\n" + "\n\n".join(sorted(licenses))
+    # licence of vega-lite and vega-embed: one text (but for a full stop), one holder.
+    notice = "vega, vega-lite and vega-embed, BSD-3-Clause:\n" + licence
     page = PAGE.format(
         license=notice.replace("--", "- -"), scripts="\n".join(s for s, _ in fetched)
     )
