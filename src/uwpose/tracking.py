@@ -67,11 +67,11 @@ def git_commit(root: Path | None = None) -> str:
     return f"{sha}-dirty" if dirty else sha
 
 
-def source_tags(entry_point: str, root: Path | None = None) -> dict[str, str]:
+def source_tags(entry_point: str, commit: str) -> dict[str, str]:
     """MLflow's own source tags, which its UI shows (and links) beside a run: the entry
-    point, and the commit (a clean sha only: the ``git_commit`` tag says "-dirty")."""
+    point, and ``commit`` (``git_commit()``'s) as a clean sha: the ``git_commit`` tag
+    keeps its "-dirty"."""
     tags = {"mlflow.source.name": entry_point, "mlflow.source.type": "LOCAL"}
-    commit = git_commit(root)
     if commit != "unknown":
         tags["mlflow.source.git.commit"] = commit.removesuffix("-dirty")
     return tags

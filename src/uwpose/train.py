@@ -106,6 +106,7 @@ def build_model(cfg: DictConfig, datamodule: Any) -> Any:
 def run_tags(cfg: DictConfig, model: Any, datamodule: Any) -> dict[str, str]:
     from uwpose import tracking
 
+    commit = tracking.git_commit()  # two git subprocesses: once for both tags
     tags = {
         "model": model.config.display_name,
         "backbone": model.config.backbone,
@@ -115,10 +116,10 @@ def run_tags(cfg: DictConfig, model: Any, datamodule: Any) -> dict[str, str]:
         "position_units": str(cfg.loss.get("position_units", "metric")),
         # float() so that loss.beta=10 and loss.beta=10.0 tag (and compare) alike
         "beta": "learned" if cfg.loss.get("beta") is None else str(float(cfg.loss.beta)),
-        "git_commit": tracking.git_commit(),
+        "git_commit": commit,
         "dataset_fingerprint": str(datamodule.normalised.stats.get("source_fingerprint")),
         "uwpose.run_dir": str(cfg.run_dir),
-        **tracking.source_tags("uwpose train"),
+        **tracking.source_tags("uwpose train", commit),
     }
     parent = tracking.sweep_parent_run_id()
     if parent:
