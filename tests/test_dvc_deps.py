@@ -72,6 +72,15 @@ def module_file(name: str) -> Path | None:
     return None
 
 
+def import_base(node: ast.ImportFrom, package: str) -> str:
+    """The absolute module a `from X import ...` in ``package`` names (relative resolved)."""
+    base = node.module or ""
+    if not node.level:
+        return base
+    anchor = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+    return f"{anchor}.{base}" if base else anchor
+
+
 def _is_type_checking(node: ast.If) -> bool:
     test = node.test
     return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
@@ -135,10 +144,7 @@ def scan(name: str) -> tuple[list[tuple[str, int]], list[tuple[str, int]], list[
         if isinstance(node, ast.Import):
             imports += [(alias.name, node.lineno) for alias in node.names]
         elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:
-                anchor = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
-                base = f"{anchor}.{base}" if base else anchor
+            base = import_base(node, package)
             for alias in node.names:
                 # `from pkg import sub` imports the submodule sub; otherwise pkg itself.
                 sub = f"{base}.{alias.name}"

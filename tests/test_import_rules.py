@@ -17,19 +17,15 @@ importlib as strings. Names of third-party modules are not checked.
 from __future__ import annotations
 
 import ast
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
+from test_dvc_deps import MODULE_NAME, PACKAGE, SRC, import_base, module_file
 from uwpose import cli
 
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
-PACKAGE = "uwpose"
 CLI = "uwpose.cli"
-MODULE_NAME = re.compile(rf"{PACKAGE}(\.\w+)+")
 
 # The verbs, in the order of docs/architecture.md; each a module or a package.
 STAGES = (
@@ -71,14 +67,6 @@ CONTRACTS = (
     "uwpose.tracking",
     "uwpose.trajectory_io",
 )
-
-
-def module_file(name: str) -> Path | None:
-    base = SRC.joinpath(*name.split("."))
-    for path in (base / "__init__.py", base.with_suffix(".py")):
-        if path.is_file():
-            return path
-    return None
 
 
 def module_name(path: Path) -> str:
@@ -153,10 +141,7 @@ def imports(source: str, module: str, is_package: bool = False) -> list[Import]:
                 else:  # `import a.b` binds a
                     bound[alias.name.split(".")[0]] = alias.name.split(".")[0]
         elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:
-                anchor = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
-                base = f"{anchor}.{base}" if base else anchor
+            base = import_base(node, package)
             for alias in node.names:
                 sub = f"{base}.{alias.name}"
                 if module_file(sub):  # `from pkg import sub`: the submodule
