@@ -91,6 +91,29 @@ stages:
       outs:
         - data/normalised/${item}
 
+  # The baselines each model must beat (mean pose, thumbnail and DenseVLAD retrieval),
+  # fitted once per dataset on its training split and answered on every held-out split;
+  # every evaluation of that dataset reads them (baselines.dir).
+  baselines:
+    foreach: ${datasets}
+    do:
+      cmd: uwpose baselines data/normalised/${item} --out data/baselines/${item}
+      deps:
+        - data/normalised/${item}
+        - src/uwpose/baselines_stage.py
+        - src/uwpose/baselines.py
+        - src/uwpose/baseline_format.py
+        - src/uwpose/__init__.py
+        - src/uwpose/atomic.py
+        - src/uwpose/config.py
+        - src/uwpose/dataset.py
+        - src/uwpose/errors.py
+        - src/uwpose/geometry.py
+        - src/uwpose/normalised.py
+        - conf/baselines.yaml
+      outs:
+        - data/baselines/${item}
+
   train:
     matrix:
       model: ${models}
@@ -165,10 +188,12 @@ stages:
       uwpose evaluate -m checkpoint=models/${item.model}-${item.dataset}/best.ckpt
       data.name=${item.dataset} data.root=data/normalised/${item.dataset}
       data.batch_size=${evaluate.batch_size} split=test,unexplored
-      skip_missing_split=[unexplored]
+      skip_missing_split=[unexplored] baselines.dir=data/baselines/${item.dataset}
     deps:
       - models/${item.model}-${item.dataset}
       - data/normalised/${item.dataset}
+      - data/baselines/${item.dataset}
+      - src/uwpose/baseline_format.py
       - src/uwpose/evaluate.py
       - src/uwpose/rundir.py
       - src/uwpose/metrics.py
@@ -187,6 +212,7 @@ stages:
       - src/uwpose/normalised.py
       - src/uwpose/trajectory_io.py
       - conf/evaluate.yaml
+      - conf/baselines.yaml
       - conf/paths
     # File by file (not the folder) so that the figures and the CDF table are DVC plots.
     outs:
@@ -215,11 +241,13 @@ stages:
     cmd: >-
       uwpose evaluate checkpoint=models/${item.model}-${item.dataset}-seed${item.seed}/best.ckpt
       data.name=${item.dataset} data.root=data/normalised/${item.dataset}
-      data.batch_size=${evaluate.batch_size}
+      data.batch_size=${evaluate.batch_size} baselines.dir=data/baselines/${item.dataset}
       out_dir=reports/eval/${item.model}-${item.dataset}-seed${item.seed}
     deps:
       - models/${item.model}-${item.dataset}-seed${item.seed}
       - data/normalised/${item.dataset}
+      - data/baselines/${item.dataset}
+      - src/uwpose/baseline_format.py
       - src/uwpose/evaluate.py
       - src/uwpose/metrics.py
       - src/uwpose/baselines.py
@@ -238,6 +266,7 @@ stages:
       - src/uwpose/trajectory_io.py
       - src/uwpose/rundir.py
       - conf/evaluate.yaml
+      - conf/baselines.yaml
       - conf/paths
     outs:
       - reports/eval/${item.model}-${item.dataset}-seed${item.seed}

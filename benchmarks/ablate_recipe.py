@@ -84,7 +84,7 @@ def val_baselines(normalised: Path) -> dict[str, float]:
     data = load_normalised(normalised)
     train, val = data.split("train"), data.split("val")
     mean = baselines.mean_pose_predict(train.poses, len(val))
-    nearest, _ = baselines.nearest_neighbour_predict(train.images, train.poses, val.images)
+    nearest = baselines.nearest_neighbour_predict(train.images, train.poses, val.images).prediction
     out = {}
     for name, pred in (("mean", mean), ("nn", nearest)):
         out[f"{name}_pos_m"] = float(np.median(position_error(val.poses[:, :3], pred.position)))

@@ -37,12 +37,11 @@ metrics:
 timing:
   warmup_batches: 1        # excluded from inference_ms_per_image (allocator, cudnn autotune)
 
-baselines:
+baselines:                 # mean pose and image retrieval (conf/baselines.yaml)
   enabled: true
-  nearest_neighbour:
-    descriptor: thumbnail  # thumbnail | hog | thumbnail+hog
-    thumbnail_size: 32     # colour thumbnail side, pixels
-    hog_size: 64           # grey image side the HOG is computed on, pixels
+  dir: null                # the dataset's `uwpose baselines` folder (DVC passes
+                           # data/baselines/<dataset>); null: computed here, once per run
+  set: []                  # with dir null: KEY=VALUE overrides of conf/baselines.yaml
 
 plots:
   dpi: 120

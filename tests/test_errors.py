@@ -60,6 +60,11 @@ def input_error(verb: str, tmp: Path) -> tuple[list[str], str]:
         "ingest": ([missing, "--out", tmp / "ds"], f"{missing}: source not found"),
         "augment": ([missing, "--out", tmp / "aug"], f"{missing}: dataset directory not found"),
         "normalise": ([missing, "--out", tmp / "n"], f"{missing}: dataset directory not found"),
+        "baselines": (
+            [missing, "--out", tmp / "b"],
+            f"{missing}/stats.json: file not found "
+            f"(is {missing} the output of `uwpose normalise`?)",
+        ),
         "report": (
             ["--params", params, "--out", tmp / "r.md"],
             f"{params}, field 'datasets': expected a list of names, got 3",

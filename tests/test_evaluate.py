@@ -16,11 +16,12 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 from scipy.spatial.transform import Rotation
 
-from uwpose import plots
+from uwpose import cli, plots
 from uwpose.atomic import read_json, write_json
 from uwpose.checkpoint import load_model
 from uwpose.config import project_root, register_resolvers
 from uwpose.data import PoseDataModule
+from uwpose.errors import DatasetError
 from uwpose.evaluate import run_evaluate
 from uwpose.geometry import quat_from_rotation
 from uwpose.models import PoseRegressor
@@ -157,6 +158,48 @@ def test_evaluate_writes_every_output_with_metrics(setup, tmp_path: Path):
     assert saved["dataset_fingerprint"] == stats["source_fingerprint"]
     for name in ("trajectory.png", "error_cdf.png", "error_time.png"):
         assert cv2.imread(str(out / name)) is not None
+
+
+def test_baselines_fitted_once_per_dataset_are_what_evaluate_computes(setup, tmp_path: Path):
+    folder = tmp_path / "baselines" / "toy"
+    assert cli.main(["baselines", str(setup["normalised"]), "--out", str(folder)]) == 0
+    index = read_json(folder / "baselines.json")
+    assert index["format"] == "uwpose-baselines" and sorted(index["splits"]) == ["test", "val"]
+    assert list(index["splits"]["test"]) == ["mean_pose", "nearest_neighbour", "densevlad"]
+    assert index["splits"]["test"]["densevlad"]["inference_ms_per_image"] > 0
+    stats = read_json(setup["normalised"] / "stats.json")
+    assert index["source_fingerprint"] == stats["source_fingerprint"]
+    read = run_evaluate(_cfg(setup, tmp_path / "read", f"baselines.dir={folder}"))["baselines"]
+    here = run_evaluate(_cfg(setup, tmp_path / "here"))["baselines"]
+    assert list(read) == list(here) == ["mean_pose", "nearest_neighbour", "densevlad"]
+    for method in here:  # the same answers, whichever process computed them
+        for key in ("position_error_m", "orientation_error_deg"):
+            assert read[method][key] == pytest.approx(here[method][key], rel=1e-9)
+    with open(tmp_path / "read" / "predictions.csv", newline="") as handle:
+        matched = {r["nn_train_id"] for r in csv.DictReader(handle)}
+    assert matched and all(m.startswith("train_") for m in matched)
+
+
+def test_evaluate_refuses_baselines_of_other_data(setup, tmp_path: Path):
+    folder = tmp_path / "baselines"
+    assert cli.main(["baselines", str(setup["normalised"]), "--out", str(folder)]) == 0
+    index = read_json(folder / "baselines.json")
+    write_json(folder / "baselines.json", {**index, "source_fingerprint": "other"})
+    with pytest.raises(DatasetError, match="field 'source_fingerprint': 'other'.*rerun"):
+        run_evaluate(_cfg(setup, tmp_path / "eval", f"baselines.dir={folder}"))
+    write_json(folder / "baselines.json", index)
+    lines = (folder / "test.csv").read_text().splitlines()
+    (folder / "test.csv").write_text("\n".join(lines[:-1]) + "\n")  # one frame short
+    with pytest.raises(DatasetError, match=r"test.csv, method 'densevlad': its frame ids"):
+        run_evaluate(_cfg(setup, tmp_path / "eval", f"baselines.dir={folder}"))
+    assert not (tmp_path / "eval").exists()  # nothing half-written
+
+
+def test_baselines_verb_names_a_misspelt_setting(setup, tmp_path: Path, capsys):
+    out = tmp_path / "baselines"
+    args = ["baselines", str(setup["normalised"]), "--out", str(out)]
+    assert cli.main([*args, "--set", "densevlad.vocab=8"]) == 2
+    assert "densevlad.vocab" in capsys.readouterr().err and not out.exists()
 
 
 def test_predictions_are_denormalised_with_saved_statistics(setup, tmp_path: Path):

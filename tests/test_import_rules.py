@@ -33,6 +33,7 @@ STAGES = (
     "uwpose.ingest",
     "uwpose.augment",
     "uwpose.normalise",
+    "uwpose.baselines_stage",
     "uwpose.train",
     "uwpose.evaluate",
     "uwpose.report",
@@ -46,6 +47,7 @@ STAGES = (
 CONTRACTS = (
     "uwpose",  # the package: __version__ and the lazy uwpose.load
     "uwpose.atomic",
+    "uwpose.baseline_format",
     "uwpose.baselines",
     "uwpose.checkpoint",
     "uwpose.config",

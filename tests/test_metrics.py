@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from uwpose import baselines, metrics
+from uwpose.errors import ConfigError
 from uwpose.geometry import quat_from_rotation
 
 IDENTITY = np.array([[1.0, 0.0, 0.0, 0.0]])
@@ -143,11 +145,65 @@ def test_nearest_neighbour_finds_the_same_scene_under_a_colour_shift(descriptor)
     query_index = np.array([7, 2, 11])
     # Darker, bluer water over the same view: the descriptor must ignore it.
     query = np.clip(train[query_index].astype(int) * 0.8 + [0, 10, 30], 0, 255).astype(np.uint8)
-    pred, neighbours = baselines.nearest_neighbour_predict(
+    found = baselines.nearest_neighbour_predict(
         train, poses, query, descriptor=descriptor, thumbnail_size=6, hog_size=24
     )
-    np.testing.assert_array_equal(neighbours, query_index)
-    np.testing.assert_allclose(pred.position, poses[query_index, :3])
+    np.testing.assert_array_equal(found.neighbours, query_index)
+    np.testing.assert_allclose(found.prediction.position, poses[query_index, :3])
+    assert found.fit_s >= 0 and found.ms_per_query > 0
+
+
+VLAD = {"vocabulary": 8, "step": 4, "bins": [4, 6], "sample": 3000, "iterations": 10,
+        "pca_dim": 16, "max_size": 64, "seed": 0}  # fmt: skip
+
+
+def _textures(n: int, size: int = 48, seed: int = 1) -> np.ndarray:
+    """Smooth random colour textures: the edges SIFT sees differ from image to image."""
+    rng = np.random.default_rng(seed)
+    coarse = rng.integers(0, 256, size=(n, 12, 12, 3)).astype(np.uint8)
+    return np.stack([cv2.resize(c, (size, size), interpolation=cv2.INTER_CUBIC) for c in coarse])
+
+
+def test_densevlad_finds_the_same_scene_under_other_water_and_noise() -> None:
+    train = _textures(20)
+    poses = np.concatenate([np.arange(60.0).reshape(20, 3), np.repeat(IDENTITY, 20, 0)], 1)
+    query_index = np.array([3, 17, 0, 9])
+    rng = np.random.default_rng(2)
+    # Darker, bluer, noisier water over the same views.
+    shifted = train[query_index].astype(float) * 0.7 + [0, 15, 40]
+    query = np.clip(shifted + rng.normal(0, 4, shifted.shape), 0, 255).astype(np.uint8)
+    cfg = baselines.DenseVladConfig.from_dict(VLAD)
+    found = baselines.densevlad_predict(train, poses, query, cfg)
+    np.testing.assert_array_equal(found.neighbours, query_index)
+    np.testing.assert_allclose(found.prediction.position, poses[query_index, :3])
+    assert found.fit_s > 0 and found.ms_per_query > 0
+
+
+def test_densevlad_is_whitened_unit_norm_and_deterministic() -> None:
+    cfg = baselines.DenseVladConfig.from_dict(VLAD)
+    sets = baselines.dense_root_sift(_textures(10), cfg)
+    assert all(d.shape == (9 * 9 + 7 * 7, 128) for d in sets)  # 48 px: 9^2 and 7^2 windows
+    # A larger image is described at max_size: the same grid, the same cost.
+    small = baselines.DenseVladConfig.from_dict({**VLAD, "max_size": 24})
+    assert baselines.dense_root_sift(_textures(1), small)[0].shape == (3 * 3 + 1, 128)
+    first = baselines.DenseVlad.fit(sets, cfg)
+    encoded = first.encode(sets)
+    assert encoded.shape == (10, 9)  # pca_dim 16 capped at the training images - 1
+    np.testing.assert_allclose(np.linalg.norm(encoded, axis=1), 1.0, atol=1e-5)
+    np.testing.assert_array_equal(baselines.DenseVlad.fit(sets, cfg).encode(sets), encoded)
+    other = baselines.DenseVlad.fit(sets, baselines.DenseVladConfig.from_dict({**VLAD, "seed": 5}))
+    assert not np.array_equal(other.words, first.words)
+
+
+def test_densevlad_config_names_the_bad_key() -> None:
+    with pytest.raises(ConfigError, match=r"baselines.densevlad: unknown keys \['vocab'\]"):
+        baselines.DenseVladConfig.from_dict({**VLAD, "vocab": 3})
+    with pytest.raises(ConfigError, match=r"missing keys \['step'\]"):
+        baselines.DenseVladConfig.from_dict({k: v for k, v in VLAD.items() if k != "step"})
+    with pytest.raises(ConfigError, match="bins"):
+        baselines.DenseVladConfig.from_dict({**VLAD, "bins": [0]})
+    with pytest.raises(ConfigError, match="no 4 x 4-bin window fits a 12x12 image"):
+        baselines.dense_root_sift(_textures(3, size=12), baselines.DenseVladConfig.from_dict(VLAD))
 
 
 def test_descriptors_are_unit_norm_and_unknown_kind_is_an_error():

@@ -36,7 +36,11 @@ def _write_eval(eval_dir: Path, model: str, dataset: str, position_m: float) -> 
         "mlflow_run_id": f"run-{model}-{dataset}",
         "dataset_fingerprint": f"fp-{dataset}",
         "inference_ms_per_image": 3.25,
-        "baselines": {"mean_pose": _block(0.3, 20.0), "nearest_neighbour": _block(0.08, 4.0)},
+        "baselines": {
+            "mean_pose": _block(0.3, 20.0),
+            "nearest_neighbour": _block(0.08, 4.0),
+            "densevlad": _block(0.07, 3.0),
+        },
     }
     write_json(out / "metrics.json", result)
     for figure in report.FIGURES:
@@ -67,15 +71,16 @@ def test_table_has_paper_layout_and_not_run_cells(evals: Path, tmp_path: Path):
     assert len(results.metrics) == 3
     header = next(ln for ln in text.splitlines() if ln.startswith("| Dataset |"))
     assert "Baseline model (GoogLeNet) | with ResNet-50 | with LSTM" in header
-    assert "Mean pose (train) | Nearest neighbour" in header
+    assert "Mean pose (train) | Nearest neighbour (thumbnail) | DenseVLAD retrieval" in header
     tank1 = _row(text, "Tank 1")
     assert tank1[1] == "0.05 m, 1.5° (median 0.05 m, 1.5°)"
     assert tank1[2].startswith("0.2 m")
     assert tank1[3] == "not run"
     assert tank1[4] == "0.3 m, 20° (median 0.3 m, 20°)"
     assert tank1[5].startswith("0.08 m, 4°")
-    assert _row(text, "Tank 2")[1:] == ["not run"] * 5
-    assert _row(text, "Tank 1 (Augmented)")[1:] == ["not run"] * 5
+    assert tank1[6].startswith("0.07 m, 3°")
+    assert _row(text, "Tank 2")[1:] == ["not run"] * 6
+    assert _row(text, "Tank 1 (Augmented)")[1:] == ["not run"] * 6
 
 
 def test_learning_check_line_per_dataset(evals: Path, tmp_path: Path):
@@ -120,7 +125,7 @@ def test_missing_and_corrupt_evaluations_never_crash(tmp_path: Path):
     text = out.read_text()
     assert results.metrics == {}
     assert len(results.problems) == 2
-    assert _row(text, "Tank 2")[1:] == ["not run"] * 5
+    assert _row(text, "Tank 2")[1:] == ["not run"] * 6
     assert "not valid JSON" in text and "## Problems" in text
 
 
@@ -211,8 +216,10 @@ def test_orientation_check_retrieval_and_beta_in_words(evals: Path, tmp_path: Pa
     # mean orientation 20 deg: a rotating dataset, half is 10; the models' 1.5 deg is below
     assert "half is 10°" in lines[at + 1] and "posenet_googlenet 1.5° below" in lines[at + 1]
     retrieval = text.split("## Against retrieval")[1].split("## Loss weight")[0]
-    assert "best model posenet_googlenet 0.05 m against retrieval's 0.08 m" in retrieval
-    assert "beats it by 1.60x" in retrieval
+    assert (
+        "best model posenet_googlenet 0.05 m against the best retrieval's 0.07 m (thumbnail "
+        "0.08 m, DenseVLAD 0.07 m; median position): beats it by 1.40x." in retrieval
+    )
     assert "- **Simulator**: best model poselstm_resnet50 0.02 m" in retrieval
     assert (
         "beta 3 on metres: 1 cm of position error costs as much as 0.382° of orientation "
@@ -234,6 +241,7 @@ def test_orientation_is_not_checked_where_the_dataset_hardly_rotates(tmp_path: P
     data = read_json(path)
     data["baselines"]["mean_pose"] = _block(0.3, 0.8)  # translation only: tracker noise
     data["baselines"]["nearest_neighbour"] = _block(0.01, 0.5)
+    del data["baselines"]["densevlad"]  # evaluations from before DenseVLAD: thumbnail only
     write_json(path, data)
     out = tmp_path / "results.md"
     report.write_report(eval_dir, out, datasets=["tank1"])

@@ -23,6 +23,7 @@ VERBS = {
     "ingest": "uwpose.ingest",
     "augment": "uwpose.augment",
     "normalise": "uwpose.normalise",
+    "baselines": "uwpose.baselines_stage",
     "train": "uwpose.train",
     "evaluate": "uwpose.evaluate",
     "report": "uwpose.report",

@@ -23,6 +23,7 @@ DEFAULT_METRICS = (
     "test_orientation_error_deg_median",
     "test_baseline_mean_pose_position_error_m_median",
     "test_baseline_nearest_neighbour_position_error_m_median",
+    "test_baseline_densevlad_position_error_m_median",
     "test_inference_ms_per_image",
 )
 

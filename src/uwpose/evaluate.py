@@ -27,6 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from uwpose import baselines, metrics, plots, rundir
 from uwpose.atomic import atomic_dir, atomic_file, check_output_target, read_json, write_json
+from uwpose.baseline_format import read_baselines
 from uwpose.checkpoint import CROP, DATASET, SOURCE_FINGERPRINT, check_normalisation, load_model
 from uwpose.config import project_root
 from uwpose.errors import CheckpointError, ConfigError
@@ -94,31 +95,17 @@ def predict_split(
 
 
 def run_baselines(
-    data: NormalisedData, test: NormalisedSplit, cfg: DictConfig
-) -> dict[str, tuple[np.ndarray, dict[str, Any]]]:
-    """name -> ((N, 7) predictions, extra JSON fields) for the mean-pose and NN baselines."""
+    data: NormalisedData, split: str, cfg: DictConfig
+) -> dict[str, baselines.BaselineAnswer]:
+    """method -> answer on ``split``: read from the dataset's `uwpose baselines` folder
+    (baselines.dir) when given, else computed here with conf/baselines.yaml."""
+    query = data.split(split)
+    if cfg.dir is not None:
+        ids = [f["id"] for f in query.frames]
+        return read_baselines(Path(cfg.dir), split, ids, data.stats["source_fingerprint"])
     train = data.split("train")
-    mean = baselines.mean_pose_predict(train.poses, len(test))
-    nn_cfg = cfg.nearest_neighbour
-    nearest, neighbours = baselines.nearest_neighbour_predict(
-        train.images,
-        train.poses,
-        test.images,
-        descriptor=nn_cfg.descriptor,
-        thumbnail_size=nn_cfg.thumbnail_size,
-        hog_size=nn_cfg.hog_size,
-    )
-    train_ids = np.array([f["id"] for f in train.frames])
-    return {
-        "mean_pose": (
-            np.concatenate([mean.position, mean.quaternion], axis=1),
-            {"position": mean.position[0].tolist(), "quaternion": mean.quaternion[0].tolist()},
-        ),
-        "nearest_neighbour": (
-            np.concatenate([nearest.position, nearest.quaternion], axis=1),
-            {"descriptor": nn_cfg.descriptor, "train_ids": train_ids[neighbours].tolist()},
-        ),
-    }
+    settings = baselines.settings(list(cfg.set))
+    return baselines.compute(train.images, train.poses, {split: query.images}, settings)[split]
 
 
 def _errors(truth: np.ndarray, pred: np.ndarray, ids: list[str]) -> metrics.PoseErrors:
@@ -267,14 +254,17 @@ def _model_info(model, summary: dict | None) -> dict[str, Any]:
 
 def _baseline_results(
     data: NormalisedData, split: NormalisedSplit, cfg: DictConfig, thresholds: list, curves: dict
-) -> tuple[dict[str, Any], list[str]]:
-    """Baseline metrics blocks; adds their error curves to ``curves``; NN train ids."""
+) -> tuple[dict[str, Any], list[str] | None]:
+    """Baseline metrics blocks; adds their error curves to ``curves``; the training frame
+    ids the thumbnail retrieval matched (predictions.csv names them)."""
     ids = [f["id"] for f in split.frames]
-    blocks, nn_ids = {}, []
-    for key, (pred, extra) in run_baselines(data, split, cfg.baselines).items():
-        errors = _errors(split.poses, pred, ids)
-        nn_ids = extra.pop("train_ids", nn_ids)
-        blocks[key] = {**metrics.error_report(errors, thresholds), **extra}
+    train_ids = np.array([f["id"] for f in data.split("train").frames])
+    blocks, nn_ids = {}, None
+    for key, answer in run_baselines(data, cfg.split, cfg.baselines).items():
+        errors = _errors(split.poses, answer.poses, ids)
+        if key == "nearest_neighbour":
+            nn_ids = train_ids[answer.train_rows].tolist()
+        blocks[key] = {**metrics.error_report(errors, thresholds), **answer.info}
         curves[key.replace("_", " ")] = (errors.position_m, errors.orientation_deg)
     return blocks, nn_ids
 

@@ -5,7 +5,7 @@
 ``<eval-dir>/<model>-<dataset>/metrics.json`` (the test pass, inside the training
 envelope) and the same under ``--unexplored-dir`` (the pass outside it), and writes,
 atomically, the seed paper's Table 1 layout for each pass (datasets x models, plus the
-mean-pose and nearest-neighbour baselines), the learning check (position against the
+mean-pose, thumbnail and DenseVLAD retrieval baselines), the learning check (position against the
 mean-position baseline; orientation against the mean orientation where the dataset
 rotates), whether the best model beats retrieval, what the loss's beta means, the
 paper's own Table 1 as a reference, details
@@ -46,7 +46,12 @@ MODELS = {
     "posenet_resnet50": "with ResNet-50",
     "poselstm_resnet50": "with LSTM",
 }
-BASELINES = {"mean_pose": "Mean pose (train)", "nearest_neighbour": "Nearest neighbour"}
+BASELINES = {
+    "mean_pose": "Mean pose (train)",
+    "nearest_neighbour": "Nearest neighbour (thumbnail)",
+    "densevlad": "DenseVLAD retrieval",
+}
+RETRIEVALS = {"nearest_neighbour": "thumbnail", "densevlad": "DenseVLAD"}  # image retrieval
 # The paper's Table 1 (mean position m, mean orientation deg), transcribed from
 # the paper's results table; None = "NA" there.
 PAPER_TABLE1: dict[str, dict[str, tuple[float, float] | None]] = {
@@ -321,19 +326,24 @@ def _seed_names(results: Results) -> str:
 
 
 def retrieval_lines(results: Results) -> list[str]:
-    """Per dataset: does the best model (lowest median position) beat nearest neighbour?"""
+    """Per dataset: does the best model (lowest median position) beat the best retrieval?"""
     lines = []
     for dataset in results.datasets:
-        nearest = results.baselines(dataset).get("nearest_neighbour")
+        found = {k: b for k, b in results.baselines(dataset).items() if k in RETRIEVALS}
         ran = [(m, b) for m in results.models if (b := results.get(m, dataset))]
-        if not nearest or not ran:
+        if not found or not ran:
             continue
         model, block = min(ran, key=lambda mb: mb[1]["position_error_m"]["median"])
-        ours, theirs = block["position_error_m"]["median"], nearest["position_error_m"]["median"]
+        best = min(found, key=lambda k: found[k]["position_error_m"]["median"])
+        ours = block["position_error_m"]["median"]
+        theirs = found[best]["position_error_m"]["median"]
         verdict = f"beats it by {theirs / ours:.2f}x" if ours < theirs else "does NOT beat it"
+        each = ", ".join(
+            f"{RETRIEVALS[k]} {fmt(b['position_error_m']['median'], 'm')}" for k, b in found.items()
+        )
         lines.append(
-            f"- **{results.label(dataset)}**: best model {model} {fmt(ours, 'm')} against "
-            f"retrieval's {fmt(theirs, 'm')} (median position): {verdict}."
+            f"- **{results.label(dataset)}**: best model {model} {fmt(ours, 'm')} against the "
+            f"best retrieval's {fmt(theirs, 'm')} ({each}; median position): {verdict}."
         )
     return lines
 
@@ -474,7 +484,9 @@ def render(results: Results, out: Path, normalised_dir: Path | None, commit: str
         "Test-split errors of each model and baseline: mean position error (m) and mean "
         "orientation error (°), medians in brackets (docs/architecture.md, Errors). Layout of "
         "Table 1 of Peng et al. 2024. Baselines use the training split only: the mean pose, "
-        "and the pose of the nearest training image by a classic global descriptor.",
+        "and the pose of the nearest training image by image retrieval: a colour thumbnail, and "
+        "DenseVLAD (dense RootSIFT, a vocabulary and PCA whitening learned on the training "
+        "split).",
         "",
         *main_table(results),
         "",
@@ -497,8 +509,9 @@ def render(results: Results, out: Path, normalised_dir: Path | None, commit: str
         "",
         "## Against retrieval",
         "",
-        "A regressor that does not beat nearest-neighbour image retrieval has learned a "
-        "lookup table of its training images, not more (Sattler et al., CVPR 2019).",
+        "A regressor that does not beat image retrieval has learned a lookup table of its "
+        "training images, not more (Sattler et al., CVPR 2019, who compared with DenseVLAD). "
+        "The best model against the better of the two retrieval baselines:",
         "",
         *(retrieval_lines(results) or ["_No model and baseline to compare._"]),
         "",
@@ -639,7 +652,7 @@ def register(subparsers: Any) -> None:
         "report",
         help="collect evaluations into reports/results.md",
         description="Write the results report: the seed paper's Table 1 layout (datasets x "
-        "models, plus mean-pose and nearest-neighbour baselines), the learning check, the "
+        "models, plus mean-pose and two retrieval baselines), the learning check, the "
         "paper's published numbers as a reference, figures, MLflow run ids, dataset "
         "fingerprints and the git commit. Missing evaluations are shown as 'not run'.",
     )

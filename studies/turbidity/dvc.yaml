@@ -79,6 +79,32 @@ stages:
     outs:
       - data/turbidity/normalised/${item.water}-seed${item.seed}
 
+  # The mean-pose and retrieval baselines of each recording, fitted once (dvc.yaml's
+  # `baselines`): every evaluation of that recording reads them.
+  baselines:
+    matrix:
+      water: ${turbidity.waters}
+      seed: ${turbidity.seeds}
+    wdir: ../..
+    cmd: >-
+      uwpose baselines data/turbidity/normalised/${item.water}-seed${item.seed}
+      --out data/turbidity/baselines/${item.water}-seed${item.seed}
+    deps:
+      - data/turbidity/normalised/${item.water}-seed${item.seed}
+      - src/uwpose/baselines_stage.py
+      - src/uwpose/baselines.py
+      - src/uwpose/baseline_format.py
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
+      - src/uwpose/config.py
+      - src/uwpose/dataset.py
+      - src/uwpose/errors.py
+      - src/uwpose/geometry.py
+      - src/uwpose/normalised.py
+      - conf/baselines.yaml
+    outs:
+      - data/turbidity/baselines/${item.water}-seed${item.seed}
+
   # The same recording trained once per augmentation: only the training batches differ.
   train:
     matrix:
@@ -141,10 +167,13 @@ stages:
       data.name=${turbidity.scenario}_${item.water}
       data.root=data/turbidity/normalised/${item.water}-seed${item.seed}
       data.batch_size=${evaluate.batch_size}
+      baselines.dir=data/turbidity/baselines/${item.water}-seed${item.seed}
       out_dir=reports/turbidity/eval/${item.model}-${item.augmentation}-${item.water}-seed${item.seed}
     deps:
       - models/turbidity/${item.model}-${item.augmentation}-${item.water}-seed${item.seed}
       - data/turbidity/normalised/${item.water}-seed${item.seed}
+      - data/turbidity/baselines/${item.water}-seed${item.seed}
+      - src/uwpose/baseline_format.py
       - src/uwpose/evaluate.py
       - src/uwpose/rundir.py
       - src/uwpose/metrics.py
@@ -163,6 +192,7 @@ stages:
       - src/uwpose/normalised.py
       - src/uwpose/trajectory_io.py
       - conf/evaluate.yaml
+      - conf/baselines.yaml
       - conf/paths
     outs:
       - reports/turbidity/eval/${item.model}-${item.augmentation}-${item.water}-seed${item.seed}
