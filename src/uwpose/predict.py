@@ -96,13 +96,11 @@ def _video(path: Path) -> FrameSource:
 def _bag_image(msg: Any, where: str) -> np.ndarray:
     import cv2
 
-    from uwpose.inference import check_image, decode_image
-    from uwpose.rosbag_io import pixels_from_image
+    from uwpose.inference import check_image
+    from uwpose.rosbag_io import bgr_from_message
 
-    if hasattr(msg, "format"):  # CompressedImage
-        return decode_image(np.asarray(msg.data, dtype=np.uint8), where)
-    pixels = check_image(pixels_from_image(msg, where), where)  # BGR after the conversion
-    return cv2.cvtColor(pixels, cv2.COLOR_BGR2RGB)
+    rgb = cv2.cvtColor(bgr_from_message(msg, where), cv2.COLOR_BGR2RGB)
+    return check_image(rgb, where)
 
 
 def _image_topic(path: Path, topics: dict, topic: str | None) -> str:

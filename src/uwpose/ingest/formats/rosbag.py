@@ -4,7 +4,8 @@ One bag = one sequence, named after the bag (directory name, or file stem). SOUR
 a bag (ROS 2 bag directory, .bag/.mcap/.db3 file), a directory of bags, or a recording
 directory holding ``bags/``. Each bag is read in a single pass over the configured
 topics: image bytes go straight to the staging directory (compressed images are not
-re-encoded), CameraInfo gives intrinsics and the baseline, and the pose comes from a
+re-encoded; raw images of any encoding and compressed Bayer mosaics become 8-bit PNG,
+uwpose.rosbag_io), CameraInfo gives intrinsics and the baseline, and the pose comes from a
 PoseStamped / PoseWithCovarianceStamped / TransformStamped / Odometry topic or a /tf
 chain. Stamps are header stamps, never the bag's receive time.
 """
@@ -44,6 +45,7 @@ from uwpose.rosbag_io import (
     IMAGE_TYPES,
     header_stamp,
     messages,
+    needs_decoding,
     open_bag,
     pixels_from_image,
 )
@@ -104,7 +106,7 @@ class _Images:
         stamp = header_stamp(msg)
         where = f"{self.where}, stamp {format_stamp(stamp)}"
         name = f"{self.stem}{len(self.paths):06d}"
-        if hasattr(msg, "format"):
+        if not needs_decoding(msg):  # JPEG / PNG bytes kept as they are
             rel = self.sink.write_encoded(self.camera, self.sequence, name, msg.data, where)
         else:
             pixels = pixels_from_image(msg, where)
