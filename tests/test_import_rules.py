@@ -61,6 +61,7 @@ CONTRACTS = (
     "uwpose.models",
     "uwpose.normalised",
     "uwpose.plots",
+    "uwpose.pose_bag",
     "uwpose.rosbag_io",
     "uwpose.rundir",
     "uwpose.synth",

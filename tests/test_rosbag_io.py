@@ -41,7 +41,7 @@ ALPHA = np.full((H, W, 1), 77, np.uint8)
 ALPHA16 = np.full((H, W, 1), 1234, np.uint16)
 
 
-def _mosaic(bgr: np.ndarray, pattern: str) -> np.ndarray:
+def mosaic(bgr: np.ndarray, pattern: str) -> np.ndarray:
     """The Bayer mosaic of ``bgr``: ``pattern`` names the colours of the top-left 2 x 2."""
     out = np.empty(bgr.shape[:2], bgr.dtype)
     for (dy, dx), colour in zip(((0, 0), (0, 1), (1, 0), (1, 1)), pattern, strict=True):
@@ -81,7 +81,7 @@ def _cases() -> dict[str, tuple[np.ndarray, np.ndarray, bool]]:
     }
     for pattern in ("rggb", "bggr", "gbrg", "grbg"):
         code = getattr(cv2, f"COLOR_Bayer{pattern.upper()}2BGR")
-        mosaic8, mosaic16 = _mosaic(BGR, pattern), _mosaic(BGR16, pattern)
+        mosaic8, mosaic16 = mosaic(BGR, pattern), mosaic(BGR16, pattern)
         cases[f"bayer_{pattern}8"] = (mosaic8, cv2.cvtColor(mosaic8, code), False)
         cases[f"bayer_{pattern}16"] = (mosaic16, cv2.cvtColor(mosaic16, code) >> 8, False)
     for names, pack, unpack in (

@@ -5,8 +5,11 @@ export (uwpose.load) on every frame of INPUT and writes FILE (CSV:
 ``id,timestamp,px,py,pz,qw,qx,qy,qz``; metres, w-first quaternion with w >= 0, T_wc)
 and FILE with the suffix ``.tum`` (``timestamp tx ty tz qx qy qz qw``). Timestamps:
 the video position, or the header stamp of a bag message; image files have none
-(empty in the CSV, the frame index in the TUM file). Both files are written whole
-or not at all. A bad frame or a video that ends early stops the run: FILE is left
+(empty in the CSV, the frame index in the TUM file). A FILE ending in ``.mcap`` is a
+ROS 2 bag instead (uwpose.pose_bag: ``poses.mcap`` -> the bag directory ``poses/``,
+PoseStamped per frame and one Path, stamped like the TUM file), with the CSV and TUM
+files beside it (``poses.csv``, ``poses.tum``). All files are written whole or not at
+all. A bad frame or a video that ends early stops the run: FILE is left
 as it was (a complete result from an earlier run stays), the poses of the frames
 before the problem go to FILE with ``.partial`` before its suffix (and its TUM
 file), the problem is reported, and the exit status is non-zero.
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +40,7 @@ class Frame:
     id: str
     timestamp: float | None
     image: np.ndarray  # uint8 RGB (H, W, 3)
+    stamp_ns: int | None = None  # the exact stamp (a bag's header), for a bag output
 
 
 @dataclass
@@ -79,8 +84,9 @@ def _video(path: Path) -> FrameSource:
                 ok, bgr = capture.read()
                 if not ok:
                     break
-                stamp = capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
-                yield Frame(f"frame{index:06d}", stamp, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+                msec = capture.get(cv2.CAP_PROP_POS_MSEC)
+                rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+                yield Frame(f"frame{index:06d}", msec / 1000.0, rgb, round(msec * 1e6))
                 index += 1
         finally:
             capture.release()
@@ -126,9 +132,10 @@ def _bag(path: Path, topic: str | None) -> FrameSource:
         with open_bag(path) as reader:
             connections = [c for c in reader.connections if c.topic == name]
             for index, (_, msg) in enumerate(messages(reader, connections, path)):
-                stamp = header_stamp(msg) / 1e9
+                stamp = header_stamp(msg)
                 where = f"{path}: topic {name}, message {index}"
-                yield Frame(f"{path.stem}_{index:06d}", stamp, _bag_image(msg, where))
+                image = _bag_image(msg, where)
+                yield Frame(f"{path.stem}_{index:06d}", stamp / 1e9, image, stamp)
 
     return FrameSource(frames(), total)
 
@@ -152,14 +159,16 @@ def open_frames(source: Path, topic: str | None = None) -> FrameSource:
 
 
 def predict_frames(predictor, source: FrameSource, batch_size: int = 8, progress: bool = True):
-    """(ids, poses, the first error or None): the poses of every frame before an error."""
+    """(ids, exact stamps (ns or None), poses, the first error or None): the poses of every
+    frame before an error."""
     from tqdm import tqdm
 
-    ids, poses, pending = [], [], []
+    ids, stamps, poses, pending = [], [], [], []
 
     def flush() -> None:
         batch = predictor.predict_batch([f.image for f in pending], [f.timestamp for f in pending])
         ids.extend(f.id for f in pending)
+        stamps.extend(f.stamp_ns for f in pending)
         poses.extend(batch)
         pending.clear()
 
@@ -175,27 +184,60 @@ def predict_frames(predictor, source: FrameSource, batch_size: int = 8, progress
         # The frames read before the bad one; if that batch itself fails, keep the earlier.
         with contextlib.suppress(ValueError):
             flush()
-        return ids, poses, exc
+        return ids, stamps, poses, exc
     finally:
         frames.close()
-    return ids, poses, None
+    return ids, stamps, poses, None
 
 
-def write_poses(out: Path, ids: list[str], poses: list) -> Path:
-    """The CSV at ``out`` and the TUM trajectory beside it, both replaced only once both
-    are complete; returns the TUM path."""
+def _stamps_ns(stamps: list[int | None], poses: list) -> list[int]:
+    """The bag's stamps: the exact ones, else the seconds the TUM file has, in ns."""
+    return [
+        s if s is not None else round((i if p.timestamp is None else p.timestamp) * 1e9)
+        for i, (s, p) in enumerate(zip(stamps, poses, strict=True))
+    ]
+
+
+def output_paths(out: Path) -> dict[str, Path]:
+    """What ``--out`` writes: the CSV and the TUM file, and the bag for an ``.mcap`` out
+    (``poses.mcap`` -> ``poses.csv``, ``poses.tum``, the bag directory ``poses/``)."""
+    from uwpose.pose_bag import bag_dir
+
+    if out.suffix != ".mcap":
+        return {"csv": out, "tum": out.with_suffix(".tum")}
+    return {"csv": out.with_suffix(".csv"), "tum": out.with_suffix(".tum"), "bag": bag_dir(out)}
+
+
+def write_poses(
+    out: Path,
+    ids: list[str],
+    poses: list,
+    stamps: list[int | None] | None = None,
+    bag: dict[str, str] | None = None,
+) -> list[Path]:
+    """The files of ``output_paths(out)``, each replaced only once all are complete;
+    returns the paths written (the bag's MCAP file for the bag). ``bag``: pose_bag's
+    frame_id, pose_topic, path_topic where not its defaults."""
+    from uwpose.pose_bag import pose_bag
     from uwpose.trajectory_io import write_tum
 
-    tum = out.with_suffix(".tum")
-    stamps = np.array([i if p.timestamp is None else p.timestamp for i, p in enumerate(poses)])
-    with atomic_file(out) as handle:
-        writer = csv.writer(handle, lineterminator="\n")
-        writer.writerow(CSV_HEADER)
-        for ident, pose in zip(ids, poses, strict=True):
-            stamp = "" if pose.timestamp is None else f"{pose.timestamp:.9f}"
-            writer.writerow([ident, stamp, *(f"{v:.9g}" for v in pose.as_vector())])
-        write_tum(tum, stamps, np.array([p.as_vector() for p in poses]).reshape(-1, 7))
-    return tum
+    paths = output_paths(out)
+    stamps = stamps if stamps is not None else [None] * len(poses)
+    vectors = np.array([p.as_vector() for p in poses]).reshape(-1, 7)
+    tum_stamps = np.array([i if p.timestamp is None else p.timestamp for i, p in enumerate(poses)])
+    with contextlib.ExitStack() as stack:
+        written = []
+        if "bag" in paths:
+            bag_file = pose_bag(paths["bag"], _stamps_ns(stamps, poses), vectors, **(bag or {}))
+            written.append(stack.enter_context(bag_file))
+        with atomic_file(paths["csv"]) as handle:
+            writer = csv.writer(handle, lineterminator="\n")
+            writer.writerow(CSV_HEADER)
+            for ident, pose in zip(ids, poses, strict=True):
+                stamp = "" if pose.timestamp is None else f"{pose.timestamp:.9f}"
+                writer.writerow([ident, stamp, *(f"{v:.9g}" for v in pose.as_vector())])
+            write_tum(paths["tum"], tum_stamps, vectors)
+    return [paths["csv"], paths["tum"], *written]
 
 
 def partial_path(out: Path) -> Path:
@@ -203,30 +245,59 @@ def partial_path(out: Path) -> Path:
     return out.with_name(f"{out.stem}.partial{out.suffix}")
 
 
+def _listing(paths: list[Path]) -> str:
+    """``a``, ``a and b``, ``a, b and c``."""
+    names = [str(p) for p in paths]
+    return " and ".join([", ".join(names[:-1]), names[-1]] if len(names) > 1 else names)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir():
+        shutil.rmtree(path)
+    else:
+        path.unlink(missing_ok=True)
+
+
 def run_predict(
-    model: Path, source: Path, out: Path, topic: str | None = None, batch_size: int = 8
+    model: Path,
+    source: Path,
+    out: Path,
+    topic: str | None = None,
+    batch_size: int = 8,
+    bag: dict[str, str] | None = None,
 ) -> int:
-    """Predict and write; raises ValueError, ``out`` untouched, when a frame was bad."""
+    """Predict and write; raises ValueError, ``out`` untouched, when a frame was bad.
+    ``bag``: the ``.mcap`` output's frame_id, pose_topic, path_topic (uwpose.pose_bag)."""
     from uwpose.inference import load
+    from uwpose.pose_bag import FRAME_ID, PATH_TOPIC, POSE_TOPIC, check_topics
 
     if batch_size < 1:
         raise ConfigError(f"--batch-size: expected a positive integer, got {batch_size}")
-    check_output_target(out, "--out", directory=False)
+    paths = output_paths(out)
+    if bag and "bag" not in paths:
+        options = ", ".join("--" + k.replace("_", "-") for k in bag)
+        raise ConfigError(f"{options}: only for a bag output (--out ending in .mcap)")
+    if "bag" in paths:
+        settings = {"pose_topic": POSE_TOPIC, "path_topic": PATH_TOPIC, "frame_id": FRAME_ID}
+        check_topics(**(settings | (bag or {})))
+    for key, path in paths.items():
+        check_output_target(path, "--out", directory=key == "bag")
     predictor = load(model)
     frames = open_frames(source, topic)
-    ids, poses, error = predict_frames(predictor, frames, batch_size)
+    ids, stamps, poses, error = predict_frames(predictor, frames, batch_size)
     partial = partial_path(out)
     if error is None:
-        tum = write_poses(out, ids, poses)
-        for stale in (partial, partial.with_suffix(".tum")):  # an earlier failed run's
-            stale.unlink(missing_ok=True)
-        print(f"wrote {len(poses)} poses to {out} and {tum}")
+        written = write_poses(out, ids, poses, stamps, bag)
+        for stale in output_paths(partial).values():  # an earlier failed run's
+            _remove(stale)
+        print(f"wrote {len(poses)} poses to {_listing(written)}")
         return len(poses)
     kept = "no poses written"
     if poses:
-        tum = write_poses(partial, ids, poses)
-        kept = f"the {len(poses)} poses before it are in {partial} and {tum}"
-    left = f"{out} left as it was" if out.exists() else f"{out} not written"
+        kept = f"the {len(poses)} poses before it are in "
+        kept += _listing(write_poses(partial, ids, poses, stamps, bag))
+    main = paths.get("bag", out)
+    left = f"{main} left as it was" if main.exists() else f"{main} not written"
     raise ImageError(f"{error}; {kept}; {left}")
 
 
@@ -236,23 +307,38 @@ def register(subparsers: Any) -> None:
         help="predict one pose per frame of an image, folder, video or bag",
         description="Run a checkpoint or an export on every frame of INPUT (an image, a "
         "folder of images, a video file, or a ROS 1/ROS 2 bag with an image topic) and write "
-        "the camera-to-world poses (metres; quaternion w-first, w >= 0) as CSV and TUM. A bad "
-        "frame stops the run (exit status 2): the output is left as it was and the poses "
-        "before the bad frame go to OUT.partial.csv / .partial.tum.",
+        "the camera-to-world poses (metres; quaternion w-first, w >= 0) as CSV and TUM, and "
+        "for an --out ending in .mcap as a ROS 2 bag too (PoseStamped per frame, one Path). "
+        "A bad frame stops the run (exit status 2): the output is left as it was and the "
+        "poses before the bad frame go to OUT.partial.csv / .partial.tum (/ .partial/).",
     )
     parser.add_argument(
         "--checkpoint", type=Path, required=True, help="a checkpoint, .onnx or TorchScript file"
     )
     parser.add_argument("input", type=Path, help="image, image folder, video or bag")
     parser.add_argument(
-        "--out", type=Path, help="CSV file (default INPUT_poses.csv); the TUM file is beside it"
+        "--out",
+        type=Path,
+        help="CSV file (default INPUT_poses.csv), the TUM file beside it; X.mcap: the ROS 2 "
+        "bag directory X/ (X/X.mcap, metadata.yaml) and X.csv, X.tum beside it",
     )
     parser.add_argument("--topic", help="bag image topic (needed when the bag has several)")
     parser.add_argument("--batch-size", type=int, default=8, help="frames per forward pass")
+    parser.add_argument(
+        "--frame-id", help="header.frame_id of the .mcap output's poses (default: world)"
+    )
+    parser.add_argument(
+        "--pose-topic", help="the .mcap output's PoseStamped topic (default: /uwpose/pose)"
+    )
+    parser.add_argument(
+        "--path-topic", help="the .mcap output's nav_msgs/Path topic (default: /uwpose/path)"
+    )
     parser.set_defaults(func=_run)
 
 
 def _run(args: Any) -> int:
     out = args.out or Path(f"{args.input.stem or args.input.name}_poses.csv")
-    run_predict(args.checkpoint, args.input, out, args.topic, args.batch_size)
+    options = {k: getattr(args, k) for k in ("frame_id", "pose_topic", "path_topic")}
+    bag = {k: v for k, v in options.items() if v is not None}
+    run_predict(args.checkpoint, args.input, out, args.topic, args.batch_size, bag)
     return 0
