@@ -464,6 +464,56 @@ def test_ros1_bag_raw_images_and_tf_chain(tmp_path: Path, child: str) -> None:
     assert dataset.metadata["cameras"]["left"]["K"][0] == [FX, 0, CX]  # ROS 1 upper-case K
 
 
+def _as_bayer(msgs: Msgs, item: tuple, encoding: str) -> tuple[tuple, np.ndarray]:
+    """An rgb8 image item of bag_messages as a Bayer mosaic of ``encoding`` (16-bit: the 8-bit
+    values in the high byte), and the 8-bit BGR image OpenCV demosaics it into."""
+    from test_rosbag_io import mosaic
+
+    t, topic, _, msg = item
+    rgb = np.asarray(msg.data).reshape(msg.height, msg.width, 3)
+    pattern = encoding.removeprefix("bayer_").rstrip("0123456789")
+    raw = mosaic(rgb[..., ::-1], pattern)
+    code = getattr(cv2, f"COLOR_Bayer{pattern.upper()}2BGR")
+    if encoding.endswith("16"):
+        raw = raw.astype(np.uint16) * 256 + 77
+        expected = (cv2.cvtColor(raw, code) >> 8).astype(np.uint8)
+        data = np.frombuffer(raw.astype("<u2").tobytes(), np.uint8)
+    else:
+        expected, data = cv2.cvtColor(raw, code), raw.reshape(-1)
+    bayer = msgs.T["sensor_msgs/msg/Image"](
+        header=msg.header, height=msg.height, width=msg.width, encoding=encoding,
+        is_bigendian=0, step=data.size // msg.height, data=data,
+    )  # fmt: skip
+    return (t, topic, "sensor_msgs/msg/Image", bayer), expected
+
+
+@pytest.mark.parametrize("encoding", ["bayer_grbg8", "bayer_bggr16"])
+def test_a_bayer_topic_is_demosaiced_into_8_bit_pngs(tmp_path: Path, encoding: str) -> None:
+    msgs = Msgs(TS2, ros1=False)
+    spec = simple_spec(6, raw_images=True)
+    items, expected = [], {}
+    for item in bag_messages(spec, msgs):
+        if item[2] == "sensor_msgs/msg/Image":
+            item, expected[(item[1], header_ns(item[3]))] = _as_bayer(msgs, item, encoding)
+        items.append(item)
+    write_items2(tmp_path / "raw" / "bags" / "train", items)
+    topics = {"left_image": "/stereo/left/image_raw", "right_image": "/stereo/right/image_raw"}
+    ingest(tmp_path / "raw", tmp_path / "ds", config={"topics": topics})
+    dataset = load_dataset(tmp_path / "ds")
+    m = dataset.manifest
+    assert len(m) == 6
+    assert dataset.metadata["cameras"]["left"]["width"] == W
+    for i, stamp in enumerate(exact_stamps(m, {"train": spec})):
+        for side, rel in (("left", m.images[i]), ("right", m.stereo_images[i])):
+            png = cv2.imread(str(dataset.root / rel), cv2.IMREAD_UNCHANGED)
+            assert rel.endswith(".png") and png.dtype == np.uint8 and png.shape == (H, W, 3)
+            np.testing.assert_array_equal(png, expected[(f"/stereo/{side}/image_raw", stamp)])
+
+
+def header_ns(msg) -> int:
+    return int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)
+
+
 @pytest.mark.parametrize(
     "kind",
     [
