@@ -277,6 +277,52 @@ def test_predict_bag_uses_header_stamps(tank, exports, tmp_path: Path, capsys) -
     assert f"{bag}: several image topics; pass --topic, one of: " in err and LEFT_TOPIC in err
 
 
+def test_predict_a_bayer_bag_into_an_mcap_bag(tank, tmp_path: Path) -> None:
+    """The tank's test pass as a bayer_rggb8 topic: predict demosaics it as OpenCV does and
+    writes PoseStamped at the images' header stamps, the poses of its CSV."""
+    from rosbags.highlevel import AnyReader
+
+    from test_ingest import TS2, Msgs, write_items2
+    from test_rosbag_io import mosaic
+    from uwpose.rosbag_io import bgr_from_message, header_stamp, messages, open_bag
+
+    source = tank["raw"] / "bags" / "test"
+    items, stamps, demosaiced, msgs = [], [], [], Msgs(TS2, ros1=False)
+    with open_bag(source) as reader:
+        connections = [c for c in reader.connections if c.topic == LEFT_TOPIC]
+        for _, msg in messages(reader, connections, source):
+            raw = mosaic(bgr_from_message(msg, "jpeg"), "rggb")
+            stamps.append(header_stamp(msg))
+            image = TS2.types["sensor_msgs/msg/Image"](
+                header=msg.header, height=raw.shape[0], width=raw.shape[1],
+                encoding="bayer_rggb8", is_bigendian=0, step=raw.shape[1], data=raw.ravel(),
+            )  # fmt: skip
+            items.append((stamps[-1], "/cam/image_raw", "sensor_msgs/msg/Image", image))
+            rgb = cv2.cvtColor(cv2.cvtColor(raw, cv2.COLOR_BayerRGGB2BGR), cv2.COLOR_BGR2RGB)
+            demosaiced.append(rgb)
+    bag = write_items2(tmp_path / "bayer", items)
+    expected = _vectors(uwpose.load(tank["checkpoint"]).predict_batch(demosaiced))
+    out = tmp_path / "poses.mcap"
+    assert cli(["predict", "--checkpoint", str(tank["checkpoint"]), str(bag), "--out",
+                str(out), "--frame-id", "tank"]) == 0  # fmt: skip
+    poses = _csv_poses(tmp_path / "poses.csv")
+    _assert_same_poses(poses, expected)
+    with AnyReader([tmp_path / "poses"], default_typestore=msgs.ts) as reader:
+        assert {t: i.msgcount for t, i in reader.topics.items()} == {
+            "/uwpose/pose": len(stamps), "/uwpose/path": 1}  # fmt: skip
+        rows = [(t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages()]
+    pose_msgs = [(t, m) for t, m in rows if hasattr(m, "pose")]
+    assert [t for t, _ in pose_msgs] == stamps
+    assert [header_stamp(m) for _, m in pose_msgs] == stamps
+    assert {m.header.frame_id for _, m in pose_msgs} == {"tank"}
+    vectors = [[m.pose.position.x, m.pose.position.y, m.pose.position.z, m.pose.orientation.w,
+                m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z]
+               for _, m in pose_msgs]  # fmt: skip
+    np.testing.assert_allclose(vectors, poses, rtol=0, atol=1e-8)
+    (path,) = [m for _, m in rows if hasattr(m, "poses")]
+    assert [header_stamp(p) for p in path.poses] == stamps
+
+
 def _write_video(path: Path, images: list[np.ndarray]) -> None:
     height, width = images[0].shape[:2]
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (width, height))

@@ -49,8 +49,11 @@ def mcap_file(bag: Path) -> Path:
     return bag / f"{bag.name}.mcap"
 
 
-def check_topics(pose_topic: str, path_topic: str, frame_id: str) -> None:
-    """ROS names: topics absolute and distinct, a frame id without a leading slash."""
+def check_topics(
+    pose_topic: str = POSE_TOPIC, path_topic: str = PATH_TOPIC, frame_id: str = FRAME_ID
+) -> None:
+    """ROS names: topics absolute and distinct, a frame id without a leading slash (the
+    settings are named by predict's options)."""
     for option, topic in (("--pose-topic", pose_topic), ("--path-topic", path_topic)):
         if not topic.startswith("/") or len(topic) < 2 or " " in topic:
             raise ConfigError(f"{option}: expected an absolute ROS topic name, got {topic!r}")

@@ -269,7 +269,7 @@ def run_predict(
     """Predict and write; raises ValueError, ``out`` untouched, when a frame was bad.
     ``bag``: the ``.mcap`` output's frame_id, pose_topic, path_topic (uwpose.pose_bag)."""
     from uwpose.inference import load
-    from uwpose.pose_bag import FRAME_ID, PATH_TOPIC, POSE_TOPIC, check_topics
+    from uwpose.pose_bag import check_topics
 
     if batch_size < 1:
         raise ConfigError(f"--batch-size: expected a positive integer, got {batch_size}")
@@ -278,8 +278,7 @@ def run_predict(
         options = ", ".join("--" + k.replace("_", "-") for k in bag)
         raise ConfigError(f"{options}: only for a bag output (--out ending in .mcap)")
     if "bag" in paths:
-        settings = {"pose_topic": POSE_TOPIC, "path_topic": PATH_TOPIC, "frame_id": FRAME_ID}
-        check_topics(**(settings | (bag or {})))
+        check_topics(**(bag or {}))  # before the model runs
     for key, path in paths.items():
         check_output_target(path, "--out", directory=key == "bag")
     predictor = load(model)

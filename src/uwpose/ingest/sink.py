@@ -2,8 +2,9 @@
 
 Compressed bytes (JPEG/PNG from a bag, files of a folder format) are written as they
 are; each one is decoded at 1/8 scale first (cheap with libjpeg's DCT scaling), so a
-corrupt or truncated image stops ingestion with its source named. Only raw
-``sensor_msgs/Image`` pixels need encoding, and they are written as lossless PNG.
+corrupt or truncated image stops ingestion with its source named. Only decoded pixels
+(raw ``sensor_msgs/Image`` messages and compressed Bayer mosaics, converted to 8 bits by
+uwpose.rosbag_io) need encoding, and they are written as lossless PNG.
 
 Checking and writing run on a few worker threads (OpenCV and file writes release
 the GIL) while the reader deserialises the next messages; ``flush`` waits for them
@@ -110,7 +111,7 @@ class ImageSink:
     def write_pixels(
         self, camera: str, sequence: str, stem: str, pixels: np.ndarray, where: str
     ) -> str:
-        """Encode decoded pixels (BGR, grey, or 16-bit) losslessly as PNG."""
+        """Encode decoded pixels (uint8 BGR or grey) losslessly as PNG."""
         ok, encoded = cv2.imencode(".png", pixels)
         if not ok:
             raise ImageError(f"{where}: cannot encode image of shape {pixels.shape} as PNG")
