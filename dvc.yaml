@@ -36,6 +36,7 @@ stages:
         - src/uwpose/dataset.py
         - src/uwpose/errors.py
         - src/uwpose/geometry.py
+        - src/uwpose/log.py
         - src/uwpose/rosbag_io.py
         - conf/ingest
       outs:
@@ -58,6 +59,7 @@ stages:
         - src/uwpose/dataset.py
         - src/uwpose/errors.py
         - src/uwpose/geometry.py
+        - src/uwpose/log.py
         - src/uwpose/rosbag_io.py
         - conf/ingest/default.yaml    # the defaults the recording's config is merged onto
       outs:
@@ -87,6 +89,7 @@ stages:
         - src/uwpose/atomic.py
         - src/uwpose/dataset.py
         - src/uwpose/errors.py
+        - src/uwpose/log.py
         - src/uwpose/normalised.py
       outs:
         - data/normalised/${item}
@@ -115,6 +118,7 @@ stages:
       - src/uwpose/entry.py
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
+      - src/uwpose/log.py
       - src/uwpose/markdown.py
       - src/uwpose/checkpoint.py
       - src/uwpose/normalised.py
@@ -183,6 +187,7 @@ stages:
       - src/uwpose/entry.py
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
+      - src/uwpose/log.py
       - src/uwpose/checkpoint.py
       - src/uwpose/normalised.py
       - src/uwpose/trajectory_io.py
@@ -233,6 +238,7 @@ stages:
       - src/uwpose/entry.py
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
+      - src/uwpose/log.py
       - src/uwpose/checkpoint.py
       - src/uwpose/normalised.py
       - src/uwpose/trajectory_io.py

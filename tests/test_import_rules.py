@@ -56,6 +56,7 @@ CONTRACTS = (
     "uwpose.export_format",
     "uwpose.geometry",
     "uwpose.inference",
+    "uwpose.log",
     "uwpose.markdown",
     "uwpose.metrics",
     "uwpose.models",

@@ -7,7 +7,8 @@
 - ``UWPOSE_DEBUG=1`` prints the traceback for input errors too (still exit 2).
 
 ``cli.main`` runs each argparse verb through ``run``; ``train`` and ``evaluate`` start
-their Hydra apps through ``run_hydra``. Stage modules import this module, never
+their Hydra apps through ``run_hydra``, which applies ``uwpose -q`` to the console
+handlers Hydra sets up for each job (uwpose.log). Stage modules import this module, never
 ``uwpose.cli`` (the command line sits above the stages). Hydra and omegaconf are
 imported only when an exception is classified or an app starts.
 """
@@ -22,6 +23,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
+from uwpose import log
 from uwpose.errors import InputError
 
 DEBUG_ENV = "UWPOSE_DEBUG"
@@ -74,6 +76,7 @@ def report(verb: str, exc: BaseException) -> int:
     if message is None or debug():
         traceback.print_exception(exc)
         return 1 if message is None else 2
+    # A print, not a log record: the verb's last word, on stderr under any level.
     print(f"uwpose {verb}: error: {message}", file=sys.stderr)
     return 2
 
@@ -123,6 +126,7 @@ def run_hydra(verb: str, task: Callable[[Any], Any], *, config_name: str) -> int
 
     @functools.wraps(task)  # Hydra names the job after the task's module
     def guarded(cfg: Any) -> Any:
+        log.hydra_console()  # Hydra has just set up this job's logging
         try:
             return task(cfg)
         except Exception as exc:

@@ -55,6 +55,7 @@ stages:
       - src/uwpose/dataset.py
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
+      - src/uwpose/log.py
       - src/uwpose/rosbag_io.py
       - conf/ingest
     outs:
@@ -75,6 +76,7 @@ stages:
       - src/uwpose/atomic.py
       - src/uwpose/dataset.py
       - src/uwpose/errors.py
+      - src/uwpose/log.py
       - src/uwpose/normalised.py
     outs:
       - data/turbidity/normalised/${item.water}-seed${item.seed}
@@ -109,6 +111,7 @@ stages:
       - src/uwpose/entry.py
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
+      - src/uwpose/log.py
       - src/uwpose/markdown.py
       - src/uwpose/checkpoint.py
       - src/uwpose/normalised.py
@@ -159,6 +162,7 @@ stages:
       - src/uwpose/entry.py
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
+      - src/uwpose/log.py
       - src/uwpose/checkpoint.py
       - src/uwpose/normalised.py
       - src/uwpose/trajectory_io.py
