@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import shutil
 from pathlib import Path
 
@@ -267,7 +268,7 @@ def test_metrics_and_artifacts_go_into_the_training_run(setup, tmp_path: Path, m
     assert not (tmp_path / "eval2").exists()
 
 
-def test_a_checkpoint_without_its_summary_is_refused_unless_allowed(setup, tmp_path, capsys):
+def test_a_checkpoint_without_its_summary_is_refused_unless_allowed(setup, tmp_path, caplog):
     alone = tmp_path / "killed" / "best.ckpt"  # what a run killed before its end leaves
     alone.parent.mkdir()
     shutil.copy2(setup["checkpoint"], alone)
@@ -283,7 +284,9 @@ def test_a_checkpoint_without_its_summary_is_refused_unless_allowed(setup, tmp_p
     assert not out.exists()
     result = run_evaluate(_cfg(setup, out, f"checkpoint={alone}", "allow_missing_summary=true"))
     assert result["n"] == 7 and result["mlflow_run_id"] is None
-    assert "allow_missing_summary" in capsys.readouterr().err
+    (warning,) = [r for r in caplog.records if r.name == "uwpose.evaluate"]
+    assert warning.levelno == logging.WARNING
+    assert warning.getMessage().startswith("allow_missing_summary: ")
 
 
 @pytest.mark.parametrize(
@@ -342,7 +345,9 @@ def test_cli_evaluate_is_a_hydra_app_with_one_line_errors(setup, tmp_path, monke
     ]
     out = tmp_path / "eval"
     assert main(["evaluate", f"checkpoint={setup['checkpoint']}", f"out_dir={out}", *common]) == 0
-    assert "posenet_resnet18 on toy/test (n=7): position mean" in capsys.readouterr().out
+    summary = "posenet_resnet18 on toy/test (n=7): position mean"
+    assert summary in (tmp_path / "hydra" / "evaluate.log").read_text()  # Hydra's run log
+    assert summary in capsys.readouterr().out  # and Hydra's console
     assert (out / "metrics.json").is_file()
     missing = tmp_path / "nothing.ckpt"
     code = main(["evaluate", f"checkpoint={missing}", f"out_dir={tmp_path / 'x'}", *common])

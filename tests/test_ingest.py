@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -320,11 +321,12 @@ def assert_images(dataset, spec_by_seq: dict[str, BagSpec]) -> None:
 # --- the generator's tank layout, end to end ---------------------------------------------------
 
 
-def test_tank_mcap_recording_round_trip(tmp_path: Path, capsys) -> None:
+def test_tank_mcap_recording_round_trip(tmp_path: Path, caplog) -> None:
     specs = tank_recording(tmp_path / "raw")
     out = tmp_path / "datasets" / "tank"
-    assert run_cli(["ingest", str(tmp_path / "raw"), "--out", str(out)]) == 0
-    printed = capsys.readouterr().out
+    with caplog.at_level(logging.INFO, logger="uwpose"):
+        assert run_cli(["ingest", str(tmp_path / "raw"), "--out", str(out)]) == 0
+    printed = caplog.text
     assert "read 24, matched 24, kept 24 (train 12, val 6, test 6)" in printed
     assert "image - nearest pose stamp" in printed
     dataset = load_dataset(out)
@@ -1013,17 +1015,18 @@ def test_every_shipped_config_is_valid() -> None:
         assert cfg.sync.method in ("auto", "interpolate", "nearest")
 
 
-def test_cli_overrides_and_summary(tmp_path: Path, capsys) -> None:
+def test_cli_overrides_and_summary(tmp_path: Path, caplog) -> None:
     one_bag(tmp_path / "raw", simple_spec(6))
     out = tmp_path / "ds"
     bag = str(tmp_path / "raw" / "bags" / "train")
     argv = ["ingest", bag, "--set", "name=tank_demo", "--out", str(out), "--format", "rosbag"]
-    code = run_cli([*argv, "--set", "sync.method=nearest"])
+    with caplog.at_level(logging.INFO, logger="uwpose"):
+        code = run_cli([*argv, "--set", "sync.method=nearest"])
     assert code == 0
     meta = load_dataset(out).metadata
     assert meta["name"] == "tank_demo"
     assert meta["provenance"]["settings"]["sync"]["method"] == "nearest"
-    assert "ingested 1 sequence(s) (rosbag)" in capsys.readouterr().out
+    assert "ingested 1 sequence(s) (rosbag)" in caplog.text
 
 
 def test_t_lr_from_unrectified_camera_infos() -> None:

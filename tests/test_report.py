@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import re
 from pathlib import Path
 
@@ -124,7 +125,7 @@ def test_missing_and_corrupt_evaluations_never_crash(tmp_path: Path):
     assert "not valid JSON" in text and "## Problems" in text
 
 
-def test_cli_report_with_chosen_datasets_and_models(evals: Path, tmp_path: Path, capsys):
+def test_cli_report_with_chosen_datasets_and_models(evals: Path, tmp_path: Path, caplog):
     out = tmp_path / "custom.md"
     argv = ["report", "--eval-dir", str(evals), "--out", str(out)]
     argv += ["--datasets", "tank1", "--models", "posenet_googlenet", "my_model"]
@@ -132,8 +133,9 @@ def test_cli_report_with_chosen_datasets_and_models(evals: Path, tmp_path: Path,
     parser = argparse.ArgumentParser()
     report.register(parser.add_subparsers())
     args = parser.parse_args(argv)
-    assert args.func(args) == 0
-    assert "1 of 2 cells" in capsys.readouterr().out
+    with caplog.at_level(logging.INFO, logger="uwpose"):
+        assert args.func(args) == 0
+    assert f"wrote {out}: 1 of 2 cells" in caplog.messages
     text = out.read_text()
     assert "| Dataset | Baseline model (GoogLeNet) | my_model |" in text
     assert "Simulator" not in text.split("## Learning check")[0]

@@ -9,6 +9,7 @@ or endless epochs, train a model that diverges.
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import re
 import socket
@@ -172,14 +173,14 @@ def test_checkpoints_and_summary_record_the_run(finished: Path) -> None:
 
 
 def test_resume_auto_without_last_checkpoint_says_it_starts_from_epoch_0(
-    toy: Path, tmp_path: Path, capsys
+    toy: Path, tmp_path: Path, caplog
 ) -> None:
     run_dir = tmp_path / "run"
-    prep = prepare(tiny_cfg(toy, "toy", run_dir, ONE_THREAD, "resume=auto"))
+    with caplog.at_level(logging.INFO, logger="uwpose"):
+        prep = prepare(tiny_cfg(toy, "toy", run_dir, ONE_THREAD, "resume=auto"))
     assert prep.ckpt_path is None
-    # A line of its own (other lines may come from loggers that earlier tests set up).
-    lines = capsys.readouterr().err.splitlines()
-    assert f"uwpose train: resume=auto: no {run_dir / 'last.ckpt'}; starting from epoch 0" in lines
+    said = [r.getMessage() for r in caplog.records if r.name == "uwpose.train"]
+    assert f"resume=auto: no {run_dir / 'last.ckpt'}; starting from epoch 0" in said
 
 
 def test_resume_auto_of_a_completed_run_without_last_checkpoint_is_refused(

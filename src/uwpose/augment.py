@@ -8,6 +8,7 @@ of an augmented dataset compare with those of its source.
 
 from __future__ import annotations
 
+import logging
 import shutil
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,8 @@ import numpy as np
 from uwpose.atomic import atomic_dir, check_output_target, require_space, tree_size
 from uwpose.dataset import SPLITS, Dataset, DatasetError, Manifest, load_dataset, write_dataset
 from uwpose.geometry import Pose, compose_arrays
+
+logger = logging.getLogger(__name__)
 
 
 def stereo_extrinsic(dataset: Dataset) -> Pose:
@@ -97,5 +100,5 @@ def register(subparsers: Any) -> None:
 def _run(args: Any) -> int:
     dataset = augment_stereo(args.dataset, args.out, args.name)
     counts = {s: int(np.sum(dataset.manifest.splits == s)) for s in SPLITS}
-    print(f"augmented {dataset.name} -> {args.out}: {counts}")
+    logger.info(f"augmented {dataset.name} -> {args.out}: {counts}")
     return 0

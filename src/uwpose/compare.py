@@ -108,5 +108,6 @@ def register(subparsers: Any) -> None:
 
 def _run(args: Any) -> int:
     patterns = args.metric or list(DEFAULT_METRICS)
+    # The table is what the user asked for: stdout, under -q too (not a log message).
     print(compare(args.runs, tracking_uri(args.tracking_uri), patterns))
     return 0

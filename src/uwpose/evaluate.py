@@ -15,9 +15,9 @@ the normalised directory, or the de-normalised positions would be wrong.
 from __future__ import annotations
 
 import csv
+import logging
 import os
 import re
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from uwpose import baselines, metrics, plots, rundir
+from uwpose import baselines, log, metrics, plots, rundir
 from uwpose.atomic import atomic_dir, atomic_file, check_output_target, read_json, write_json
 from uwpose.checkpoint import CROP, DATASET, SOURCE_FINGERPRINT, check_normalisation, load_model
 from uwpose.config import project_root
@@ -34,6 +34,8 @@ from uwpose.geometry import canonical_quat
 from uwpose.normalised import STATS_NAME, NormalisedData, NormalisedSplit, load_normalised
 from uwpose.rundir import SUMMARY_NAME
 from uwpose.trajectory_io import write_tum
+
+logger = logging.getLogger(__name__)
 
 FORMAT_NAME = "uwpose-metrics"
 FORMAT_VERSION = 1
@@ -73,7 +75,10 @@ def predict_split(
     timed_s, timed_images, total_s = 0.0, 0, 0.0
     model.eval()
     with torch.inference_mode():
-        for batch_index, batch in enumerate(module.split_dataloader(split, shuffle=False)):
+        batches = log.progress(
+            module.split_dataloader(split, shuffle=False), desc=f"evaluate {split}", unit="batch"
+        )
+        for batch_index, batch in enumerate(batches):
             images = batch["image"].to(device)
             start = time.perf_counter()
             position, quaternion = model.predict_metric(images)
@@ -187,7 +192,7 @@ def _train_summary(checkpoint: Path, cfg: DictConfig, model) -> dict[str, Any] |
         problem = f"{path}: {mismatch} (checkpoint {checkpoint}); {hint}"
     if not allow:
         raise CheckpointError(problem)
-    print(f"uwpose evaluate: allow_missing_summary: {problem.split(';')[0]}", file=sys.stderr)
+    logger.warning(f"allow_missing_summary: {problem.split(';')[0]}")
     return None
 
 
@@ -388,8 +393,8 @@ def run_evaluate(cfg: DictConfig) -> dict[str, Any]:
         result["baselines"], nn_ids = _baseline_results(data, split, cfg, thresholds, curves)
     _write_outputs(_out_dir(cfg, name), cfg, result, split, pred, errors, curves, nn_ids, summary)
     if cfg.mlflow.enabled and not _run_id(summary):
-        print(f"uwpose evaluate: no MLflow run in a train_summary.json beside {checkpoint}; "
-              "metrics not logged to MLflow")  # fmt: skip
+        logger.warning(f"no MLflow run in a train_summary.json beside {checkpoint}; "
+                       "metrics not logged to MLflow")  # fmt: skip
     return result
 
 
@@ -415,9 +420,9 @@ def _json_safe(value: Any) -> Any:
     return value
 
 
-def _print_summary(result: dict[str, Any]) -> None:
+def _log_summary(result: dict[str, Any]) -> None:
     if result.get("skipped"):
-        print(f"uwpose evaluate: {result['split']} skipped: {result['skipped']}")
+        logger.info(f"{result['split']} skipped: {result['skipped']}")
         return
     pos, ori = result["position_error_m"], result["orientation_error_deg"]
     line = (
@@ -425,9 +430,11 @@ def _print_summary(result: dict[str, Any]) -> None:
         f"position mean {pos['mean']:.4f} m, median {pos['median']:.4f} m; "
         f"orientation mean {ori['mean']:.2f} deg, median {ori['median']:.2f} deg"
     )
-    print(line)
+    logger.info(line)
     for key, block in result.get("baselines", {}).items():
-        print(f"  baseline {key}: position median {block['position_error_m']['median']:.4f} m")
+        logger.info(
+            f"  baseline {key}: position median {block['position_error_m']['median']:.4f} m"
+        )
 
 
 def hydra_entry() -> int:
@@ -438,4 +445,4 @@ def hydra_entry() -> int:
 
 
 def _main(cfg: DictConfig) -> None:
-    _print_summary(run_evaluate(cfg))
+    _log_summary(run_evaluate(cfg))

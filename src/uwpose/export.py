@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import ast
 import json
+import logging
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -45,6 +46,8 @@ from uwpose.export_format import (
     OUTPUT_NAMES,
 )
 from uwpose.normalised import STATS_NAME, load_normalised
+
+logger = logging.getLogger(__name__)
 
 FORMATS = ("onnx", "torchscript")
 NAME_SCOPES = "pkg.torch.onnx.name_scopes"  # node metadata torch.onnx writes: module paths
@@ -404,5 +407,5 @@ def _run(args: Any) -> int:
         args.calibration_frames, args.overrides,
     )  # fmt: skip
     kind = args.fmt + (f", {args.quantize}" if args.quantize else "")
-    print(f"exported {metadata['model']} ({kind}) -> {args.out}")
+    logger.info(f"exported {metadata['model']} ({kind}) -> {args.out}")
     return 0

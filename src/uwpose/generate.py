@@ -9,10 +9,12 @@ points), both as ROS 2 MCAP bags with a noisy tracker pose topic. The work is do
 from __future__ import annotations
 
 import argparse
+import logging
 import os
-import sys
 from pathlib import Path
 from typing import Any
+
+logger = logging.getLogger(__name__)
 
 
 def register(subparsers: Any) -> None:
@@ -71,11 +73,8 @@ def _run(args: argparse.Namespace) -> int:
     from uwpose.synth import generate
 
     workers = args.workers if args.workers > 0 else len(os.sched_getaffinity(0))
-    log = (
-        (lambda message: None)
-        if args.quiet
-        else (lambda message: print(message, file=sys.stderr, flush=True))
-    )
+    # This verb's --quiet keeps the summary line; `uwpose -q generate` hides it too.
+    log = (lambda message: None) if args.quiet else logger.info
     summary = generate(
         args.scenario,
         args.out,
@@ -92,7 +91,7 @@ def _run(args: argparse.Namespace) -> int:
         log=log,
     )
     w, h = summary.size
-    print(
+    logger.info(
         f"generated {summary.scenario} -> {summary.out}: {summary.frames} stereo pairs at {w}x{h}, "
         f"water {summary.water}, {summary.seconds:.1f} s "
         f"({summary.pairs_per_second:.1f} pairs/s rendered)"

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import errno
+import logging
 import os
 from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
@@ -27,8 +28,8 @@ from typing import Any
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
+from uwpose import log
 from uwpose.atomic import (
     atomic_dir,
     check_output_target,
@@ -46,6 +47,8 @@ from uwpose.normalised import (
     load_normalised,
     resize_square,
 )
+
+logger = logging.getLogger(__name__)
 
 
 def _read_resized(path: Path, size: int) -> np.ndarray:
@@ -98,7 +101,7 @@ def _write_split(dataset: Dataset, split: str, size: int, out: Path, workers: in
     paths = [dataset.image_path(rel) for rel in rows.images]
     with ThreadPoolExecutor(max_workers=workers) as pool:
         results = pool.map(lambda p: _read_resized(p, size), paths)
-        progress = tqdm(
+        progress = log.progress(
             results, total=len(paths), desc=f"normalise {dataset.name}/{split}", unit="img"
         )
         _write_images(directory / "images.npy", progress, len(paths), size)
@@ -192,5 +195,5 @@ def register(subparsers: Any) -> None:
 def _run(args: Any) -> int:
     data = normalise_dataset(args.dataset, args.out, size=args.size, workers=args.workers)
     counts = ", ".join(f"{k} {v}" for k, v in data.stats["counts"].items())
-    print(f"normalised {data.stats['dataset']} -> {args.out} ({counts}; {args.size} px)")
+    logger.info(f"normalised {data.stats['dataset']} -> {args.out} ({counts}; {args.size} px)")
     return 0

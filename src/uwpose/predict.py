@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import logging
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +26,8 @@ import numpy as np
 
 from uwpose.atomic import atomic_file, check_output_target
 from uwpose.errors import ConfigError, ImageError, InputNotFoundError, RecordingError
+
+logger = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg")
@@ -155,7 +158,7 @@ def open_frames(source: Path, topic: str | None = None) -> FrameSource:
 
 def predict_frames(predictor, source: FrameSource, batch_size: int = 8, progress: bool = True):
     """(ids, poses, the first error or None): the poses of every frame before an error."""
-    from tqdm import tqdm
+    from uwpose import log
 
     ids, poses, pending = [], [], []
 
@@ -165,8 +168,8 @@ def predict_frames(predictor, source: FrameSource, batch_size: int = 8, progress
         poses.extend(batch)
         pending.clear()
 
-    frames = tqdm(source.frames, total=source.total, desc="predict", unit="frame",
-                  disable=not progress)  # fmt: skip
+    frames = log.progress(source.frames, total=source.total, desc="predict", unit="frame",
+                          enabled=progress)  # fmt: skip
     try:
         for frame in frames:
             pending.append(frame)
@@ -222,7 +225,7 @@ def run_predict(
         tum = write_poses(out, ids, poses)
         for stale in (partial, partial.with_suffix(".tum")):  # an earlier failed run's
             stale.unlink(missing_ok=True)
-        print(f"wrote {len(poses)} poses to {out} and {tum}")
+        logger.info(f"wrote {len(poses)} poses to {out} and {tum}")
         return len(poses)
     kept = "no poses written"
     if poses:

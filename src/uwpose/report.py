@@ -20,6 +20,7 @@ main table's seed (``train.seed``).
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -33,6 +34,8 @@ from uwpose.errors import ConfigError
 from uwpose.geometry import metre_equivalent_deg
 from uwpose.markdown import NOT_RUN, relative_link, table
 from uwpose.tracking import git_commit
+
+logger = logging.getLogger(__name__)
 
 # Table 1 of Peng et al. 2024: row and column keys and labels, in the paper's order.
 DATASETS = {
@@ -691,7 +694,7 @@ def _run(args: Any) -> int:
         extra_seeds,
     )
     cells = len(results.datasets) * len(results.models)
-    print(f"wrote {args.out}: {len(results.metrics)} of {cells} cells")
+    logger.info(f"wrote {args.out}: {len(results.metrics)} of {cells} cells")
     for problem in results.problems:
-        print(f"uwpose report: warning: {problem}")
+        logger.warning(problem)
     return 0

@@ -258,6 +258,8 @@ class SweepSummaryCallback(Callback):
 
         sweep_dir = Path(str(config.hydra.sweep.dir))
         table = sweep_table(sweep_trials(sweep_dir))
+        # The sweep's result table, like `uwpose compare`'s: stdout, not the log (whose
+        # handlers here are still those of the last trial's run folder).
         print(f"sweep {sweep_dir}:\n{table}", end="")
         with atomic_file(sweep_dir / SWEEP_SUMMARY_NAME) as handle:
             handle.write(table)

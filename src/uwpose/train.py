@@ -15,6 +15,7 @@ training step; a run that ends without a finite validation result fails.
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 import warnings
@@ -29,6 +30,8 @@ from omegaconf import DictConfig, OmegaConf
 from uwpose import rundir
 from uwpose.errors import CheckpointError, ConfigError
 from uwpose.rundir import BEST_NAME, LAST_NAME, SUMMARY_NAME
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -243,7 +246,7 @@ def resume_path(cfg: DictConfig, run_dir: Path, identity: dict[str, Any]) -> str
         best = run_dir / BEST_NAME
         if best.is_file():  # a run killed before its first last.ckpt: is it this one?
             rundir.check_resume(best, identity)
-        print(f"uwpose train: resume=auto: no {path}; starting from epoch 0", file=sys.stderr)
+        logger.info(f"resume=auto: no {path}; starting from epoch 0")
         return None
     if not path.is_file():
         raise CheckpointError(f"resume: checkpoint {path} not found")
@@ -424,12 +427,13 @@ def _task(cfg: DictConfig) -> float:
         prep = prepare(cfg)  # input errors: uwpose.entry reports them (one line, exit 2)
         summary = fit(prep)
     if summary["failure"]:
+        # The error policy's one line (uwpose.entry), as for an input error.
         print(f"uwpose train: error: {prep.run_dir}: {summary['failure']}", file=sys.stderr)
         if _is_sweep_trial():
             return float("inf")  # the sweeper records a failed trial and goes on
         raise SystemExit(2)
     best = summary["best_val_position_median_m"]
-    print(
+    logger.info(
         f"trained {summary['model']} on {summary['dataset']}: val median {best:.4f} m / "
         f"{summary['best_val_orientation_median_deg']:.2f} deg (mean-position baseline "
         f"{summary['val_mean_baseline_position_median_m']:.4f} m) -> {prep.run_dir}"

@@ -30,6 +30,7 @@ seeds. An augmentation is compared on the same recordings and seeds as the refer
 from __future__ import annotations
 
 import itertools
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,8 @@ from uwpose.config import project_root
 from uwpose.errors import ConfigError
 from uwpose.markdown import NOT_RUN, relative_link, table
 from uwpose.tracking import TRIAL_SUMMARY_NAME, git_commit
+
+logger = logging.getLogger(__name__)
 
 GREEN = 1  # channel index of 525 nm, where the notes' Jerlov table is most complete
 # A params file from before the augmentation axis: every run trained without one.
@@ -549,7 +552,7 @@ def _run(args: Any) -> int:
         args.metrics_out,
         args.models_dir,
     )
-    print(f"wrote {args.out}: {len(results.cells)} of {len(results.study.runs())} runs")
+    logger.info(f"wrote {args.out}: {len(results.cells)} of {len(results.study.runs())} runs")
     for problem in results.problems:
-        print(f"uwpose turbidity: warning: {problem}")
+        logger.warning(problem)
     return 0

@@ -9,6 +9,7 @@ The configuration is documented in conf/ingest/default.yaml. Format readers live
 from __future__ import annotations
 
 import argparse
+import logging
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -17,6 +18,8 @@ from uwpose.ingest.formats import READERS
 
 if TYPE_CHECKING:
     from uwpose.ingest.summary import IngestSummary
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["READERS", "ingest", "register"]
 
@@ -65,5 +68,7 @@ def register(subparsers: Any) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     summary = ingest(args.source, args.out, args.fmt, args.config, args.overrides)
-    print(summary.format_text())
+    logger.info(summary.format_text())
+    for warning in summary.warnings:
+        logger.warning(warning)
     return 0

@@ -134,8 +134,7 @@ class IngestSummary:
             )
         if (carved := self._carved_text()) is not None:
             lines.append(carved)
-        lines += [f"  warning: {w}" for w in self.warnings]
-        return "\n".join(lines)
+        return "\n".join(lines)  # the warnings are logged as warnings
 
     def _carved_text(self) -> str | None:
         record = self.val_from_train
