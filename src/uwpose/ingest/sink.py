@@ -8,6 +8,9 @@ corrupt or truncated image stops ingestion with its source named. Only raw
 Checking and writing run on a few worker threads (OpenCV and file writes release
 the GIL) while the reader deserialises the next messages; ``flush`` waits for them
 and raises the first failure, so callers flush before touching the files.
+
+Every image written advances the progress bar of its sequence (uwpose.log.progress):
+one bar per sequence, with a total where the reader announced one (``expect``).
 """
 
 from __future__ import annotations
@@ -18,10 +21,12 @@ from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 import cv2
 import numpy as np
 
+from uwpose import log
 from uwpose.errors import ImageError
 
 _MAGIC = ((b"\xff\xd8\xff", ".jpg"), (b"\x89PNG\r\n\x1a\n", ".png"), (b"BM", ".bmp"))
@@ -46,6 +51,9 @@ class ImageSink:
         self._pool = ThreadPoolExecutor(workers, "ingest-io") if workers > 0 else None
         self._pending: deque[Future] = deque()
         self._max_pending = 8 * max(workers, 1)  # bounds the image bytes held in memory
+        self._expected: dict[str, int] = {}  # sequence -> images announced by the reader
+        self._bar: Any = None
+        self._bar_sequence: str | None = None
 
     def __enter__(self) -> ImageSink:
         return self
@@ -53,13 +61,32 @@ class ImageSink:
     def __exit__(
         self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
+        self._close_bar()
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
 
     def flush(self) -> None:
         """Wait for every queued image; raise the first failure."""
+        self._close_bar()  # reading is over: removals and renames follow
         while self._pending:
             self._pending.popleft().result()
+
+    def expect(self, sequence: str, images: int) -> None:
+        """How many images ``sequence`` will bring: the total of its progress bar."""
+        self._expected[sequence] = images
+
+    def _advance(self, sequence: str) -> None:
+        if sequence != self._bar_sequence:
+            self._close_bar()
+            total = self._expected.get(sequence)
+            self._bar = log.progress(desc=f"ingest {sequence}", total=total, unit="img")
+            self._bar_sequence = sequence
+        self._bar.update()
+
+    def _close_bar(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+        self._bar, self._bar_sequence = None, None
 
     def _submit(self, job: Callable[..., None], *args: object) -> None:
         if self._pool is None:
@@ -105,6 +132,7 @@ class ImageSink:
         path, rel = self._target(camera, sequence, stem + ext)
         with open(path, "wb") as handle:
             handle.write(data)
+        self._advance(sequence)
         return rel
 
     def write_pixels(
@@ -118,6 +146,7 @@ class ImageSink:
         path, rel = self._target(camera, sequence, stem + ".png")
         with open(path, "wb") as handle:
             handle.write(encoded)
+        self._advance(sequence)
         return rel
 
     def copy_file(self, camera: str, sequence: str, stem: str, source: Path) -> str:

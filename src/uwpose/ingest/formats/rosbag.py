@@ -266,6 +266,8 @@ def read_bag(name: str, path: Path, cfg: DictConfig, sink: ImageSink) -> tuple[R
         read = _BagRead(name, path, cfg, sink, reader.topics)
         connections = [c for c in reader.connections if c.topic in read.handlers]
         handlers = read.handlers
+        images = [t for t, handler in handlers.items() if isinstance(handler, _Images)]
+        sink.expect(name, sum(reader.topics[t].msgcount for t in images))  # the bar's total
         for conn, msg in messages(reader, connections, path):
             handlers[conn.topic](msg)
     left = read.left.frames()
