@@ -58,6 +58,7 @@ CONTRACTS = (
     "uwpose.export_format",
     "uwpose.geometry",
     "uwpose.inference",
+    "uwpose.log",
     "uwpose.markdown",
     "uwpose.metrics",
     "uwpose.models",

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import logging
 import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -29,6 +30,8 @@ import numpy as np
 
 from uwpose.atomic import atomic_file, check_output_target
 from uwpose.errors import ConfigError, ImageError, InputNotFoundError, RecordingError
+
+logger = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg")
@@ -161,7 +164,7 @@ def open_frames(source: Path, topic: str | None = None) -> FrameSource:
 def predict_frames(predictor, source: FrameSource, batch_size: int = 8, progress: bool = True):
     """(ids, exact stamps (ns or None), poses, the first error or None): the poses of every
     frame before an error."""
-    from tqdm import tqdm
+    from uwpose import log
 
     ids, stamps, poses, pending = [], [], [], []
 
@@ -172,8 +175,8 @@ def predict_frames(predictor, source: FrameSource, batch_size: int = 8, progress
         poses.extend(batch)
         pending.clear()
 
-    frames = tqdm(source.frames, total=source.total, desc="predict", unit="frame",
-                  disable=not progress)  # fmt: skip
+    frames = log.progress(source.frames, total=source.total, desc="predict", unit="frame",
+                          enabled=progress)  # fmt: skip
     try:
         for frame in frames:
             pending.append(frame)
@@ -289,7 +292,7 @@ def run_predict(
         written = write_poses(out, ids, poses, stamps, bag)
         for stale in output_paths(partial).values():  # an earlier failed run's
             _remove(stale)
-        print(f"wrote {len(poses)} poses to {_listing(written)}")
+        logger.info(f"wrote {len(poses)} poses to {_listing(written)}")
         return len(poses)
     kept = "no poses written"
     if poses:
