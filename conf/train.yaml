@@ -74,6 +74,6 @@ hydra:
     chdir: false
   callbacks:
     mlflow_parent_run:
-      _target_: uwpose.tracking.ParentRunCallback
+      _target_: uwpose.hydra_callbacks.ParentRunCallback
     sweep_summary:          # after the parent run: ends first, logs the table into it
-      _target_: uwpose.tracking.SweepSummaryCallback
+      _target_: uwpose.hydra_callbacks.SweepSummaryCallback

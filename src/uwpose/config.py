@@ -22,8 +22,6 @@ import os
 from importlib import resources
 from pathlib import Path
 
-from omegaconf import OmegaConf
-
 from uwpose.errors import InputNotFoundError
 
 ENV_ROOT = "UWPOSE_ROOT"
@@ -95,5 +93,7 @@ def config_dir() -> Path:
 
 def register_resolvers() -> None:
     """OmegaConf resolvers used in conf/: ${uwpose_root:} is the project root."""
+    from omegaconf import OmegaConf  # training dependency: this module is a runtime one
+
     if not OmegaConf.has_resolver("uwpose_root"):
         OmegaConf.register_new_resolver("uwpose_root", lambda: str(project_root()))

@@ -5,12 +5,13 @@
 - Artifacts of a new experiment go beside a SQLite database (``mlartifacts/``), so
   a test's temporary store keeps its artifacts in its own folder; a server decides
   for itself.
-- A Hydra multirun creates one parent run (``ParentRunCallback``) and each trial
-  nests under it with the tag ``mlflow.parentRunId``; the parent's id is handed over
-  in a file in the sweep directory, which works for every launcher (in-process,
-  submitit local or SLURM) that shares the file system.
+- A Hydra multirun creates one parent run (``uwpose.hydra_callbacks.ParentRunCallback``)
+  and each trial nests under it with the tag ``mlflow.parentRunId``; the parent's id is
+  handed over in a file in the sweep directory, which works for every launcher
+  (in-process, submitit local or SLURM) that shares the file system.
 
-mlflow is imported inside functions: importing this module stays cheap.
+mlflow and Hydra are imported inside functions: importing this module stays cheap, and
+needs no training dependency (report, compare and turbidity import it to register).
 """
 
 from __future__ import annotations
@@ -21,8 +22,6 @@ import subprocess
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
-
-from hydra.experimental.callback import Callback
 
 from uwpose.config import project_root
 from uwpose.markdown import table
@@ -152,46 +151,6 @@ def sweep_parent_run_id() -> str | None:
     return json.loads(marker.read_text(encoding="utf-8"))["run_id"]
 
 
-class ParentRunCallback(Callback):
-    """Hydra callback: one MLflow parent run per multirun, finished when the sweep ends."""
-
-    def __init__(self) -> None:
-        self.client: Any = None
-        self.run_id: str | None = None
-
-    def on_multirun_start(self, config: Any, **kwargs: Any) -> None:
-        from mlflow import MlflowClient
-
-        logger_cfg = config.get("logger") or {}
-        if not logger_cfg.get("enabled", False):
-            return  # tracking switched off (logger=none)
-        uri = tracking_uri(logger_cfg.get("tracking_uri"))
-        initialise_store(uri)
-        self.client = MlflowClient(tracking_uri=uri)
-        experiment = get_or_create_experiment(
-            self.client,
-            str(logger_cfg.get("experiment_name", "uwpose")),
-            artifact_location(uri, logger_cfg.get("artifact_location")),
-        )
-        sweep_dir = Path(config.hydra.sweep.dir)
-        overrides = " ".join(config.hydra.overrides.task)
-        run = self.client.create_run(
-            experiment,
-            run_name=f"sweep-{sweep_dir.name}",
-            tags={"uwpose.sweep_dir": str(sweep_dir), "uwpose.overrides": overrides[:5000]},
-        )
-        self.run_id = run.info.run_id
-        sweep_dir.mkdir(parents=True, exist_ok=True)
-        from uwpose.atomic import write_json
-
-        write_json(sweep_dir / PARENT_RUN_FILE, {"run_id": self.run_id, "tracking_uri": uri})
-
-    def on_multirun_end(self, config: Any, **kwargs: Any) -> None:
-        if self.client is None or self.run_id is None:
-            return
-        self.client.set_terminated(self.run_id, "FINISHED")
-
-
 # -- sweep summary ------------------------------------------------------------------
 SWEEP_SUMMARY_NAME = "sweep_summary.md"
 TRIAL_SUMMARY_NAME = "train_summary.json"  # train.SUMMARY_NAME; train imports this module
@@ -243,28 +202,3 @@ def sweep_table(trials: list[dict[str, Any]]) -> str:
         cells = [_cell(trial["summary"].get(key), fmt) for key, _, fmt in SWEEP_COLUMNS]
         rows.append([trial["trial"], varying, *cells])
     return "\n".join(table(header, rows)) + "\n"
-
-
-class SweepSummaryCallback(Callback):
-    """Hydra callback: at the end of a multirun, print a table of trials x best val errors,
-    write it to ``<sweep dir>/sweep_summary.md`` and log it to the sweep's parent run.
-
-    Hydra ends callbacks in reverse order: listed after ``ParentRunCallback``, this runs
-    while the parent run is still open.
-    """
-
-    def on_multirun_end(self, config: Any, **kwargs: Any) -> None:
-        from uwpose.atomic import atomic_file
-
-        sweep_dir = Path(str(config.hydra.sweep.dir))
-        table = sweep_table(sweep_trials(sweep_dir))
-        print(f"sweep {sweep_dir}:\n{table}", end="")
-        with atomic_file(sweep_dir / SWEEP_SUMMARY_NAME) as handle:
-            handle.write(table)
-        marker = sweep_dir / PARENT_RUN_FILE
-        if marker.is_file():
-            from mlflow import MlflowClient
-
-            parent = json.loads(marker.read_text(encoding="utf-8"))
-            client = MlflowClient(tracking_uri=parent["tracking_uri"])
-            client.log_artifact(parent["run_id"], str(sweep_dir / SWEEP_SUMMARY_NAME))
