@@ -108,11 +108,13 @@ stages:
       - src/uwpose/models
       - src/uwpose/data
       - src/uwpose/tracking.py
+      - src/uwpose/hydra_callbacks.py
       - src/uwpose/__init__.py
       - src/uwpose/atomic.py
       - src/uwpose/config.py
       - src/uwpose/dataset.py
       - src/uwpose/entry.py
+      - src/uwpose/extras.py
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - src/uwpose/markdown.py
@@ -181,6 +183,7 @@ stages:
       - src/uwpose/config.py
       - src/uwpose/dataset.py
       - src/uwpose/entry.py
+      - src/uwpose/extras.py
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - src/uwpose/checkpoint.py
@@ -231,6 +234,7 @@ stages:
       - src/uwpose/config.py
       - src/uwpose/dataset.py
       - src/uwpose/entry.py
+      - src/uwpose/extras.py
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - src/uwpose/checkpoint.py

@@ -2,7 +2,8 @@
 
 Each verb lives in its own module that exposes ``register(subparsers)``; those
 modules import their heavy dependencies (torch, mlflow) inside their functions so
-that ``uwpose --help`` stays fast. ``train`` and ``evaluate`` are Hydra apps: all
+that ``uwpose --help`` stays fast and runs on a base install without the training
+stack (``uwpose[train]``; uwpose.extras). ``train`` and ``evaluate`` are Hydra apps: all
 arguments after the verb are Hydra overrides (``uwpose train -m loss.beta=10,30``).
 Every verb runs under one error policy (uwpose.entry): an input error prints one line
 naming the file and field and exits 2 (UWPOSE_DEBUG=1 adds the traceback); any other
@@ -57,9 +58,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in HYDRA_VERBS:
-        module = importlib.import_module(VERBS[argv[0]])
-        sys.argv = [f"uwpose {argv[0]}", *argv[1:]]
-        return module.hydra_entry()  # entry.run_hydra: the same policy
+        verb = argv[0]
+        sys.argv = [f"uwpose {verb}", *argv[1:]]
+        # The import under the policy too: without the training stack it is an input error.
+        # hydra_entry runs entry.run_hydra: the same policy.
+        return entry.run(verb, lambda: importlib.import_module(VERBS[verb]).hydra_entry())
     args = build_parser().parse_args(argv)
     return entry.run(args.verb, lambda: args.func(args))
 

@@ -2,7 +2,8 @@
 
 - An input error (``uwpose.errors.InputError``; Hydra's own override, config-group and
   composition errors; an omegaconf ``MissingMandatoryValue``, a ``???`` setting left
-  unset) prints one line, ``uwpose VERB: error: MESSAGE``, on stderr and exits 2.
+  unset; a training dependency that this install lacks, uwpose.extras) prints one
+  line, ``uwpose VERB: error: MESSAGE``, on stderr and exits 2.
 - Any other exception is a bug: it keeps its Python traceback and exits 1.
 - ``UWPOSE_DEBUG=1`` prints the traceback for input errors too (still exit 2).
 
@@ -23,6 +24,7 @@ from contextlib import contextmanager
 from typing import Any
 
 from uwpose.errors import InputError
+from uwpose.extras import missing_message
 
 DEBUG_ENV = "UWPOSE_DEBUG"
 # Lines of omegaconf's error text that describe its internals, not the user's setting.
@@ -39,10 +41,13 @@ def _one_line(text: str) -> str:
     return " ".join(ln for ln in lines if not ln.startswith(_NOISE))
 
 
-def input_error_message(exc: BaseException) -> str | None:
+def input_error_message(exc: BaseException, verb: str | None = None) -> str | None:
     """The one-line message of an input error; None for any other exception (a bug)."""
     if isinstance(exc, InputError):
         return _one_line(str(exc)) or type(exc).__name__
+    # A verb whose lazy import of torch, Hydra, MLflow... fails on a base install.
+    if (missing := missing_message(exc, f"uwpose {verb}" if verb else "this verb")) is not None:
+        return missing
     if "omegaconf" in sys.modules:
         from omegaconf.errors import MissingMandatoryValue
 
@@ -70,7 +75,7 @@ def input_error_message(exc: BaseException) -> str | None:
 
 def report(verb: str, exc: BaseException) -> int:
     """Print ``exc`` by the policy above and return the exit status (2 or 1)."""
-    message = input_error_message(exc)
+    message = input_error_message(exc, verb)
     if message is None or debug():
         traceback.print_exception(exc)
         return 1 if message is None else 2
@@ -126,7 +131,7 @@ def run_hydra(verb: str, task: Callable[[Any], Any], *, config_name: str) -> int
         try:
             return task(cfg)
         except Exception as exc:
-            if input_error_message(exc) is None:
+            if input_error_message(exc, verb) is None:
                 raise
             raise _Reported(report(verb, exc)) from None
 

@@ -2,15 +2,16 @@
 
 An ``InputError`` is a problem in the user's input (a config file or setting, a
 dataset, a recording, an image, a checkpoint, weights, a scene, an output folder that
-cannot be written), never in uwpose itself. Its message names the place and what was
+cannot be written, a verb run on an install without its dependency group), never in
+uwpose itself. Its message names the place and what was
 expected, ``PATH: field: what was expected``, and every entry point
 (``uwpose.entry``) prints it as one line, ``uwpose VERB: error: MESSAGE``, and exits 2;
 any other exception is a bug and keeps its traceback (exit 1).
 
 Each class also derives from the built-in exception a caller would have caught before
-(``ValueError``, ``FileNotFoundError``, ``OSError``), so ``except ValueError`` and
-``pytest.raises(ValueError)`` still see them. This module imports nothing: every layer
-may raise these classes (docs/architecture.md, "Import rules").
+(``ValueError``, ``FileNotFoundError``, ``OSError``, ``ImportError``), so ``except
+ValueError`` and ``pytest.raises(ValueError)`` still see them. This module imports
+nothing: every layer may raise these classes (docs/architecture.md, "Import rules").
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ __all__ = [
     "ImageError",
     "InputError",
     "InputNotFoundError",
+    "MissingDependencyError",
     "OutputError",
     "RecordingError",
     "SceneError",
@@ -82,3 +84,8 @@ class InputNotFoundError(InputError, FileNotFoundError):
 
 class OutputError(InputError, OSError):
     """An output location cannot be written (read-only, under a file, full, locked)."""
+
+
+class MissingDependencyError(InputError, ImportError):
+    """What was asked needs an optional dependency group that is not installed (a base
+    install has no training stack: uwpose.extras)."""

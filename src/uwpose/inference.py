@@ -13,6 +13,10 @@ INTER_AREA to the normalised size S x S (uwpose.normalised), centre crop (the da
 module), then the model (mean/std inside it) and the exact inverse of the position
 scaling. An export carries the same steps inside its graph (uwpose.export); its
 predictor still resizes with cv2 first, so all three agree with evaluation.
+
+A runtime module: it imports no training dependency at module level. ONNX exports need
+only onnxruntime (the base install); checkpoints and TorchScript files need torch
+(``uwpose[train]``), imported when one is loaded.
 """
 
 from __future__ import annotations
@@ -38,7 +42,11 @@ from uwpose.export_format import (
     INPUT_NAME,
     METADATA_KEY,
 )
+from uwpose.extras import needs_training
 from uwpose.normalised import resize_square
+
+# A base install (no training stack) runs ONNX exports only.
+ONNX_ADVICE = "; or use an ONNX export of it (`uwpose export --format onnx` where they are)"
 
 
 @dataclass(frozen=True)
@@ -148,9 +156,10 @@ class CheckpointPredictor(Predictor):
     """A Lightning checkpoint, loaded with weights_only safety (uwpose.checkpoint.load_model)."""
 
     def __init__(self, path: Path, device: str = "cpu"):
-        import torch
+        with needs_training(f"{path}: a training checkpoint", ONNX_ADVICE):
+            import torch
 
-        from uwpose.models import model_name
+            from uwpose.models import model_name
 
         try:
             self.model = load_model(path, torch.device(device))
@@ -224,7 +233,8 @@ class TorchScriptPredictor(Predictor):
     """A TorchScript export (trusted files only: TorchScript code runs on load)."""
 
     def __init__(self, path: Path):
-        import torch
+        with needs_training(f"{path}: a TorchScript export", ONNX_ADVICE):
+            import torch
 
         extra = {EXTRA_FILE: ""}
         try:
