@@ -10,12 +10,13 @@ export PATH := $(abspath $(BIN)):$(PATH)
 
 setup: $(VENV)/.installed
 
-# torch==2.14.1 / torchvision==0.29.1 are pinned in pyproject.toml; pip (not uv/poetry)
-# takes them from the machine's local wheel store where one exists.
-$(VENV)/.installed: pyproject.toml
+# The training stack and the test tools. pyproject.toml gives torch and torchvision as
+# ranges; constraints.txt pins the tested torch==2.14.1 / torchvision==0.29.1, which pip
+# (not uv/poetry) takes from the machine's local wheel store where one exists.
+$(VENV)/.installed: pyproject.toml constraints.txt
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -e '.[train,dev]' -c constraints.txt
 	@touch $@
 
 repro: setup
