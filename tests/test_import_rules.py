@@ -11,12 +11,20 @@ them; every other module is a *contract module* that the stages share. The rules
 
 Imports are read with ``ast`` from the source: module-level ones and those inside
 functions (the verbs import lazily), relative ones, and module names given to
-importlib as strings. Names of third-party modules are not checked.
+importlib as strings. Names of third-party modules are not checked by these rules.
+
+*Runtime modules* (``RUNTIME``) are what ``uwpose --help`` and ``uwpose predict`` on an
+ONNX export load: at module level they import only the standard library, the base
+install's packages (pyproject.toml ``dependencies``) and other runtime modules; the
+training stack (``uwpose[train]``) only inside functions or under ``TYPE_CHECKING``.
+tests/test_runtime.py runs them with the training stack blocked.
 """
 
 from __future__ import annotations
 
 import ast
+import re
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,7 +62,9 @@ CONTRACTS = (
     "uwpose.entry",
     "uwpose.errors",
     "uwpose.export_format",
+    "uwpose.extras",
     "uwpose.geometry",
+    "uwpose.hydra_callbacks",
     "uwpose.inference",
     "uwpose.markdown",
     "uwpose.metrics",
@@ -67,6 +77,52 @@ CONTRACTS = (
     "uwpose.tracking",
     "uwpose.trajectory_io",
 )
+
+
+# Loaded by `uwpose --help` (the cli imports every argparse verb's module to register it)
+# and by `uwpose predict` / `uwpose.load` on an ONNX export; closed under module-level
+# imports (test_the_runtime_modules_are_closed_under_their_imports).
+RUNTIME = (
+    "uwpose",
+    "uwpose.atomic",
+    "uwpose.augment",
+    "uwpose.checkpoint",
+    "uwpose.cli",
+    "uwpose.compare",
+    "uwpose.config",
+    "uwpose.dataset",
+    "uwpose.entry",
+    "uwpose.errors",
+    "uwpose.export",
+    "uwpose.export_format",
+    "uwpose.extras",
+    "uwpose.generate",
+    "uwpose.geometry",
+    "uwpose.inference",
+    "uwpose.ingest",
+    "uwpose.ingest.formats",
+    "uwpose.markdown",
+    "uwpose.normalise",
+    "uwpose.normalised",
+    "uwpose.predict",
+    "uwpose.report",
+    "uwpose.rosbag_io",
+    "uwpose.tracking",
+    "uwpose.trajectory_io",
+    "uwpose.turbidity",
+)
+# What predict runs beside its own module (imported inside its functions).
+PREDICT_PATH = ("uwpose.predict", "uwpose.inference", "uwpose.rosbag_io", "uwpose.trajectory_io")
+# pyproject.toml's base dependencies -> the module each installs.
+BASE_IMPORTS = {
+    "numpy": "numpy",
+    "opencv-python-headless": "cv2",
+    "onnxruntime": "onnxruntime",
+    "rosbags": "rosbags",
+    "scipy": "scipy",
+    "pyyaml": "yaml",
+    "tqdm": "tqdm",
+}
 
 
 def module_name(path: Path) -> str:
@@ -283,3 +339,103 @@ def test_checker_accepts_what_the_rules_allow() -> None:
     }
     for module, source in allowed.items():
         assert violations(module, source) == [], (module, violations(module, source))
+
+
+# -- runtime modules: no training dependency at module level ------------------------------
+
+
+def module_level_imports(source: str, module: str, is_package: bool = False) -> list[Import]:
+    """Every import (uwpose or not) that runs when ``module`` is imported: outside
+    functions and outside ``if TYPE_CHECKING:`` blocks; ``from M import x`` as M, or as
+    the submodule M.x."""
+    package = module if is_package else module.rpartition(".")[0]
+    found: list[Import] = []
+
+    def walk(statements: list[ast.stmt]) -> None:
+        for node in statements:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+                continue
+            if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+                walk(node.orelse)
+                continue
+            if isinstance(node, ast.Import):
+                found.extend(Import(alias.name, None, node.lineno) for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module != "__future__":
+                base = import_base(node, package)
+                for alias in node.names:
+                    sub = f"{base}.{alias.name}"
+                    found.append(Import(sub if module_file(sub) else base, None, node.lineno))
+            for field in ("body", "orelse", "finalbody"):
+                walk(getattr(node, field, []) if not isinstance(node, ast.expr) else [])
+            for handler in getattr(node, "handlers", []):
+                walk(handler.body)
+
+    walk(ast.parse(source).body)
+    return found
+
+
+def runtime_violations(module: str, source: str, is_package: bool = False) -> list[str]:
+    """Module-level imports of ``module`` that a base install may lack, one line each."""
+    allowed = set(BASE_IMPORTS.values()) | set(sys.stdlib_module_names)
+    problems = []
+    for imp in module_level_imports(source, module, is_package):
+        top = imp.module.partition(".")[0]
+        if top == PACKAGE:
+            if imp.module not in RUNTIME:
+                problems.append(f"{module}:{imp.line}: imports {imp.module}, not a runtime module")
+        elif top not in allowed:
+            problems.append(
+                f"{module}:{imp.line}: imports {imp.module} at module level; the base install "
+                "has no such package (import it inside the function that needs it)"
+            )
+    return problems
+
+
+@pytest.mark.parametrize("module", RUNTIME)
+def test_runtime_module_imports_no_training_dependency_at_module_level(module: str) -> None:
+    source, is_package = _source(module)
+    problems = runtime_violations(module, source, is_package)
+    assert not problems, "\n".join(problems)
+
+
+def test_the_runtime_modules_are_what_help_and_predict_load() -> None:
+    verbs = {m for verb, m in cli.VERBS.items() if verb not in cli.HYDRA_VERBS}
+    needed = {CLI, *verbs, *PREDICT_PATH}
+    assert needed <= set(RUNTIME), sorted(needed - set(RUNTIME))
+    for module in RUNTIME:  # a package runs before its modules
+        parents = {module.rsplit(".", n)[0] for n in range(1, module.count(".") + 1)}
+        assert parents <= set(RUNTIME), (module, sorted(parents - set(RUNTIME)))
+
+
+def test_the_base_imports_are_pyproject_base_dependencies() -> None:
+    tomllib = pytest.importorskip("tomllib")  # 3.11+: the tests' interpreter
+    project = tomllib.loads((SRC.parent / "pyproject.toml").read_text(encoding="utf-8"))
+    names = {re.split(r"[\s<>=!~;\[]", dep, maxsplit=1)[0].lower() for dep in
+             project["project"]["dependencies"]}  # fmt: skip
+    assert names == set(BASE_IMPORTS)
+    assert project["project"]["optional-dependencies"]["runtime"] == []  # the base set
+
+
+@pytest.mark.parametrize(
+    ("source", "expected"),
+    [
+        ("import torch\n", "imports torch at module level"),
+        ("from lightning.pytorch import Trainer\n", "imports lightning.pytorch at module"),
+        ("try:\n    import mlflow\nexcept ImportError:\n    pass\n", "imports mlflow"),
+        ("class A:\n    from omegaconf import OmegaConf\n", "imports omegaconf"),
+        ("from uwpose.models import PoseRegressor\n", "uwpose.models, not a runtime module"),
+        ("from uwpose import plots\n", "imports uwpose.plots, not a runtime module"),
+    ],
+)
+def test_runtime_checker_reports_a_module_level_import(source: str, expected: str) -> None:
+    problems = runtime_violations("uwpose.predict", source)
+    assert any(expected in p for p in problems), problems
+
+
+def test_runtime_checker_accepts_lazy_and_type_checking_imports() -> None:
+    source = (
+        "from typing import TYPE_CHECKING\nimport cv2, numpy, json\nfrom uwpose import errors\n"
+        "if TYPE_CHECKING:\n    import torch\n"
+        "def f():\n    import torch\n    from uwpose.models import PoseRegressor\n"
+    )
+    assert runtime_violations("uwpose.predict", source) == []

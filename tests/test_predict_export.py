@@ -277,6 +277,28 @@ def test_predict_bag_uses_header_stamps(tank, exports, tmp_path: Path, capsys) -
     assert f"{bag}: several image topics; pass --topic, one of: " in err and LEFT_TOPIC in err
 
 
+def test_predict_on_onnx_runs_without_the_training_stack(tank, exports, tmp_path: Path) -> None:
+    """The vehicle install: with torch, Lightning, Hydra, MLflow... blocked from import
+    (tests/test_runtime.py), predict on the ONNX export writes the poses this
+    environment's run writes, from an image folder and from a bag."""
+    from test_runtime import run_blocked
+
+    model = str(exports["onnx"])
+    folder = _test_images(tank)[0][0].parent
+    bag = tank["raw"] / "bags" / "test"
+    for name, source, extra in (("folder", folder, []), ("bag", bag, ["--topic", LEFT_TOPIC])):
+        argv = ["predict", "--checkpoint", model, str(source), *extra, "--out"]
+        expected, blocked = tmp_path / f"{name}.csv", tmp_path / f"{name}.blocked.csv"
+        assert cli([*argv, str(expected)]) == 0
+        result = run_blocked([*argv, str(blocked)], tmp_path)
+        assert result.returncode == 0, result.stderr
+        rows, reference = _read_csv(blocked), _read_csv(expected)
+        assert len(rows) == 6 and [r["id"] for r in rows] == [r["id"] for r in reference]
+        assert [r["timestamp"] for r in rows] == [r["timestamp"] for r in reference]
+        np.testing.assert_allclose(_csv_poses(blocked), _csv_poses(expected), rtol=0, atol=1e-8)
+        assert blocked.with_suffix(".tum").read_text() == expected.with_suffix(".tum").read_text()
+
+
 def _write_video(path: Path, images: list[np.ndarray]) -> None:
     height, width = images[0].shape[:2]
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (width, height))
