@@ -6,6 +6,11 @@
 - Slow: the wheel installed (not editable, --no-deps) into a fresh venv that sees this
   environment's dependencies through a .pth file, run from a folder outside the clone:
   generate -> ingest -> normalise -> a one-epoch train -> evaluate -> report.
+- Slow: the vehicle install, ``pip install 'WHEEL[runtime]'`` from the package index into
+  a venv that sees nothing of this one: no torch there, and ``uwpose predict`` on an ONNX
+  export made here writes the poses this environment's predict writes. It needs the
+  index (PyPI, or a mirror pip is configured for); pip's cache from ``make setup`` makes
+  it quick. Offline it fails at the install, saying so.
 
 The wheel is built from a copy of the sources, without build isolation (offline: the
 build backend is this environment's setuptools, a dev dependency).
@@ -13,15 +18,18 @@ build backend is this environment's setuptools, a dev dependency).
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import shutil
 import subprocess
 import sys
 import sysconfig
+import time
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from uwpose import config
@@ -225,3 +233,99 @@ def test_installed_wheel_runs_the_pipeline_outside_the_clone(wheel: Path, tmp_pa
     assert (work / "reports" / "eval" / "tiny-tank1" / "predictions.csv").is_file()
     assert "Tank 1" in (work / "reports" / "results.md").read_text()
     assert (work / "logs" / "train").is_dir()  # Hydra's run folders: under the working directory
+
+
+# -- the vehicle install: the runtime group from the index, no training stack -------------
+
+
+@pytest.fixture(scope="module")
+def onnx_export(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A tiny model's ONNX export and frames to run it on, made by this environment."""
+    from conftest import train_tiny
+    from uwpose.cli import main as cli
+    from uwpose.normalise import normalise_dataset
+
+    work = tmp_path_factory.mktemp("vehicle")
+    args = ["--frames", "30", "--size", "64x48", "--no-preview", "--quiet", "--workers", "1"]
+    assert cli(["generate", "tank1", "--out", str(work / "raw"), *args]) == 0
+    assert cli(["ingest", str(work / "raw"), "--out", str(work / "tank1")]) == 0
+    normalise_dataset(work / "tank1", work / "normalised", size=40)
+    checkpoint = train_tiny(work / "normalised", "tank1", work / "model")
+    model = work / "pose.onnx"
+    argv = ["export", "--checkpoint", str(checkpoint), "--format", "onnx", "--out", str(model)]
+    assert cli(argv) == 0
+    frames = work / "tank1" / "images" / "left" / "test"
+    expected = work / "expected.csv"
+    assert cli(["predict", "--checkpoint", str(model), str(frames), "--out", str(expected)]) == 0
+    return {"model": model, "frames": frames, "expected": expected}
+
+
+def _pose_rows(path: Path) -> np.ndarray:
+    with open(path, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    return np.array(
+        [[float(r[k]) for k in ("px", "py", "pz", "qw", "qx", "qy", "qz")] for r in rows]
+    )
+
+
+def _interpreter(version: str) -> str:
+    """``pythonX.Y`` for the vehicle venv: this one for 3.11, else one on PATH (ROS 2
+    Humble's 3.10, Jazzy's 3.12), or a skip where there is none."""
+    if sys.version_info[:2] == tuple(map(int, version.split("."))):
+        return sys.executable
+    found = shutil.which(f"python{version}")
+    if found is None or subprocess.run([found, "-c", "pass"], capture_output=True).returncode:
+        pytest.skip(f"no python{version} on PATH")
+    return found
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", ["3.10", "3.11", "3.12"])
+def test_runtime_install_from_the_index_predicts_without_torch(
+    version: str, wheel: Path, onnx_export: dict[str, Path], tmp_path: Path
+) -> None:
+    venv = tmp_path / "vehicle"
+    subprocess.run([_interpreter(version), "-m", "venv", str(venv)], check=True)  # its own pip
+    python, uwpose = venv / "bin" / "python", str(venv / "bin" / "uwpose")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("UWPOSE_", "PYTHON"))}
+    env["PYTHONNOUSERSITE"] = "1"
+    start = time.monotonic()
+    install = [str(python), "-m", "pip", "install", "--disable-pip-version-check", "--quiet"]
+    result = subprocess.run(
+        [*install, f"{wheel}[runtime]"], cwd=tmp_path, env=env, capture_output=True, text=True,
+        timeout=1800,
+    )  # fmt: skip
+    assert result.returncode == 0, (
+        f"pip install {wheel.name}[runtime] failed (it needs the package index):\n"
+        f"{result.stdout}\n{result.stderr}"
+    )
+    seconds = time.monotonic() - start
+    print(f"python {version}: pip install {wheel.name}[runtime]: {seconds:.0f} s")  # reported
+    assert _run([str(python), "-c", "import sys; print(sys.version)"], tmp_path, env).startswith(
+        version
+    )
+
+    probe = (
+        "import importlib.util, json\n"
+        "names = ['torch', 'torchvision', 'lightning', 'hydra', 'omegaconf', 'mlflow', 'dvc',\n"
+        "         'matplotlib', 'onnx', 'onnxruntime', 'cv2', 'uwpose']\n"
+        "print(json.dumps({n: importlib.util.find_spec(n) is not None for n in names}))\n"
+    )
+    found = json.loads(_run([str(python), "-c", probe], tmp_path, env))
+    assert found == {**dict.fromkeys(found, False), "onnxruntime": True, "cv2": True,
+                     "uwpose": True}, found  # fmt: skip
+    failed = subprocess.run([str(python), "-c", "import torch"], env=env, capture_output=True)
+    assert failed.returncode == 1 and b"No module named 'torch'" in failed.stderr
+
+    assert "usage: uwpose" in _run([uwpose, "--help"], tmp_path, env)
+    out = tmp_path / "poses.csv"
+    model, frames = onnx_export["model"], onnx_export["frames"]
+    _run([uwpose, "predict", "--checkpoint", str(model), str(frames), "--out", str(out)],
+         tmp_path, env)  # fmt: skip
+    poses, expected = _pose_rows(out), _pose_rows(onnx_export["expected"])
+    assert poses.shape == expected.shape and len(poses) > 0
+    # Other numpy / onnxruntime releases may round differently in the last digits.
+    np.testing.assert_allclose(poses, expected, rtol=0, atol=1e-6)
+    train = subprocess.run([uwpose, "train"], cwd=tmp_path, env=env, capture_output=True,
+                           text=True)  # fmt: skip
+    assert train.returncode == 2 and "pip install 'uwpose[train]'" in train.stderr, train.stderr
