@@ -2,7 +2,8 @@
 
 Each verb lives in its own module that exposes ``register(subparsers)``; those
 modules import their heavy dependencies (torch, mlflow) inside their functions so
-that ``uwpose --help`` stays fast. ``train`` and ``evaluate`` are Hydra apps: all
+that ``uwpose --help`` stays fast and runs on a base install without the training
+stack (``uwpose[train]``; uwpose.extras). ``train`` and ``evaluate`` are Hydra apps: all
 arguments after the verb are Hydra overrides (``uwpose train -m loss.beta=10,30``).
 Every verb runs under one error policy (uwpose.entry): an input error prints one line
 naming the file and field and exits 2 (UWPOSE_DEBUG=1 adds the traceback); any other
