@@ -1,9 +1,22 @@
 """Where the project lives: the project root and the config directory.
 
-Configs (``conf/``: the Hydra groups, scenarios, scenes, water presets, ingest and
-export settings) come from the first of:
+The config directory (``conf/``) holds one folder per reader (docs/architecture.md,
+"Configuration"):
 
-1. ``UWPOSE_CONFIG_DIR``, when set: a folder laid out like ``conf/`` (with ``train.yaml``);
+- ``train/``, ``evaluate/``: the Hydra apps ``uwpose train`` and ``uwpose evaluate``,
+  each its primary config (``train/train.yaml``) beside the config groups only it
+  composes; Hydra is pointed at that folder, so an app sees (and ``--help`` lists) its
+  own groups alone;
+- ``shared/``: the groups both apps compose (``paths``, ``hydra/launcher``), added to
+  each app's search path by its primary config (``hydra.searchpath``, through the
+  ``${uwpose_config_dir:}`` resolver): one copy, whichever config directory is in use;
+- ``scenarios/``, ``scenes/``, ``water/`` (``uwpose generate``), ``ingest/``,
+  ``export/``: plain YAML, read by those verbs, not by Hydra.
+
+It comes from the first of:
+
+1. ``UWPOSE_CONFIG_DIR``, when set: a folder laid out like ``conf/`` (with
+   ``train/train.yaml``, ``evaluate/evaluate.yaml`` and ``shared/``);
 2. the project's own ``conf/``: ``UWPOSE_ROOT/conf`` when UWPOSE_ROOT is set and holds
    one, else the repository's top-level ``conf/`` when this code runs from a clone
    (an editable install, or ``PYTHONPATH=src``);
@@ -29,12 +42,20 @@ from uwpose.errors import InputNotFoundError
 ENV_ROOT = "UWPOSE_ROOT"
 ENV_CONFIG_DIR = "UWPOSE_CONFIG_DIR"
 PACKAGE_CONF = "conf"  # uwpose/conf inside an installed package
+HYDRA_APPS = ("train", "evaluate")  # conf/<app>/<app>.yaml: `uwpose <app>`'s primary config
+SHARED = "shared"  # conf/shared/: the config groups on every Hydra app's search path
 
 _PACKAGE_DIR = Path(__file__).resolve().parent  # .../src/uwpose in a clone
 
 
+def _missing_layout(directory: Path) -> list[str]:
+    """What ``directory`` lacks of conf/'s layout (empty: it is laid out like conf/)."""
+    missing = [f"{a}/{a}.yaml" for a in HYDRA_APPS if not (directory / a / f"{a}.yaml").is_file()]
+    return missing + ([f"{SHARED}/"] if not (directory / SHARED).is_dir() else [])
+
+
 def _is_conf(directory: Path) -> bool:
-    return (directory / "train.yaml").is_file()
+    return not _missing_layout(directory)
 
 
 def clone_root() -> Path | None:
@@ -68,10 +89,18 @@ def config_source() -> tuple[Path, str]:
     explicit = os.environ.get(ENV_CONFIG_DIR)
     if explicit:
         directory = Path(explicit).resolve()
-        if not _is_conf(directory):
+        missing = _missing_layout(directory)
+        if missing:
+            old = (directory / "train.yaml").is_file()  # the layout before conf/train/
             raise InputNotFoundError(
-                f"{ENV_CONFIG_DIR}={explicit}: {directory} has no train.yaml; point it at a "
-                "folder laid out like uwpose's conf/"
+                f"{ENV_CONFIG_DIR}={explicit}: {directory} has no {', '.join(missing)}; point "
+                "it at a folder laid out like uwpose's conf/"
+                + (
+                    " (this one has the older flat layout: move train.yaml and its groups "
+                    "into train/, evaluate.yaml into evaluate/, paths and hydra into shared/)"
+                    if old
+                    else ""
+                )
             )
         return directory, ENV_CONFIG_DIR
     if os.environ.get(ENV_ROOT) and _is_conf(project_root() / "conf"):
@@ -84,7 +113,7 @@ def config_source() -> tuple[Path, str]:
         return shipped, "package"
     raise InputNotFoundError(
         f"no uwpose configs found: not in a clone, and the installed package at "
-        f"{_PACKAGE_DIR} has no {PACKAGE_CONF}/train.yaml; set {ENV_CONFIG_DIR} to a folder "
+        f"{_PACKAGE_DIR} has no {PACKAGE_CONF}/train/train.yaml; set {ENV_CONFIG_DIR} to a folder "
         "laid out like the repository's conf/"
     )
 
@@ -93,7 +122,37 @@ def config_dir() -> Path:
     return config_source()[0]
 
 
+def app_config_dir(app: str) -> Path:
+    """The folder Hydra composes ``uwpose <app>`` from: conf/<app>/, its primary config
+    and its own groups (conf/shared joins through the primary's ``hydra.searchpath``)."""
+    if app not in HYDRA_APPS:
+        raise ValueError(f"{app!r} is not a Hydra app of uwpose ({', '.join(HYDRA_APPS)})")
+    return config_dir() / app
+
+
+def shared_groups() -> str:
+    """conf/shared's groups and options, one ``group: a, b`` line each, as Hydra's help
+    lists an app's own (it leaves out what hydra.searchpath adds); hydra/help, the help
+    itself, is no choice."""
+    shared = config_dir() / SHARED
+    folders = sorted({p.parent for p in shared.rglob("*.yaml")} - {shared / "hydra" / "help"})
+    return "\n".join(
+        f"{f.relative_to(shared).as_posix()}: {', '.join(sorted(p.stem for p in f.glob('*.yaml')))}"
+        for f in folders
+    )
+
+
+RESOLVERS = {
+    "uwpose_root": lambda: str(project_root()),
+    "uwpose_config_dir": lambda: str(config_dir()),
+    "uwpose_shared_groups": shared_groups,
+}
+
+
 def register_resolvers() -> None:
-    """OmegaConf resolvers used in conf/: ${uwpose_root:} is the project root."""
-    if not OmegaConf.has_resolver("uwpose_root"):
-        OmegaConf.register_new_resolver("uwpose_root", lambda: str(project_root()))
+    """OmegaConf resolvers used in conf/: ${uwpose_root:} is the project root,
+    ${uwpose_config_dir:} the config directory in use (config_dir()), and
+    ${uwpose_shared_groups:} lists conf/shared's groups for the apps' --help."""
+    for name, resolver in RESOLVERS.items():
+        if not OmegaConf.has_resolver(name):
+            OmegaConf.register_new_resolver(name, resolver)

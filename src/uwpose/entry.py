@@ -113,7 +113,9 @@ def _hydra_raises() -> Iterator[None]:
 
 
 def run_hydra(verb: str, task: Callable[[Any], Any], *, config_name: str) -> int:
-    """Run the Hydra app ``task`` on conf/``config_name``.yaml with sys.argv's overrides.
+    """Run the Hydra app ``task`` on conf/``config_name``/``config_name``.yaml with
+    sys.argv's overrides. Hydra sees that folder (the app's own groups) and conf/shared,
+    which the primary config adds to its search path.
 
     An input error inside the task is reported there, before Hydra adds its own "Error
     executing job with overrides" line, and leaves Hydra as ``_Reported`` (exit 2; in a
@@ -133,11 +135,13 @@ def run_hydra(verb: str, task: Callable[[Any], Any], *, config_name: str) -> int
     def app() -> None:
         import hydra
 
-        from uwpose.config import config_dir, register_resolvers
+        from uwpose.config import app_config_dir, register_resolvers
 
         register_resolvers()
         main = hydra.main(
-            version_base="1.3", config_path=str(config_dir()), config_name=config_name
+            version_base="1.3",
+            config_path=str(app_config_dir(config_name)),
+            config_name=config_name,
         )(guarded)
         with _hydra_raises():
             main()

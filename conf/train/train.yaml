@@ -2,7 +2,8 @@
 #   uwpose train model=poselstm_resnet50 data.name=tank1 trainer.max_epochs=10
 #   uwpose train -m loss.beta=10,30 model.backbone=googlenet,resnet50   (sweep)
 #   uwpose train experiment=demo data.name=tank1 run_dir=models/posenet_googlenet-tank1
-# Groups: data model loss optimizer scheduler trainer callbacks logger experiment.
+# Groups: the folders beside this file (data model augmentation loss optimizer scheduler
+# trainer callbacks logger experiment), and conf/shared's (paths, hydra/launcher).
 defaults:
   - _self_
   - paths: default
@@ -16,6 +17,7 @@ defaults:
   - callbacks: default
   - logger: mlflow
   - experiment: null
+  - override hydra/help: uwpose   # conf/shared/hydra/help: lists conf/shared's groups too
 
 seed: 42
 # Which validation score picks best.ckpt (and stops early): `pose` = median position
@@ -65,6 +67,22 @@ keep_last_checkpoint: true
 threads: null
 
 hydra:
+  # conf/shared: the groups train shares with evaluate (paths, hydra/launcher), one copy
+  # for both; ${uwpose_config_dir:} is the config directory in use (uwpose.config).
+  searchpath:
+    - file://${uwpose_config_dir:}/shared
+  help:
+    app_name: uwpose train
+    header: |
+      uwpose train: one pose regressor on one normalised dataset, into run_dir (best.ckpt,
+      last.ckpt, train_summary.json) and an MLflow run.
+        uwpose train model=poselstm_resnet50 data.name=tank1 trainer.max_epochs=10
+        uwpose train experiment=demo data.name=tank1 run_dir=models/posenet_googlenet-tank1
+    footer: |
+      A sweep (Hydra multirun; one MLflow parent run, the trials nested under it):
+        uwpose train -m loss.beta=0.5,1 model=posenet_googlenet,posenet_resnet50
+      Trials as processes or SLURM jobs: hydra/launcher=local_jobs | slurm_gpu (conf/shared).
+      Continue an interrupted run: resume=auto run_dir=DIR.
   run:
     dir: ${paths.log_dir}/train/runs/${now:%Y-%m-%d_%H-%M-%S-%f}
   sweep:

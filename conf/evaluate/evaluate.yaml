@@ -4,6 +4,7 @@
 #     out_dir=reports/eval/posenet_resnet50-tank1
 defaults:
   - paths: default
+  - override hydra/help: uwpose   # conf/shared/hydra/help: lists conf/shared's groups too
   - _self_
 
 checkpoint: ???            # a best.ckpt written by `uwpose train`
@@ -52,6 +53,9 @@ mlflow:
   tracking_uri: null       # default: MLFLOW_TRACKING_URI, else the train summary's
 
 hydra:
+  # conf/shared: the groups evaluate shares with train (paths, hydra/launcher).
+  searchpath:
+    - file://${uwpose_config_dir:}/shared
   help:
     app_name: uwpose evaluate
     header: |
