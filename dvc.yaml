@@ -118,21 +118,10 @@ stages:
       - src/uwpose/markdown.py
       - src/uwpose/checkpoint.py
       - src/uwpose/normalised.py
-      # The config groups the train app composes (not conf/ingest, conf/scenes...: a
-      # change there must not retrain every model).
-      - conf/train.yaml
-      - conf/data
-      - conf/augmentation
-      - conf/model
-      - conf/loss
-      - conf/optimizer
-      - conf/scheduler
-      - conf/trainer
-      - conf/callbacks
-      - conf/logger
-      - conf/experiment
-      - conf/paths
-      - conf/hydra
+      # The train app's configs: its folder and the groups it shares with evaluate (not
+      # conf/ingest, conf/scenes...: a change there must not retrain every model).
+      - conf/train
+      - conf/shared
     outs:
       - models/${item.model}-${item.dataset}
 
@@ -186,8 +175,9 @@ stages:
       - src/uwpose/checkpoint.py
       - src/uwpose/normalised.py
       - src/uwpose/trajectory_io.py
-      - conf/evaluate.yaml
-      - conf/paths
+      - conf/evaluate
+      - conf/shared/paths
+      - conf/shared/hydra/help
     # File by file (not the folder) so that the figures and the CDF table are DVC plots.
     outs:
       - reports/eval/${item.model}-${item.dataset}/metrics.json
@@ -237,8 +227,9 @@ stages:
       - src/uwpose/normalised.py
       - src/uwpose/trajectory_io.py
       - src/uwpose/rundir.py
-      - conf/evaluate.yaml
-      - conf/paths
+      - conf/evaluate
+      - conf/shared/paths
+      - conf/shared/hydra/help
     outs:
       - reports/eval/${item.model}-${item.dataset}-seed${item.seed}
 

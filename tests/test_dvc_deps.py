@@ -175,12 +175,24 @@ def _defaults(path: Path) -> list[Any]:
     return (yaml.safe_load(path.read_text(encoding="utf-8")) or {}).get("defaults") or []
 
 
+def search_path(config_name: str) -> list[Path]:
+    """Where a Hydra app's groups are looked up: its own folder conf/<app>/, then the
+    folders its primary config adds with ``hydra.searchpath`` (conf/shared)."""
+    primary = yaml.safe_load((CONF / config_name / f"{config_name}.yaml").read_text("utf-8"))
+    extra = ((primary or {}).get("hydra") or {}).get("searchpath") or []
+    return [CONF / config_name] + [
+        Path(entry.removeprefix("file://").replace("${uwpose_config_dir:}", str(CONF)))
+        for entry in extra
+    ]
+
+
 def hydra_configs(config_name: str) -> list[tuple[str, str]]:
     """conf/ paths a Hydra app composes: its primary config and its config group folders
     (every option: the stage's overrides pick them), as (path, why)."""
-    primary = f"conf/{config_name}.yaml"
+    primary = f"conf/{config_name}/{config_name}.yaml"
     found = [(primary, "primary config")]
     queue = [ROOT / primary]
+    dirs = search_path(config_name)
     while queue:
         path = queue.pop()
         for entry in _defaults(path):
@@ -188,12 +200,13 @@ def hydra_configs(config_name: str) -> list[tuple[str, str]]:
                 continue  # _self_, or an option of the group this file belongs to
             for key in entry:
                 group = key.removeprefix("override ").removeprefix("optional ")
-                folder = CONF / group.strip("/").split("@")[0]
-                rel = folder.relative_to(ROOT).as_posix()
-                # A group with no folder is Hydra's error, not a missing dep.
-                if folder.is_dir() and rel not in {p for p, _ in found}:
-                    found.append((rel, f"group in {path.relative_to(ROOT).as_posix()}"))
-                    queue.extend(sorted(folder.rglob("*.yaml")))
+                group = group.strip("/").split("@")[0]
+                # A group with no folder is Hydra's error (or Hydra's own), not a missing dep.
+                for folder in (d / group for d in dirs if (d / group).is_dir()):
+                    rel = folder.relative_to(ROOT).as_posix()
+                    if rel not in {p for p, _ in found}:
+                        found.append((rel, f"group in {path.relative_to(ROOT).as_posix()}"))
+                        queue.extend(sorted(folder.rglob("*.yaml")))
     return found
 
 
@@ -317,9 +330,13 @@ def _study_copy(tmp_path: Path, edit) -> Path:
 
 
 def test_checker_reports_a_dep_removed_from_the_study(tmp_path: Path) -> None:
-    copy = _study_copy(tmp_path, lambda s: s["train"]["deps"].remove("conf/augmentation"))
+    copy = _study_copy(tmp_path, lambda s: s["train"]["deps"].remove("conf/shared"))
     missing = missing_deps(copy, dvc_dir=STUDY.parent)  # resolved as if in studies/turbidity
-    assert [(m.stage, m.path) for m in missing] == [("train", "conf/augmentation")]
+    # The groups train.yaml's defaults take from its search path's conf/shared.
+    assert [(m.stage, m.path) for m in missing] == [
+        ("train", "conf/shared/paths"),
+        ("train", "conf/shared/hydra/help"),
+    ]
     assert "Hydra app 'train'" in missing[0].chain
 
 
@@ -332,7 +349,7 @@ def test_checker_resolves_study_deps_from_the_stage_wdir(tmp_path: Path) -> None
     copy = _study_copy(tmp_path, drop_wdir)
     missing = {(m.stage, m.path) for m in missing_deps(copy, dvc_dir=STUDY.parent)}
     assert ("generate", "src/uwpose/generate.py") in missing
-    assert ("train", "conf/augmentation") in missing
+    assert ("train", "conf/train/augmentation") in missing
     assert not missing_deps(STUDY)
 
 
@@ -349,7 +366,8 @@ def test_checker_follows_lazy_relative_and_submodule_imports() -> None:
     # Exempt: cli (no stage imports it) and inference (only for uwpose.load).
     assert "src/uwpose/cli.py" not in needs
     assert "src/uwpose/inference.py" not in needs
-    assert "conf/train.yaml" in needs and "conf/model" in needs
+    assert "conf/train/train.yaml" in needs and "conf/train/model" in needs
+    assert "conf/shared/paths" in needs  # through train.yaml's hydra.searchpath
 
 
 def test_no_stage_module_imports_the_cli() -> None:

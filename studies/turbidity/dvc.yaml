@@ -1,6 +1,6 @@
 # The turbidity study: does the water make pose regression harder, and does photometric
 # training augmentation help? params.yaml `turbidity` names the scenario, the models, the
-# waters, the seeds and the augmentations (conf/augmentation options); each (water, seed)
+# waters, the seeds and the augmentations (conf/train/augmentation options); each (water, seed)
 # is its own recording (textures, motion, noise, each pass's particle load) and its own
 # training run of each model with each augmentation; sizes, epochs and beta are the main
 # pipeline's. From the project root:
@@ -112,19 +112,8 @@ stages:
       - src/uwpose/markdown.py
       - src/uwpose/checkpoint.py
       - src/uwpose/normalised.py
-      - conf/train.yaml
-      - conf/data
-      - conf/augmentation
-      - conf/model
-      - conf/loss
-      - conf/optimizer
-      - conf/scheduler
-      - conf/trainer
-      - conf/callbacks
-      - conf/logger
-      - conf/experiment
-      - conf/paths
-      - conf/hydra
+      - conf/train
+      - conf/shared
     outs:
       - models/turbidity/${item.model}-${item.augmentation}-${item.water}-seed${item.seed}
 
@@ -162,8 +151,9 @@ stages:
       - src/uwpose/checkpoint.py
       - src/uwpose/normalised.py
       - src/uwpose/trajectory_io.py
-      - conf/evaluate.yaml
-      - conf/paths
+      - conf/evaluate
+      - conf/shared/paths
+      - conf/shared/hydra/help
     outs:
       - reports/turbidity/eval/${item.model}-${item.augmentation}-${item.water}-seed${item.seed}
 
