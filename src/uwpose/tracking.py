@@ -25,6 +25,7 @@ from typing import Any
 from hydra.experimental.callback import Callback
 
 from uwpose.config import project_root
+from uwpose.errors import ConfigError
 from uwpose.markdown import table
 
 ENV_TRACKING_URI = "MLFLOW_TRACKING_URI"
@@ -118,6 +119,17 @@ def get_or_create_experiment(client: Any, name: str, artifacts: str | None) -> s
     if experiment is not None:
         return experiment.experiment_id
     return client.create_experiment(name, artifact_location=artifacts)
+
+
+# The keys of the train app's ``logger`` group (conf/train/logger): every one is read with
+# a default, so a misspelt key would pass unseen (``enabeld: true`` would log nothing).
+LOGGER_KEYS = ("enabled", "experiment_name", "tracking_uri", "artifact_location", "log_checkpoint")
+
+
+def check_logger_config(logger_config: Mapping[str, Any]) -> None:
+    unknown = sorted(set(logger_config) - set(LOGGER_KEYS))
+    if unknown:
+        raise ConfigError(f"logger: unknown setting(s) {unknown}; known: {', '.join(LOGGER_KEYS)}")
 
 
 def make_logger(logger_config: Mapping[str, Any], run_name: str, tags: Mapping[str, str]) -> Any:

@@ -131,6 +131,7 @@ def build_logger(cfg: DictConfig, model: Any, datamodule: Any) -> Any:
     """An MLflow run with tags, the resolved config as params and as an artifact."""
     from uwpose import tracking
 
+    tracking.check_logger_config(cfg.logger)
     if not cfg.logger.get("enabled", False):
         return None
     run_name = f"{model.config.display_name}-{datamodule.name}"
@@ -442,4 +443,4 @@ def hydra_entry() -> int:
     """Run the Hydra app on sys.argv (cli.main sets it to the overrides)."""
     from uwpose.entry import run_hydra
 
-    return run_hydra("train", _task, config_name="train")  # conf/train.yaml
+    return run_hydra("train", _task, config_name="train")  # conf/train/train.yaml

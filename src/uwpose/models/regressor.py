@@ -75,7 +75,7 @@ class SelectionConfig:
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """The ``model`` config group (conf/model/*.yaml)."""
+    """The ``model`` config group (conf/train/model/*.yaml)."""
 
     backbone: str = "googlenet"
     head: str = "affine"
@@ -130,6 +130,59 @@ def validation_errors(
         pos[ok] = position_error(p_true_m[ok], p_pred_m[ok])
         ori[ok] = orientation_error_deg(q_true[ok], q_pred[ok])
     return pos, ori
+
+
+def optimizer_from_config(
+    module: nn.Module, config: dict[str, Any] | None
+) -> torch.optim.Optimizer:
+    """The ``optimizer`` config (conf/train/optimizer) over ``module``'s parameters in two
+    groups, with and without weight decay."""
+    from hydra.utils import instantiate
+
+    decay, no_decay = [], []
+    for name, param in module.named_parameters():
+        # Biases, norm layers and the learned loss weights take no weight decay.
+        (decay if param.ndim > 1 and not name.startswith("criterion.") else no_decay).append(param)
+    groups = [{"params": decay}, {"params": no_decay, "weight_decay": 0.0}]
+    opt_cfg = config or {"_target_": "torch.optim.Adam", "lr": 1e-3}
+    return instantiate({**opt_cfg, "_partial_": True})(groups)
+
+
+def scheduler_from_config(
+    optimizer: torch.optim.Optimizer, config: dict[str, Any] | None, *, steps: int, epochs: int
+) -> dict[str, Any] | None:
+    """The ``scheduler`` config (conf/train/scheduler) as Lightning's ``lr_scheduler``
+    entry, None without a ``_target_``; ``steps`` and ``epochs``: the whole training's."""
+    from hydra.utils import instantiate
+
+    sched_cfg = dict(config or {})
+    if not sched_cfg.get("_target_"):
+        return None
+    interval = sched_cfg.pop("interval", "epoch")
+    factory = instantiate({**sched_cfg, "_partial_": True})
+    length = _schedule_length(factory, sched_cfg, steps if interval == "step" else epochs, steps)
+    return {"scheduler": factory(optimizer, **length), "interval": interval}
+
+
+def _schedule_length(factory: Any, config: dict, length: int, steps: int) -> dict[str, int]:
+    """Fill T_max / total_steps from the training's length when the config leaves them out."""
+    import inspect
+
+    params = inspect.signature(factory.func).parameters
+    default = params["pct_start"].default if "pct_start" in params else None
+    pct_start = config.get("pct_start", default)
+    if "total_steps" in params and isinstance(pct_start, float) and pct_start * steps == 1:
+        # OneCycleLR divides by the warm-up's length in steps less one: zero here.
+        raise ConfigError(
+            f"scheduler.pct_start {pct_start:g} of {steps} training steps is a one-step "
+            "warm-up, which one-cycle cannot schedule; change scheduler.pct_start, the "
+            "epochs or data.batch_size"
+        )
+    return {
+        key: (steps if key == "total_steps" else length)
+        for key in ("T_max", "total_steps")
+        if key in params and config.get(key) is None
+    }
 
 
 class PoseRegressor(pl.LightningModule):
@@ -293,33 +346,17 @@ class PoseRegressor(pl.LightningModule):
             self.best_val = {**metrics, "epoch": float(self.current_epoch)}
 
     def build_optimizer(self) -> torch.optim.Optimizer:
-        """The configured optimiser over two parameter groups (with and without decay)."""
-        from hydra.utils import instantiate
-
-        decay, no_decay = [], []
-        for name, param in self.named_parameters():
-            # Biases, norm layers and the learned loss weights take no weight decay.
-            (decay if param.ndim > 1 and not name.startswith("criterion.") else no_decay).append(
-                param
-            )
-        groups = [{"params": decay}, {"params": no_decay, "weight_decay": 0.0}]
-        opt_cfg = self.hparams.optimizer or {"_target_": "torch.optim.Adam", "lr": 1e-3}
-        return instantiate({**opt_cfg, "_partial_": True})(groups)
+        return optimizer_from_config(self, self.hparams.optimizer)
 
     def configure_optimizers(self) -> Any:
-        from hydra.utils import instantiate
-
         optimizer = self.build_optimizer()
-        sched_cfg = dict(self.hparams.scheduler or {})
-        if not sched_cfg.get("_target_"):
+        if not (self.hparams.scheduler or {}).get("_target_"):
             return optimizer
-        interval = sched_cfg.pop("interval", "epoch")
-        scheduler = instantiate({**sched_cfg, "_partial_": True})
-        scheduler = scheduler(optimizer, **self._schedule_length(scheduler, sched_cfg, interval))
-        return {
-            "optimizer": optimizer,
-            "lr_scheduler": {"scheduler": scheduler, "interval": interval},
-        }
+        steps = int(self.trainer.estimated_stepping_batches)
+        schedule = scheduler_from_config(
+            optimizer, self.hparams.scheduler, steps=steps, epochs=int(self.trainer.max_epochs)
+        )
+        return {"optimizer": optimizer, "lr_scheduler": schedule}
 
     def configure_gradient_clipping(
         self,
@@ -345,28 +382,6 @@ class PoseRegressor(pl.LightningModule):
             torch.nn.utils.clip_grad_value_(params, gradient_clip_val)
         else:
             torch.nn.utils.clip_grad_norm_(params, gradient_clip_val)
-
-    def _schedule_length(self, factory: Any, config: dict, interval: str) -> dict[str, int]:
-        """Fill T_max / total_steps from the trainer when the config leaves them out."""
-        import inspect
-
-        params = inspect.signature(factory.func).parameters
-        steps = int(self.trainer.estimated_stepping_batches)
-        length = steps if interval == "step" else int(self.trainer.max_epochs)
-        default = params["pct_start"].default if "pct_start" in params else None
-        pct_start = config.get("pct_start", default)
-        if "total_steps" in params and isinstance(pct_start, float) and pct_start * steps == 1:
-            # OneCycleLR divides by the warm-up's length in steps less one: zero here.
-            raise ConfigError(
-                f"scheduler.pct_start {pct_start:g} of {steps} training steps is a one-step "
-                "warm-up, which one-cycle cannot schedule; change scheduler.pct_start, the "
-                "epochs or data.batch_size"
-            )
-        return {
-            key: (steps if key == "total_steps" else length)
-            for key in ("T_max", "total_steps")
-            if key in params and config.get(key) is None
-        }
 
     # -- checkpoints ----------------------------------------------------------------
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
