@@ -24,11 +24,11 @@ train:
   crop: 56                 # centre crop (paper: 224)
   batch_size: 32
   max_epochs: 10
-  beta: 0.5                # metric loss (conf/loss/metric.yaml): 1 cm costs like 2.3 deg
+  beta: 0.5                # metric loss (conf/train/loss/metric.yaml): 1 cm costs like 2.3 deg
   seed: 42                 # the results table's training seed
   seeds: []                # further seeds: every model is trained and tested again with
                            # each (dvc.yaml train_seed); the report shows the spread
-  experiment: demo         # conf/experiment/<name>.yaml: optimiser, schedule, precision
+  experiment: demo         # conf/train/experiment/<name>.yaml: optimiser, schedule, precision
 
 evaluate:
   batch_size: 64
@@ -65,5 +65,5 @@ turbidity:
   models: [posenet_googlenet]   # any of `models` above; each: a run per water, seed, augmentation
   waters: [clear, coastal, turbid, very_turbid]   # conf/water presets, clearest first
   seeds: [1, 2, 3]         # recording and training seeds
-  augmentations: [none, photometric]   # conf/augmentation options, the reference first
+  augmentations: [none, photometric]   # conf/train/augmentation options, the reference first
   water_variation: 0.25    # particle load spread between passes (0: constant water)

@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATASETS = ("simulator", "tank1", "tank2")
 # The pipeline's demo settings (params.yaml train.*) that the base reproduces.
 BASE = ("experiment=demo", "data.crop=56", "trainer.max_epochs=10", "logger=none")
-# The recipe before the ablation (conf/experiment/demo.yaml then) and the candidate.
+# The recipe before the ablation (conf/train/experiment/demo.yaml then) and the candidate.
 OLD = ("loss=paper", "data.batch_size=16", "trainer.gradient_clip_val=5", "model.aux_heads=true")
 NEW = ("loss.beta=3", "data.batch_size=32", "trainer.gradient_clip_val=null",
        "model.aux_heads=false")  # fmt: skip

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 import yaml
 
-from uwpose.config import config_dir
+from uwpose.config import app_config_dir
 
 PRESETS = ("posenet_googlenet", "posenet_resnet50", "poselstm_resnet50", "poselstm_googlenet")
 
@@ -55,7 +55,7 @@ def interleaved(paths: dict[str, Callable[[], object]], n: int, rounds: int) -> 
 def build_model(preset: str, resolution: int):
     from uwpose.models import PoseRegressor
 
-    config = yaml.safe_load((config_dir() / "model" / f"{preset}.yaml").read_text())
+    config = yaml.safe_load((app_config_dir("train") / "model" / f"{preset}.yaml").read_text())
     normalisation = {
         "position_min": [-0.2, -0.3, 0.3], "position_max": [0.2, 0.3, 0.5],
         "image_mean": [0.3, 0.4, 0.5], "image_std": [0.2, 0.2, 0.25], "crop": resolution,

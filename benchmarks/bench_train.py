@@ -5,7 +5,7 @@ For each preset this prints images per second of
     directory (the real data path, callbacks, checkpoints, logging to a scratch SQLite
     MLflow), from the first step after warm-up to the end of the last step, so the
     per-epoch work between steps counts (epoch metrics, learning-rate monitor;
-    last.ckpt only once ``min_interval_s`` of conf/callbacks/default.yaml has passed,
+    last.ckpt only once ``min_interval_s`` of conf/train/callbacks/default.yaml has passed,
     which the timed steps do not reach: pass
     ``--override callbacks.last_checkpoint.min_interval_s=0`` to write it every
     epoch). At 256 random frames and batch 32 an epoch is 8 steps (tank1 at the demo
@@ -200,7 +200,7 @@ def compose_cfg(
     clipping from the same config."""
     from hydra import compose, initialize_config_dir
 
-    from uwpose.config import config_dir, register_resolvers
+    from uwpose.config import app_config_dir, register_resolvers
 
     register_resolvers()
     overrides = [
@@ -218,7 +218,7 @@ def compose_cfg(
         "callbacks.progress_bar=null",
         *extra,
     ]
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(app_config_dir("train")), version_base="1.3"):
         return compose("train", overrides=overrides)
 
 

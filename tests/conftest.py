@@ -79,14 +79,14 @@ def tiny_cfg(normalised: Path, name: str, run_dir: Path, *overrides: str):
     """The train app's config for one quiet epoch of the tiny model (no MLflow)."""
     from hydra import compose, initialize_config_dir
 
-    from uwpose.config import config_dir, register_resolvers
+    from uwpose.config import app_config_dir, register_resolvers
 
     register_resolvers()
     base = [f"data.root={normalised}", f"data.name={name}", "data.crop=32",
             f"run_dir={run_dir}", "trainer.max_epochs=1", "logger=none",
             "+trainer.enable_progress_bar=false", "callbacks.progress_bar=null",
             *TINY_LSTM]  # fmt: skip
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(app_config_dir("train")), version_base="1.3"):
         return compose("train", overrides=[*base, *overrides])
 
 

@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 from uwpose import plots
 from uwpose.atomic import read_json, write_json
 from uwpose.checkpoint import load_model
-from uwpose.config import project_root, register_resolvers
+from uwpose.config import app_config_dir, register_resolvers
 from uwpose.data import PoseDataModule
 from uwpose.evaluate import run_evaluate
 from uwpose.geometry import quat_from_rotation
@@ -131,7 +131,7 @@ def _cfg(setup: dict[str, Path], out: Path, *extra: str) -> DictConfig:
         "device=cpu",
         *extra,
     ]
-    with initialize_config_dir(str(project_root() / "conf"), version_base="1.3"):
+    with initialize_config_dir(str(app_config_dir("evaluate")), version_base="1.3"):
         return compose("evaluate", overrides=overrides)
 
 

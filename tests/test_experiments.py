@@ -17,7 +17,7 @@ from hydra import compose, initialize_config_dir
 
 from uwpose import cli
 from uwpose.atomic import write_json
-from uwpose.config import config_dir, register_resolvers
+from uwpose.config import app_config_dir, register_resolvers
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -58,7 +58,7 @@ def test_paper_profile_from_the_readme_sets_paper_sizes_on_every_stage(tmp_path:
     train = shlex.split(commands["train@poselstm_resnet50-tank1_aug"])
     assert train[:2] == ["uwpose", "train"]
     register_resolvers()
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(app_config_dir("train")), version_base="1.3"):
         cfg = compose("train", overrides=train[2:])
     assert cfg.data.crop == 224 and cfg.data.batch_size == 64
     assert cfg.model.pretrained == "imagenet" and cfg.loss.beta == 30

@@ -64,7 +64,9 @@ def test_uwpose_config_dir_overrides_everything(no_env, tmp_path: Path) -> None:
     no_env.setenv(config.ENV_CONFIG_DIR, str(mine))
     assert config.config_source() == (mine, config.ENV_CONFIG_DIR)
     no_env.setenv(config.ENV_CONFIG_DIR, str(tmp_path))
-    with pytest.raises(FileNotFoundError, match=f"{config.ENV_CONFIG_DIR}=.*has no train.yaml"):
+    with pytest.raises(
+        FileNotFoundError, match=f"{config.ENV_CONFIG_DIR}=.*has no train/train.yaml"
+    ):
         config.config_dir()
 
 

@@ -11,7 +11,7 @@ import torch
 import torchvision
 from omegaconf import OmegaConf
 
-from uwpose.config import config_dir
+from uwpose.config import app_config_dir
 from uwpose.models import (
     BACKBONES,
     HEADS,
@@ -309,7 +309,7 @@ def test_fused_optimiser_gradients_are_clipped_under_bf16_mixed(algorithm: str) 
         assert torch.all(grads == 0.5)
 
 
-CONF = config_dir()
+CONF = app_config_dir("train")
 
 
 def test_metric_loss_measures_positions_in_metres_per_axis() -> None:

@@ -16,12 +16,14 @@ import yaml
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from uwpose.config import config_dir, register_resolvers
+from uwpose.config import app_config_dir, register_resolvers
 from uwpose.data import PoseDataModule, parse_augmentation
 from uwpose.data.photometric import PhotometricAugmentation, augmentation_generator
 from uwpose.normalise import normalise_dataset
 
-PHOTOMETRIC = yaml.safe_load((config_dir() / "augmentation" / "photometric.yaml").read_text())
+PHOTOMETRIC = yaml.safe_load(
+    (app_config_dir("train") / "augmentation" / "photometric.yaml").read_text()
+)
 
 # Every op on every image, each at the value that changes nothing.
 IDENTITY: dict[str, Any] = {
@@ -389,7 +391,7 @@ def test_a_bad_config_stops_the_data_module(tiny: Path) -> None:
 @pytest.mark.parametrize(("choice", "on"), [("photometric", True), ("none", False)])
 def test_hydra_composes_the_augmentation_group(tiny: Path, choice: str, on: bool) -> None:
     register_resolvers()
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(app_config_dir("train")), version_base="1.3"):
         cfg = compose(
             "train",
             overrides=[f"augmentation={choice}", f"data.root={tiny}", "data.crop=16"],

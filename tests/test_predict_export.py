@@ -169,7 +169,7 @@ def test_int8_export_accuracy_cost_on_the_test_split(tank, tmp_path: Path) -> No
     """int8 against the fp32 checkpoint, not under the 1e-4 m parity tolerance.
 
     Bound: 5 mm and 0.5 degrees on every test frame, half the finest accuracy threshold
-    evaluation reports (1 cm and 1 degree, conf/evaluate.yaml), so int8 cannot move a
+    evaluation reports (1 cm and 1 degree, conf/evaluate/evaluate.yaml), so int8 cannot move a
     frame across it by more than half its width.
     """
     out = tmp_path / "pose.int8.onnx"

@@ -13,7 +13,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from test_train import run_cli, write_floor_dataset
-from uwpose.config import config_dir, register_resolvers
+from uwpose.config import app_config_dir, register_resolvers
 from uwpose.normalise import normalise_dataset
 from uwpose.tracking import SWEEP_SUMMARY_NAME, sweep_table, sweep_trials
 
@@ -130,7 +130,7 @@ def test_the_issue_sweep_runs_six_nested_trials(tiny: Path, tmp_path: Path) -> N
 
 def test_local_jobs_launcher_config_extends_submitit_local() -> None:
     register_resolvers()
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(app_config_dir("train")), version_base="1.3"):
         cfg = compose("train", overrides=["hydra/launcher=local_jobs"], return_hydra_config=True)
     launcher = cfg.hydra.launcher
     assert (

@@ -32,7 +32,7 @@ from hydra.errors import ConfigCompositionException
 from lightning.pytorch import Callback
 from scipy.spatial.transform import Rotation
 
-from uwpose.config import config_dir, register_resolvers
+from uwpose.config import app_config_dir, register_resolvers
 from uwpose.data import EpochShuffleSampler, PoseDataModule
 from uwpose.data.module import EPOCHS, frame_groups
 from uwpose.dataset import DatasetError, Manifest, base_metadata, write_dataset
@@ -152,7 +152,7 @@ def train_cfg(normalised: Path, run_dir: Path, *overrides: str, tracking: str | 
         uri = f"sqlite:///{run_dir.parent / 'mlflow.db'}" if tracking == "sqlite" else tracking
         tracking_overrides = [f"logger.tracking_uri={uri}"]
     register_resolvers()
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(app_config_dir("train")), version_base="1.3"):
         return compose(
             "train",
             overrides=[
@@ -393,11 +393,11 @@ def test_training_writes_the_contract_outputs(trained: Trained) -> None:
     assert set(on_disk) >= SUMMARY_KEYS
     assert on_disk["model"] == "posenet_googlenet" and on_disk["dataset"] == "floor"
     assert on_disk["backbone"] == "googlenet" and on_disk["head"] == "affine"
-    # The default loss: metres and quaternion distance (conf/loss/metric.yaml).
+    # The default loss: metres and quaternion distance (conf/train/loss/metric.yaml).
     assert prep.cfg.loss.position_units == "metric"
     assert on_disk["beta"] == prep.cfg.loss.beta and on_disk["epochs"] == LEARNING_EPOCHS
     assert on_disk["checkpoint"] == "best.ckpt"
-    assert isinstance(prep.trainer.strategy.checkpoint_io, AtomicCheckpointIO)  # conf/trainer
+    assert isinstance(prep.trainer.strategy.checkpoint_io, AtomicCheckpointIO)  # conf/train/trainer
     assert (
         on_disk["dataset_fingerprint"]
         == load_normalised(prep.datamodule.root).stats["source_fingerprint"]

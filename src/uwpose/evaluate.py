@@ -431,10 +431,10 @@ def _print_summary(result: dict[str, Any]) -> None:
 
 
 def hydra_entry() -> int:
-    """`uwpose evaluate [overrides]`: Hydra app on conf/evaluate.yaml."""
+    """`uwpose evaluate [overrides]`: Hydra app on conf/evaluate/evaluate.yaml."""
     from uwpose.entry import run_hydra
 
-    return run_hydra("evaluate", _main, config_name="evaluate")  # conf/evaluate.yaml
+    return run_hydra("evaluate", _main, config_name="evaluate")  # conf/evaluate/evaluate.yaml
 
 
 def _main(cfg: DictConfig) -> None:

@@ -4,7 +4,7 @@ A run directory (``run_dir`` of ``uwpose train``) belongs to one run: ``best.ckp
 ``last.ckpt`` and ``train_summary.json`` (docs/architecture.md, "Run directory and
 resume"). Every checkpoint of a run records the run's identity: its seed, the dataset
 fingerprint and image size of the normalised data, and the resolved configuration less
-the keys listed in ``resume_ignore`` (conf/train.yaml), with a hash of it. ``train``
+the keys listed in ``resume_ignore`` (conf/train/train.yaml), with a hash of it. ``train``
 compares the identity of a checkpoint it resumes with its own, ``evaluate`` the
 checkpoint's with its training summary, so files of two runs never mix unnoticed.
 """

@@ -3,7 +3,7 @@ photometric training augmentation, as tables and a figure.
 
 ``studies/turbidity/dvc.yaml`` records one scenario (params.yaml ``turbidity``) in each
 water preset with each seed (a seed: textures, motion, noise, each pass's particle load,
-and the training run), trains each model once per augmentation (conf/augmentation
+and the training run), trains each model once per augmentation (conf/train/augmentation
 options, ``turbidity.augmentations``) and evaluates it on the test pass of the same
 recording; ``uwpose turbidity`` then reads
 ``<eval-dir>/<model>-<augmentation>-<water>-seed<seed>/metrics.json`` (and the
@@ -303,10 +303,10 @@ def _intro(s: Study) -> str:
     ratios = ", ".join(f"'{_ratio_header(a, first)}'" for a in others)
     compare = (
         f"Each model is trained once per augmentation ({', '.join(map(_name, s.augmentations))}; "
-        f"conf/augmentation) on the same recordings and seeds; {ratios} divides that "
+        f"conf/train/augmentation) on the same recordings and seeds; {ratios} divides that "
         f"augmentation's median by `{first}`'s (below 1: lower error with it). "
         if others
-        else f"Training augmentation: {_name(first)} (conf/augmentation). "
+        else f"Training augmentation: {_name(first)} (conf/train/augmentation). "
     )
     return (
         f"{', '.join(f'`{m}`' for m in s.models)} trained on `{s.scenario}` recorded in "

@@ -4,7 +4,7 @@ Images are memory-mapped uint8 (N, S, S, 3) arrays; an item is the centre crop a
 uint8 (3, crop, crop) tensor, so nothing is decoded or scaled per item (the model
 normalises on the batch). Positions come out min-max scaled with the training
 statistics of stats.json. ``setup("fit")`` opens train and val only: the test split
-is read by evaluation, once. ``augmentation`` (conf/augmentation/, default off) changes
+is read by evaluation, once. ``augmentation`` (conf/train/augmentation/, default off) changes
 the appearance of training batches only, on the device (uwpose.data.photometric).
 """
 

@@ -1,4 +1,4 @@
-"""Photometric augmentation of uint8 training batches (conf/augmentation/).
+"""Photometric augmentation of uint8 training batches (conf/train/augmentation/).
 
 Models trained on a few recordings learn the water's haze and lighting as a position
 cue; varying them per image removes that shortcut. Only the image's appearance
