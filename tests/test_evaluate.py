@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 from uwpose import cli, plots
 from uwpose.atomic import read_json, write_json
 from uwpose.checkpoint import load_model
-from uwpose.config import project_root, register_resolvers
+from uwpose.config import app_config_dir, register_resolvers
 from uwpose.data import PoseDataModule
 from uwpose.errors import DatasetError
 from uwpose.evaluate import run_evaluate
@@ -133,7 +133,7 @@ def _cfg(setup: dict[str, Path], out: Path, *extra: str) -> DictConfig:
         "device=cpu",
         *extra,
     ]
-    with initialize_config_dir(str(project_root() / "conf"), version_base="1.3"):
+    with initialize_config_dir(str(app_config_dir("evaluate")), version_base="1.3"):
         return compose("evaluate", overrides=overrides)
 
 

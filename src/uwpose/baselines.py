@@ -194,7 +194,7 @@ def nearest_neighbour_predict(
 
 @dataclass(frozen=True)
 class DenseVladConfig:
-    """The ``baselines.densevlad`` block of conf/evaluate.yaml (its defaults live there)."""
+    """The ``baselines.densevlad`` block of conf/baselines.yaml (its defaults live there)."""
 
     vocabulary: int  # visual words (k-means centres)
     step: int  # grid spacing of the dense keypoints, pixels

@@ -1,4 +1,4 @@
-"""Hydra callbacks of a multirun (conf/train.yaml ``hydra.callbacks``).
+"""Hydra callbacks of a multirun (conf/train/train.yaml ``hydra.callbacks``).
 
 - ``ParentRunCallback``: one MLflow parent run per multirun; each trial nests under it
   (uwpose.tracking, ``sweep_parent_run_id``).

@@ -4,6 +4,7 @@
 #     out_dir=reports/eval/posenet_resnet50-tank1
 defaults:
   - paths: default
+  - override hydra/help: uwpose   # conf/shared/hydra/help: lists conf/shared's groups too
   - _self_
 
 checkpoint: ???            # a best.ckpt written by `uwpose train`
@@ -51,12 +52,16 @@ mlflow:
   tracking_uri: null       # default: MLFLOW_TRACKING_URI, else the train summary's
 
 hydra:
+  # conf/shared: the groups evaluate shares with train (paths, hydra/launcher).
+  searchpath:
+    - file://${uwpose_config_dir:}/shared
   help:
     app_name: uwpose evaluate
     header: |
       uwpose evaluate: test-split metrics of one checkpoint (metrics.json, predictions.csv,
       true.tum / pred.tum, trajectory.png, error_cdf.png, error_time.png, error_cdf.csv),
-      with the mean-pose and nearest-neighbour baselines, logged into its MLflow run.
+      with the mean-pose and retrieval baselines (thumbnail, DenseVLAD), logged into its
+      MLflow run.
         uwpose evaluate checkpoint=models/M-D/best.ckpt data.name=D out_dir=reports/eval/M-D
     footer: |
       Required: checkpoint, data.name. Both held-out passes in one process (Hydra multirun):

@@ -2,7 +2,7 @@
 # Demo profile: small crops (56-64 px) of a few hundred images, FROM RANDOM
 # INITIALISATION, on a 2-core CPU in about a minute per model. Measured on the
 # built-in tank and simulator scenes (see the training report); the paper profile
-# (224 px, ImageNet weights, GPU) is conf/experiment/paper.yaml.
+# (224 px, ImageNet weights, GPU) is conf/train/experiment/paper.yaml.
 #   uwpose train experiment=demo model=poselstm_resnet50 data.name=tank1
 defaults:
   - override /scheduler: onecycle   # warm-up then anneal: fast, stable from scratch
