@@ -9,6 +9,7 @@ held-out split (val, test, unexplored where present), and writes DIR atomically
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,8 @@ from uwpose.atomic import atomic_dir, check_output_target
 from uwpose.baseline_format import write_baselines
 from uwpose.dataset import SPLITS
 from uwpose.normalised import load_normalised
+
+logger = logging.getLogger(__name__)
 
 HELD_OUT = tuple(s for s in SPLITS if s != "train")
 
@@ -74,8 +77,8 @@ def register(subparsers: Any) -> None:
 
 def _run(args: Any) -> int:
     medians = fit_baselines(args.normalised, args.out, args.set)
-    print(f"baselines of {args.normalised} -> {args.out}")
+    logger.info(f"baselines of {args.normalised} -> {args.out}")
     for split, by_method in medians.items():
         cells = ", ".join(f"{m} {v:.4f} m" for m, v in by_method.items())
-        print(f"  {split}: median position {cells}")
+        logger.info(f"  {split}: median position {cells}")
     return 0
