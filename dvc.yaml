@@ -113,7 +113,7 @@ stages:
         - src/uwpose/errors.py
         - src/uwpose/geometry.py
         - src/uwpose/normalised.py
-        - conf/baselines.yaml
+        - conf/baselines/default.yaml
       outs:
         - data/baselines/${item}
 
@@ -209,7 +209,7 @@ stages:
       - src/uwpose/normalised.py
       - src/uwpose/trajectory_io.py
       - conf/evaluate
-      - conf/baselines.yaml
+      - conf/baselines/default.yaml
       - conf/shared/paths
       - conf/shared/hydra/help
     # File by file (not the folder) so that the figures and the CDF table are DVC plots.
@@ -266,7 +266,7 @@ stages:
       - src/uwpose/trajectory_io.py
       - src/uwpose/rundir.py
       - conf/evaluate
-      - conf/baselines.yaml
+      - conf/baselines/default.yaml
       - conf/shared/paths
       - conf/shared/hydra/help
     outs:

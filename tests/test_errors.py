@@ -175,11 +175,11 @@ def hydra_dir(tmp: Path) -> str:
             "Could not override 'model.bakbone'. To append to your config use "
             "+model.bakbone=resnet50 Key 'bakbone' is not in struct",
         ),
-        # Hydra's config group error
+        # a train group given to evaluate, which composes none of them (conf/evaluate)
         (
             ["evaluate", "model=nothing", "checkpoint=x"],
-            "Could not override 'model'. No match in the defaults list. To append to your "
-            "default list use +model=nothing",
+            "Could not override 'model'. To append to your config use +model=nothing Key "
+            "'model' is not in struct",
         ),
         # a mandatory setting left unset
         (["evaluate"], "missing required setting checkpoint (pass checkpoint=...)"),

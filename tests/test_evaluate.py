@@ -327,9 +327,10 @@ def test_a_checkpoint_without_its_summary_is_refused_unless_allowed(setup, tmp_p
     assert not out.exists()
     result = run_evaluate(_cfg(setup, out, f"checkpoint={alone}", "allow_missing_summary=true"))
     assert result["n"] == 7 and result["mlflow_run_id"] is None
-    (warning,) = [r for r in caplog.records if r.name == "uwpose.evaluate"]
-    assert warning.levelno == logging.WARNING
-    assert warning.getMessage().startswith("allow_missing_summary: ")
+    warnings = [r.getMessage() for r in caplog.records
+                if r.name == "uwpose.evaluate" and r.levelno == logging.WARNING]  # fmt: skip
+    assert len(warnings) == 2 and warnings[0].startswith("allow_missing_summary: ")
+    assert warnings[1].endswith("metrics not logged to MLflow")
 
 
 @pytest.mark.parametrize(

@@ -151,7 +151,7 @@ def test_predict_on_a_bayer_bag_writes_the_mcap_beside_csv_and_tum(
     assert cli([*argv, "--frame-id", "tank", "--batch-size", "2"]) == 0
     folder = tmp_path / "out"
     assert f"wrote 5 poses to {folder / 'poses.csv'}, {folder / 'poses.tum'} and " \
-           f"{folder / 'poses' / 'poses.mcap'}" in capsys.readouterr().out  # fmt: skip
+           f"{folder / 'poses' / 'poses.mcap'}" in capsys.readouterr().err  # fmt: skip
     rows = _csv(folder / "poses.csv")
     expected = np.array([PixelModel.expected(rgb) for rgb in truth])
     csv_poses = np.array([[float(r[k]) for k in ("px", "py", "pz", "qw", "qx", "qy", "qz")]

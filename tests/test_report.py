@@ -150,6 +150,7 @@ def test_cli_report_with_chosen_datasets_and_models(evals: Path, tmp_path: Path,
         "posenet_googlenet",
         "baseline_mean_pose",
         "baseline_nearest_neighbour",
+        "baseline_densevlad",
     ]
     assert summary["tank1"]["posenet_googlenet"]["position_median_m"] == pytest.approx(0.05)
 

@@ -38,11 +38,11 @@ metrics:
 timing:
   warmup_batches: 1        # excluded from inference_ms_per_image (allocator, cudnn autotune)
 
-baselines:                 # mean pose and image retrieval (conf/baselines.yaml)
+baselines:                 # mean pose and image retrieval (conf/baselines/default.yaml)
   enabled: true
   dir: null                # the dataset's `uwpose baselines` folder (DVC passes
                            # data/baselines/<dataset>); null: computed here, once per run
-  set: []                  # with dir null: KEY=VALUE overrides of conf/baselines.yaml
+  set: []                  # with dir null: KEY=VALUE overrides of conf/baselines/default.yaml
 
 plots:
   dpi: 120

@@ -5,7 +5,7 @@ vocabulary costs seconds to learn is fitted once per dataset, not once per evalu
 Layout of ``data/baselines/<dataset>/``:
 
 - ``baselines.json``: ``format``, ``format_version``, ``dataset``, ``source_fingerprint``
-  (the normalised data's, checked by the reader), ``settings`` (conf/baselines.yaml as
+  (the normalised data's, checked by the reader), ``settings`` (conf/baselines/default.yaml as
   used), ``splits`` (split -> method -> its JSON fields, e.g. the cost per query);
 - ``<split>.csv``: one row per query frame and method: ``id, method, train_row,
   train_id, px, py, pz, qw, qx, qy, qz`` (metres, w-first unit quaternion, T_wc;

@@ -194,7 +194,7 @@ def nearest_neighbour_predict(
 
 @dataclass(frozen=True)
 class DenseVladConfig:
-    """The ``baselines.densevlad`` block of conf/baselines.yaml (its defaults live there)."""
+    """The ``baselines.densevlad`` block of conf/baselines/default.yaml (its defaults live there)."""
 
     vocabulary: int  # visual words (k-means centres)
     step: int  # grid spacing of the dense keypoints, pixels
@@ -341,6 +341,8 @@ def densevlad_predict(
 # --- every baseline of one query split ------------------------------------------------
 
 METHODS = ("mean_pose", "nearest_neighbour", "densevlad")  # the order of every table
+# How figures and CSVs name each method (the predictor column of error_cdf.csv).
+LABELS = {"mean_pose": "mean pose", "nearest_neighbour": "nearest neighbour", "densevlad": "DenseVLAD"}
 
 
 @dataclass(frozen=True)
@@ -367,7 +369,7 @@ def compute(
     settings: Mapping[str, Any],
 ) -> dict[str, dict[str, BaselineAnswer]]:
     """query split -> method -> answer, for every baseline that ``settings`` (the keys of
-    conf/baselines.yaml) enables; each retrieval is fitted once for all query splits."""
+    conf/baselines/default.yaml) enables; each retrieval is fitted once for all query splits."""
     mean_position, mean_quaternion = mean_pose(train_poses)
     mean_info = {"position": mean_position.tolist(), "quaternion": mean_quaternion.tolist()}
     out = {
@@ -390,11 +392,11 @@ def compute(
 
 
 def settings(overrides: Sequence[str] = ()) -> dict[str, Any]:
-    """conf/baselines.yaml with ``KEY=VALUE`` overrides; a misspelt key is an error."""
+    """conf/baselines/default.yaml with ``KEY=VALUE`` overrides; a misspelt key is an error."""
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
-    path = config_dir() / "baselines.yaml"
+    path = config_dir() / "baselines" / "default.yaml"
     cfg = OmegaConf.load(path)
     OmegaConf.set_struct(cfg, True)
     bad = [o for o in overrides if "=" not in o]

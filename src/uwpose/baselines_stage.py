@@ -1,7 +1,7 @@
 """The baselines verb: the baselines a regressor must beat, once per dataset.
 
 ``uwpose baselines NORMALISED --out DIR [--set KEY=VALUE]`` fits the mean pose and the
-image retrievals of conf/baselines.yaml (a colour thumbnail; DenseVLAD, whose vocabulary
+image retrievals of conf/baselines/default.yaml (a colour thumbnail; DenseVLAD, whose vocabulary
 and whitening are learned) on the training split of a normalised dataset, answers every
 held-out split (val, test, unexplored where present), and writes DIR atomically
 (uwpose.baseline_format). ``uwpose evaluate baselines.dir=DIR`` reads it for every model.
@@ -70,7 +70,7 @@ def register(subparsers: Any) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a key of conf/baselines.yaml, e.g. densevlad.vocabulary=128 (repeatable)",
+        help="override a key of conf/baselines/default.yaml, e.g. densevlad.vocabulary=128 (repeatable)",
     )
     parser.set_defaults(func=_run)
 

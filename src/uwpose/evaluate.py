@@ -103,7 +103,7 @@ def run_baselines(
     data: NormalisedData, split: str, cfg: DictConfig
 ) -> dict[str, baselines.BaselineAnswer]:
     """method -> answer on ``split``: read from the dataset's `uwpose baselines` folder
-    (baselines.dir) when given, else computed here with conf/baselines.yaml."""
+    (baselines.dir) when given, else computed here with conf/baselines/default.yaml."""
     query = data.split(split)
     if cfg.dir is not None:
         ids = [f["id"] for f in query.frames]
@@ -270,7 +270,7 @@ def _baseline_results(
         if key == "nearest_neighbour":
             nn_ids = train_ids[answer.train_rows].tolist()
         blocks[key] = {**metrics.error_report(errors, thresholds), **answer.info}
-        curves[key.replace("_", " ")] = (errors.position_m, errors.orientation_deg)
+        curves[baselines.LABELS.get(key, key)] = (errors.position_m, errors.orientation_deg)
     return blocks, nn_ids
 
 

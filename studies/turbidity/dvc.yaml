@@ -103,7 +103,7 @@ stages:
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
       - src/uwpose/normalised.py
-      - conf/baselines.yaml
+      - conf/baselines/default.yaml
     outs:
       - data/turbidity/baselines/${item.water}-seed${item.seed}
 
@@ -188,7 +188,7 @@ stages:
       - src/uwpose/normalised.py
       - src/uwpose/trajectory_io.py
       - conf/evaluate
-      - conf/baselines.yaml
+      - conf/baselines/default.yaml
       - conf/shared/paths
       - conf/shared/hydra/help
     outs:
