@@ -113,9 +113,9 @@ def mlflow_on_loopback(verb: str, *args: str, cwd: Path):
         port = probe.getsockname()[1]
     command = [str(Path(sys.executable).parent / "mlflow"), verb, *args]
     command += ["--host", "127.0.0.1", "--port", str(port), "--workers", "1"]
-    server = subprocess.Popen(
-        command, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
+    log = Path(cwd) / f"mlflow-{verb}-{port}.log"  # its output, quoted when it fails
+    with log.open("wb") as sink:
+        server = subprocess.Popen(command, cwd=cwd, stdout=sink, stderr=subprocess.STDOUT)
     uri = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 90
@@ -125,7 +125,8 @@ def mlflow_on_loopback(verb: str, *args: str, cwd: Path):
                 break
             except OSError:
                 if time.monotonic() > deadline or server.poll() is not None:
-                    raise RuntimeError(f"mlflow {verb} did not start") from None
+                    tail = log.read_text(errors="replace")[-3000:]
+                    raise RuntimeError(f"mlflow {verb} did not start:\n{tail}") from None
                 time.sleep(0.5)
         yield uri
     finally:

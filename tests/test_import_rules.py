@@ -71,6 +71,7 @@ CONTRACTS = (
     "uwpose.log",
     "uwpose.markdown",
     "uwpose.metrics",
+    "uwpose.mlflow_model",
     "uwpose.models",
     "uwpose.normalised",
     "uwpose.plots",

@@ -25,6 +25,7 @@ from __future__ import annotations
 import ast
 import json
 import logging
+import os
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -398,14 +399,57 @@ def register(subparsers: Any) -> None:
         dest="overrides",
         help="with --quantize: override a key of conf/export/int8.yaml (repeatable)",
     )
+    parser.add_argument(
+        "--mlflow",
+        action="store_true",
+        help="also log the export as an MLflow model (a pyfunc, with signature and input "
+        "example) into the checkpoint's training run: the run id and tracking URI of the "
+        "train_summary.json beside it (MLFLOW_TRACKING_URI wins); serve it with "
+        "`mlflow models serve -m URI --env-manager local`",
+    )
     parser.set_defaults(func=_run)
 
 
+def training_run(checkpoint: Path) -> tuple[str, str]:
+    """(tracking URI, run id) of the run that trained ``checkpoint``."""
+    from uwpose.atomic import read_json
+    from uwpose.rundir import SUMMARY_NAME
+
+    path = Path(checkpoint).parent / SUMMARY_NAME
+    if not path.is_file():
+        raise ConfigError(f"--mlflow: {path} not found; it names the checkpoint's MLflow run")
+    summary = read_json(path)
+    run_id, uri = summary.get("mlflow_run_id"), summary.get("tracking_uri")
+    uri = os.environ.get("MLFLOW_TRACKING_URI") or uri
+    if not run_id or not uri:
+        raise ConfigError(
+            f"--mlflow: {path}, fields 'mlflow_run_id' / 'tracking_uri': {run_id!r} / {uri!r};"
+            " the checkpoint was trained without MLflow (logger=none)"
+        )
+    return uri, run_id
+
+
+def log_export_to_mlflow(checkpoint: Path, export: Path) -> str:
+    """Log ``export`` as an MLflow model into the checkpoint's training run; its URI."""
+    import mlflow
+
+    from uwpose.mlflow_model import log_pose_model
+
+    uri, run_id = training_run(checkpoint)
+    mlflow.set_tracking_uri(uri)
+    image = example_image(load_model(Path(checkpoint), "cpu")).numpy()
+    return log_pose_model(export, run_id, image)
+
+
 def _run(args: Any) -> int:
+    if args.mlflow:
+        training_run(args.checkpoint)  # before any work: the run must be known
     metadata = export_model(
         args.checkpoint, args.fmt, args.out, args.quantize, args.calibration,
         args.calibration_frames, args.overrides,
     )  # fmt: skip
     kind = args.fmt + (f", {args.quantize}" if args.quantize else "")
     logger.info(f"exported {metadata['model']} ({kind}) -> {args.out}")
+    if args.mlflow:
+        logger.info(f"logged as an MLflow model: {log_export_to_mlflow(args.checkpoint, args.out)}")
     return 0
