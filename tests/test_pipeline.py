@@ -16,6 +16,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -157,7 +158,7 @@ def test_own_recording_from_params_to_a_row_of_the_results(project):
     results = (work / "reports" / "results.md").read_text()
     row = next(line for line in results.splitlines() if line.startswith("| My dive |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert len(cells) == 4  # dataset, the one model, two baselines
+    assert len(cells) == 5  # dataset, the one model, three baselines
     assert all(re.match(r"\d[\d.e-]* m, \d[\d.e-]*° \(median ", c) for c in cells[1:]), row
     summary = json.loads((work / "reports" / "metrics.json").read_text())
     # Each dataset's test pass, and its unexplored pass (outside the training envelope).
@@ -220,6 +221,50 @@ def test_the_mlflow_ui_lists_every_run_of_the_pipeline(project):
         assert tags[i]["mlflow.source.name"] == "uwpose train"
 
 
+def test_an_export_logged_as_an_mlflow_model_answers_mlflow_models_serve(
+    project, tmp_path, monkeypatch
+):
+    """`uwpose export --mlflow` logs the export into the training run as a pyfunc with a
+    signature; `mlflow models serve` on loopback answers a request with the pose that
+    uwpose.load gives for the same image file."""
+    import base64
+    import urllib.request
+
+    import uwpose
+    from conftest import mlflow_on_loopback
+    from uwpose.dataset import load_dataset
+    from uwpose.inference import read_image
+
+    work, env = project
+    checkpoint = work / "models" / CELLS[0] / "best.ckpt"
+    export = tmp_path / "pose.onnx"
+    argv = ["--checkpoint", str(checkpoint), "--format", "onnx", "--out", str(export)]
+    run([str(BIN / "uwpose"), "export", *argv, "--mlflow"], work, env)
+    summary = json.loads((checkpoint.parent / "train_summary.json").read_text())
+    dataset = load_dataset(work / "data" / "datasets" / "tank1")
+    image = dataset.image_path(dataset.split("test").images[0])
+    expected = uwpose.load(export).predict(read_image(image)).as_vector()
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", summary["tracking_uri"])
+    # `mlflow models serve` execs uvicorn by name: the venv's bin must be on PATH, as it is
+    # in an activated environment.
+    monkeypatch.setenv("PATH", f"{BIN}{os.pathsep}{os.environ['PATH']}")
+    model = f"runs:/{summary['mlflow_run_id']}/model"
+    serve = ("serve", "-m", model, "--env-manager", "local")
+    with mlflow_on_loopback("models", *serve, cwd=tmp_path) as uri:
+        encoded = base64.b64encode(image.read_bytes()).decode()
+        body = {"dataframe_split": {"columns": ["image"], "data": [[encoded]]}}
+        request = urllib.request.Request(
+            f"{uri}/invocations",
+            data=json.dumps(body).encode(),
+            headers={"Content-Type": "application/json"},
+        )
+        with urllib.request.urlopen(request, timeout=60) as response:
+            answer = json.loads(response.read())["predictions"][0]
+    served = [answer[k] for k in ("px", "py", "pz", "qw", "qx", "qy", "qz")]
+    np.testing.assert_allclose(served, expected, atol=1e-6)
+
+
 def test_second_repro_runs_nothing(project):
     work, env = project
     status = run([DVC, "status"], work, env).stdout
@@ -247,7 +292,52 @@ def test_plots_show_renders_vega_and_png_files(project, tmp_path):
     cdf = json.loads(shown.stdout)["data"][f"reports/eval/{CELLS[0]}/error_cdf.csv"][0]
     assert cdf["content"]["encoding"]["color"]["field"] == "predictor"
     predictors = {row["predictor"] for row in cdf["content"]["data"]["values"]}
-    assert predictors == {"posenet_googlenet", "mean pose", "nearest neighbour"}
+    assert predictors == {"posenet_googlenet", "mean pose", "nearest neighbour", "DenseVLAD"}
+
+
+BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
+
+
+def headless_browser() -> str:
+    """A Chromium on PATH, or skip: CI installs one (.ci/run), elsewhere apt's `chromium`."""
+    found = next((shutil.which(b) for b in BROWSERS if shutil.which(b)), None)
+    if found is None:
+        pytest.skip("no Chromium on PATH (apt-get install chromium): the page is not opened")
+    return found
+
+
+def browse(browser: str, page: Path, *action: str) -> subprocess.CompletedProcess:
+    """Chromium headless on a file, with 20 s of virtual time for its scripts to run."""
+    argv = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+            "--window-size=1400,2000", "--virtual-time-budget=20000", *action,
+            page.as_uri()]  # fmt: skip
+    return subprocess.run(argv, capture_output=True, text=True, timeout=180, check=True)
+
+
+def test_plots_show_page_draws_every_plot_offline_in_headless_chromium(project, tmp_path):
+    """`dvc plots show` opened in a browser with no network: every Vega plot draws (its
+    canvas gets a size, which vega-embed gives it only once the view ran on a non-empty
+    spec) and the page is not blank; a screenshot is kept in the test's folder."""
+    browser = headless_browser()
+    work, env = project
+    out = tmp_path / "plots"
+    run([DVC, "plots", "show", "--out", str(out)], work, env)
+    page = out / "index.html"
+    plots = re.findall(r"vegaEmbed\('#([^']+)'", page.read_text())
+    assert len(plots) >= len(CELLS)
+    dom = browse(browser, page, "--dump-dom").stdout
+    for plot in plots:
+        start = dom.index(f'<div id="{plot}"')
+        block = dom[start : dom.find('<div id="', start + 1)]
+        assert 'class="vega-embed' in block, f"{plot}: vega-embed did not run"
+        size = re.search(r'<canvas width="(\d+)" height="(\d+)"', block)
+        assert size and min(map(int, size.groups())) > 0, f"{plot}: nothing drawn"
+    shot = tmp_path / "plots.png"
+    browse(browser, page, f"--screenshot={shot}")
+    import cv2
+
+    pixels = cv2.imread(str(shot))
+    assert pixels is not None and (pixels.min(axis=2) < 200).mean() > 0.01  # not blank
 
 
 @pytest.mark.slow
