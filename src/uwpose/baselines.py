@@ -27,7 +27,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from uwpose.config import config_dir
+from uwpose.config import config_dir, settings_with_overrides
 from uwpose.errors import ConfigError, DatasetError
 from uwpose.geometry import canonical_quat, quat_from_rotation, rotation_from_quat
 
@@ -194,7 +194,7 @@ def nearest_neighbour_predict(
 
 @dataclass(frozen=True)
 class DenseVladConfig:
-    """The ``baselines.densevlad`` block of conf/baselines/default.yaml (its defaults live there)."""
+    """The ``densevlad`` block of conf/baselines/default.yaml (its defaults live there)."""
 
     vocabulary: int  # visual words (k-means centres)
     step: int  # grid spacing of the dense keypoints, pixels
@@ -342,7 +342,11 @@ def densevlad_predict(
 
 METHODS = ("mean_pose", "nearest_neighbour", "densevlad")  # the order of every table
 # How figures and CSVs name each method (the predictor column of error_cdf.csv).
-LABELS = {"mean_pose": "mean pose", "nearest_neighbour": "nearest neighbour", "densevlad": "DenseVLAD"}
+LABELS = {
+    "mean_pose": "mean pose",
+    "nearest_neighbour": "nearest neighbour",
+    "densevlad": "DenseVLAD",
+}
 
 
 @dataclass(frozen=True)
@@ -393,23 +397,9 @@ def compute(
 
 def settings(overrides: Sequence[str] = ()) -> dict[str, Any]:
     """conf/baselines/default.yaml with ``KEY=VALUE`` overrides; a misspelt key is an error."""
-    from omegaconf import OmegaConf
-    from omegaconf.errors import OmegaConfBaseException
-
-    path = config_dir() / "baselines" / "default.yaml"
-    cfg = OmegaConf.load(path)
-    OmegaConf.set_struct(cfg, True)
-    bad = [o for o in overrides if "=" not in o]
-    if bad:
-        raise ConfigError(f"--set: expected KEY=VALUE, got {bad}")
-    try:
-        cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
-    except OmegaConfBaseException as exc:
-        raise ConfigError(
-            f"--set: unknown or invalid baseline setting {getattr(exc, 'full_key', '')!r}; "
-            f"see {path} for the known keys"
-        ) from None
-    out = OmegaConf.to_container(cfg, resolve=True)
+    out = settings_with_overrides(
+        config_dir() / "baselines" / "default.yaml", overrides, "baseline"
+    )
     thumbnail_fit(**out["nearest_neighbour"])  # checked here, not at the first query
     vlad = {k: v for k, v in out["densevlad"].items() if k != "enabled"}
     DenseVladConfig.from_dict(vlad)

@@ -70,7 +70,8 @@ def register(subparsers: Any) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a key of conf/baselines/default.yaml, e.g. densevlad.vocabulary=128 (repeatable)",
+        help="override a key of conf/baselines/default.yaml, e.g. densevlad.vocabulary=128 "
+        "(repeatable)",
     )
     parser.set_defaults(func=_run)
 

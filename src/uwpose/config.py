@@ -32,10 +32,12 @@ depends on the working directory.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
-from uwpose.errors import InputNotFoundError
+from uwpose.errors import ConfigError, InputNotFoundError
 
 ENV_ROOT = "UWPOSE_ROOT"
 ENV_CONFIG_DIR = "UWPOSE_CONFIG_DIR"
@@ -156,3 +158,24 @@ def register_resolvers() -> None:
     for name, resolver in RESOLVERS.items():
         if not OmegaConf.has_resolver(name):
             OmegaConf.register_new_resolver(name, resolver)
+
+
+def settings_with_overrides(path: Path, overrides: Sequence[str], what: str) -> dict[str, Any]:
+    """The plain YAML file ``path`` with ``--set KEY=VALUE`` overrides, resolved; a key
+    the file does not hold is an error naming ``what`` settings and the file."""
+    from omegaconf import OmegaConf  # training dependency: this module is a runtime one
+    from omegaconf.errors import OmegaConfBaseException
+
+    cfg = OmegaConf.load(path)
+    OmegaConf.set_struct(cfg, True)
+    bad = [o for o in overrides if "=" not in o]
+    if bad:
+        raise ConfigError(f"--set: expected KEY=VALUE, got {bad}")
+    try:
+        cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
+    except OmegaConfBaseException as exc:
+        raise ConfigError(
+            f"--set: unknown or invalid {what} setting {getattr(exc, 'full_key', '')!r}; "
+            f"see {path} for the known keys"
+        ) from None
+    return OmegaConf.to_container(cfg, resolve=True)

@@ -36,7 +36,7 @@ import numpy as np
 from uwpose import __version__
 from uwpose.atomic import atomic_file, check_output_target
 from uwpose.checkpoint import CROP, IMAGE_SIZE, check_normalisation, load_model
-from uwpose.config import config_dir
+from uwpose.config import config_dir, settings_with_overrides
 from uwpose.errors import ConfigError
 from uwpose.export_format import (
     EXTRA_FILE,
@@ -217,23 +217,8 @@ def export_torchscript(model, out: Path, metadata: dict[str, Any]) -> None:
 
 def int8_settings(overrides: Sequence[str] = ()) -> dict[str, Any]:
     """conf/export/int8.yaml with ``KEY=VALUE`` overrides; a misspelt key is an error."""
-    from omegaconf import OmegaConf
-    from omegaconf.errors import OmegaConfBaseException
-
     path = config_dir() / "export" / "int8.yaml"
-    cfg = OmegaConf.load(path)
-    OmegaConf.set_struct(cfg, True)
-    bad = [o for o in overrides if "=" not in o]
-    if bad:
-        raise ConfigError(f"--set: expected KEY=VALUE, got {bad}")
-    try:
-        cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
-    except OmegaConfBaseException as exc:
-        raise ConfigError(
-            f"--set: unknown or invalid int8 setting {getattr(exc, 'full_key', '')!r}; "
-            f"see {path} for the known keys"
-        ) from None
-    settings = OmegaConf.to_container(cfg, resolve=True)
+    settings = settings_with_overrides(path, overrides, "int8")
     for key, choices in INT8_CHOICES.items():
         if settings[key] not in choices:
             raise ConfigError(
