@@ -419,6 +419,9 @@ def test_mlflow_run_has_tags_params_metrics_and_artifacts(trained: Trained) -> N
     # MLflow's own source tags, which its UI shows beside the run.
     assert tags["mlflow.source.name"] == "uwpose train"
     assert tags["mlflow.source.git.commit"] == tags["git_commit"].removesuffix("-dirty")
+    # The experiment opens as model training in MLflow 3's UI, not as a GenAI one.
+    experiment = client.get_experiment(run.info.experiment_id)
+    assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
     assert run.data.params["model.backbone"] == "googlenet"
     assert run.data.params["loss.beta"] == str(float(prep.cfg.loss.beta))
     assert all(len(v) <= 250 for v in run.data.params.values())

@@ -113,11 +113,24 @@ def initialise_store(uri: str) -> None:
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
+# MLflow 3's UI opens an experiment by this tag's kind: without it a new experiment shows
+# the GenAI (traces) overview first; uwpose's are model training.
+EXPERIMENT_KIND = {"mlflow.experimentKind": "custom_model_development"}
+
+
 def get_or_create_experiment(client: Any, name: str, artifacts: str | None) -> str:
     experiment = client.get_experiment_by_name(name)
     if experiment is not None:
         return experiment.experiment_id
-    return client.create_experiment(name, artifact_location=artifacts)
+    from mlflow.exceptions import MlflowException
+
+    try:
+        return client.create_experiment(name, artifact_location=artifacts, tags=EXPERIMENT_KIND)
+    except MlflowException:  # created meanwhile by a parallel job of the same sweep
+        experiment = client.get_experiment_by_name(name)
+        if experiment is None:
+            raise
+        return experiment.experiment_id
 
 
 # The keys of the train app's ``logger`` group (conf/train/logger): every one is read with
@@ -134,15 +147,19 @@ def check_logger_config(logger_config: Mapping[str, Any]) -> None:
 def make_logger(logger_config: Mapping[str, Any], run_name: str, tags: Mapping[str, str]) -> Any:
     """Lightning's MLFlowLogger against the resolved tracking URI and artifact root."""
     from lightning.pytorch.loggers import MLFlowLogger
+    from mlflow import MlflowClient
 
     uri = tracking_uri(logger_config.get("tracking_uri"))
     initialise_store(uri)
+    name = str(logger_config.get("experiment_name", "uwpose"))
+    artifacts = artifact_location(uri, logger_config.get("artifact_location"))
+    get_or_create_experiment(MlflowClient(tracking_uri=uri), name, artifacts)  # tagged
     return MLFlowLogger(
-        experiment_name=str(logger_config.get("experiment_name", "uwpose")),
+        experiment_name=name,
         run_name=run_name,
         tracking_uri=uri,
         tags=dict(tags),
-        artifact_location=artifact_location(uri, logger_config.get("artifact_location")),
+        artifact_location=artifacts,
         log_model=False,
     )
 
