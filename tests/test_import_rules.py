@@ -65,6 +65,7 @@ CONTRACTS = (
     "uwpose.errors",
     "uwpose.export_format",
     "uwpose.extras",
+    "uwpose.fusion",  # the filter library (the lead's fuse stage and predict will share it)
     "uwpose.geometry",
     "uwpose.hydra_callbacks",
     "uwpose.inference",
@@ -104,6 +105,13 @@ RUNTIME = (
     "uwpose.export",
     "uwpose.export_format",
     "uwpose.extras",
+    "uwpose.fusion",  # numpy and scipy only: the filter runs on the vehicle install
+    "uwpose.fusion.ekf",
+    "uwpose.fusion.filter",
+    "uwpose.fusion.settings",
+    "uwpose.fusion.smoother",
+    "uwpose.fusion.so3",
+    "uwpose.fusion.streams",
     "uwpose.generate",
     "uwpose.geometry",
     "uwpose.inference",

@@ -1,0 +1,25 @@
+# The fusion filter's settings (uwpose.fusion; docs/fusion.md). Unknown keys are errors.
+# Noise figures are densities, as datasheets give them; the defaults are a tactical-grade
+# MEMS IMU of the kind small ROVs carry.
+gravity: [0.0, 0.0, -9.81]     # g_W in the world frame (z up), m/s^2
+imu:
+  gyro_noise: 1.0e-3           # white gyro noise, rad/s/sqrt(Hz)       (0.057 deg/s/sqrt(Hz))
+  accel_noise: 1.0e-2          # white accelerometer noise, m/s^2/sqrt(Hz)
+  gyro_bias_walk: 1.0e-5       # gyro bias random walk, rad/s^2/sqrt(Hz)
+  accel_bias_walk: 1.0e-4      # accelerometer bias random walk, m/s^3/sqrt(Hz)
+  max_gap: 0.1                 # s: a longer step between IMU samples is an error (dropout)
+initial:                       # prior spread at the first pose, where it gives none
+  position_std: 0.05           # m (only for an initial state given without covariance)
+  orientation_std_deg: 2.0     # deg, likewise
+  velocity_std: 0.5            # m/s: a single pose says nothing about velocity
+  gyro_bias_std: 0.01          # rad/s
+  accel_bias_std: 0.1          # m/s^2
+pose:                          # the regressor's poses
+  position_std: 0.05           # m, when the pose stream carries no covariance
+  orientation_std_deg: 1.0     # deg, likewise (isotropic)
+  gate_probability: 0.997      # chi-square gate, 6 dof; null: use every pose
+depth:
+  gate_probability: 0.997      # 1 dof; null: use every reading
+dvl:
+  gate_probability: 0.997      # 3 dof; null: use every reading
+smooth: false                  # also run the RTS smoother over the causal pass (offline)

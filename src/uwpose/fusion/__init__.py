@@ -1,0 +1,43 @@
+"""Fusion of the pose regressor with the vehicle's own sensors (IMU, depth, DVL).
+
+A library on numpy and scipy alone (a runtime module: it runs on the vehicle install):
+an error-state EKF over position, velocity, orientation and the IMU biases
+(``uwpose.fusion.ekf``), the causal pass over a recording's streams with an optional
+RTS smoother (``filter``, ``smoother``), the input arrays and their checks
+(``streams``) and the settings of conf/fuse.yaml (``settings``). docs/fusion.md has the
+models, the conventions and the measured figures.
+"""
+
+from __future__ import annotations
+
+from uwpose.fusion.ekf import ErrorStateEkf, Noise, NominalState, UpdateOutcome
+from uwpose.fusion.filter import (
+    FusionResult,
+    InitialState,
+    StreamCounts,
+    Trajectory,
+    fuse,
+    gate_threshold,
+)
+from uwpose.fusion.settings import FusionSettings, load
+from uwpose.fusion.streams import DepthStream, DvlStream, Extrinsics, ImuStream, PoseStream
+
+__all__ = [
+    "DepthStream",
+    "DvlStream",
+    "ErrorStateEkf",
+    "Extrinsics",
+    "FusionResult",
+    "FusionSettings",
+    "ImuStream",
+    "InitialState",
+    "NominalState",
+    "Noise",
+    "PoseStream",
+    "StreamCounts",
+    "Trajectory",
+    "UpdateOutcome",
+    "fuse",
+    "gate_threshold",
+    "load",
+]
