@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 # conf/ folders read as plain YAML, not by Hydra: generate's scenarios, scenes and water,
 # ingest's and export's settings (docs/architecture.md, "Configuration").
-PLAIN = {"scenarios", "scenes", "water", "ingest", "export", "baselines"}
+PLAIN = {"scenarios", "scenes", "water", "ingest", "export", "baselines", "fuse"}
 # The settings each app requires (``???``), given so that its configs resolve.
 REQUIRED = {
     "train": ["run_dir=/tmp/uwpose-config-test"],

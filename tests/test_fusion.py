@@ -537,7 +537,7 @@ def test_poses_before_the_imu_are_skipped_and_counted() -> None:
     assert result.counts["depth"].skipped == np.sum(rec.depth.t < rec.poses.t[5])
 
 
-def test_conf_fuse_yaml_holds_every_setting_and_unknown_keys_are_errors(tmp_path) -> None:
+def test_conf_fuse_holds_every_setting_and_unknown_keys_are_errors(tmp_path) -> None:
     cfg = settings()
     assert cfg.gravity == (0.0, 0.0, -9.81) and cfg.pose.gate_probability == 0.997
     assert settings("smooth=true", "dvl.gate_probability=null").dvl.gate_probability is None
@@ -567,7 +567,7 @@ def test_conf_fuse_yaml_holds_every_setting_and_unknown_keys_are_errors(tmp_path
         "dvl": {"gate_probability": None},
         "smooth": False,
     }
-    with pytest.raises(ConfigError, match=r"fuse.yaml: imu.rate: unknown key"):
+    with pytest.raises(ConfigError, match=r"fusion settings: imu.rate: unknown key"):
         FusionSettings.from_dict(tree)
     del tree["imu"]["rate"]
     assert FusionSettings.from_dict(tree).dvl.gate_probability is None

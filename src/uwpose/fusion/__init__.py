@@ -4,7 +4,7 @@ A library on numpy and scipy alone (a runtime module: it runs on the vehicle ins
 an error-state EKF over position, velocity, orientation and the IMU biases
 (``uwpose.fusion.ekf``), the causal pass over a recording's streams with an optional
 RTS smoother (``filter``, ``smoother``), the input arrays and their checks
-(``streams``) and the settings of conf/fuse.yaml (``settings``). docs/fusion.md has the
+(``streams``) and the settings of conf/fuse/default.yaml (``settings``). docs/fusion.md has the
 models, the conventions and the measured figures.
 """
 

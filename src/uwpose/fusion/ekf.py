@@ -25,6 +25,25 @@ from uwpose.fusion import so3
 P, V, TH, BG, BA = (slice(3 * k, 3 * k + 3) for k in range(5))
 DIM = 15
 _I3 = np.eye(3)
+_I15 = np.eye(DIM)
+
+
+def _inverse(s: np.ndarray) -> np.ndarray:
+    """The inverse of an innovation covariance: 1 x 1 and 3 x 3 in closed form (the
+    adjugate; numpy's general inverse costs more than the rest of a depth or DVL
+    update), larger ones by numpy."""
+    if s.shape == (1, 1):
+        return np.array([[1.0 / s[0, 0]]])
+    if s.shape == (3, 3):
+        a, b, c = s[0].tolist(), s[1].tolist(), s[2].tolist()
+        cof = [
+            [b[1] * c[2] - b[2] * c[1], a[2] * c[1] - a[1] * c[2], a[1] * b[2] - a[2] * b[1]],
+            [b[2] * c[0] - b[0] * c[2], a[0] * c[2] - a[2] * c[0], a[2] * b[0] - a[0] * b[2]],
+            [b[0] * c[1] - b[1] * c[0], a[1] * c[0] - a[0] * c[1], a[0] * b[1] - a[1] * b[0]],
+        ]
+        det = a[0] * cof[0][0] + a[1] * cof[1][0] + a[2] * cof[2][0]
+        return np.array(cof) / det
+    return np.linalg.inv(s)
 
 
 @dataclass
@@ -71,7 +90,8 @@ class NominalState:
 
 @dataclass(frozen=True)
 class Noise:
-    """Continuous-time densities (conf/fuse.yaml ``imu``) and gravity, as the loop reads them."""
+    """Continuous-time densities (conf/fuse/default.yaml ``imu``) and gravity, as the loop
+    reads them."""
 
     gyro: float
     accel: float
@@ -190,22 +210,26 @@ class ErrorStateEkf:
     ) -> UpdateOutcome:
         p = self.covariance
         pht = p @ h.T
-        s = h @ pht + r
-        s_inv = np.linalg.inv(s)
+        s = h @ pht
+        s += r
+        s_inv = _inverse(s)
         nis = float(residual @ s_inv @ residual)
         if threshold is not None and nis > threshold:
             return UpdateOutcome(False, nis)
         gain = pht @ s_inv
         dx = gain @ residual
-        ikh = np.eye(DIM) - gain @ h
+        ikh = _I15 - gain @ h
         # Joseph form: symmetric and positive semi-definite whatever the rounding.
-        p = ikh @ p @ ikh.T + gain @ r @ gain.T
+        p = ikh @ p @ ikh.T
+        p += gain @ r @ gain.T
         self._inject(dx)
         # Reset: the error is now about the moved nominal, dtheta' ~ (I - [dtheta/2]x) dtheta.
         g = _I3 - 0.5 * so3.skew(dx[TH])
         p[TH, :] = g @ p[TH, :]
         p[:, TH] = p[:, TH] @ g.T
-        self.covariance = 0.5 * (p + p.T)
+        p += p.T
+        p *= 0.5
+        self.covariance = p
         return UpdateOutcome(True, nis)
 
     def _inject(self, dx: np.ndarray) -> None:
@@ -275,7 +299,7 @@ class ErrorStateEkf:
         s = self.state
         v_body = s.rotation.T @ s.velocity
         omega = gyro - s.gyro_bias
-        predicted = dvl_rotation.T @ (v_body + np.cross(omega, lever_arm))
+        predicted = dvl_rotation.T @ (v_body + so3.skew(omega) @ lever_arm)
         h = self._h_dvl
         h[:, V] = dvl_rotation.T @ s.rotation.T
         h[:, TH] = dvl_rotation.T @ so3.skew(v_body)

@@ -51,7 +51,7 @@ def _quaternion(matrices: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class InitialState:
     """A given start (instead of the first pose): the body state at ``t``; ``covariance``
-    (15 x 15 over dp, dv, dtheta (body), db_g, db_a) or None for conf/fuse.yaml's
+    (15 x 15 over dp, dv, dtheta (body), db_g, db_a) or None for conf/fuse/default.yaml's
     ``initial`` spreads."""
 
     t: float

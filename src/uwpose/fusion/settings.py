@@ -1,8 +1,8 @@
-"""The filter's settings: conf/fuse.yaml (every default lives there), read strictly.
+"""The filter's settings: conf/fuse/default.yaml (every default lives there), read strictly.
 
 ``FusionSettings.from_dict`` takes the whole mapping; a key it does not know, a missing
 key or a value of the wrong kind is a ``ConfigError`` naming the key's dotted path.
-``load`` reads conf/fuse.yaml (or another file) and applies ``KEY=VALUE`` overrides.
+``load`` reads conf/fuse/default.yaml (or another file) and applies ``KEY=VALUE`` overrides.
 Noise figures are the datasheet's densities (docs/fusion.md, "Noise parameters").
 """
 
@@ -20,7 +20,8 @@ import yaml
 from uwpose.config import config_dir
 from uwpose.errors import ConfigError
 
-FILE = "fuse.yaml"
+FILE = "fuse/default.yaml"  # under the config directory
+WHAT = "fusion settings"  # how messages name them (a dict may come from elsewhere)
 
 
 @dataclass(frozen=True)
@@ -76,23 +77,23 @@ class FusionSettings:
 
 def _check_keys(cls: type, values: Any, where: str) -> None:
     if not isinstance(values, Mapping):
-        raise ConfigError(f"{where or 'fuse'}: expected a mapping, got {values!r}")
+        raise ConfigError(f"{WHAT}: {where or 'the top'}: expected a mapping, got {values!r}")
     names = {f.name for f in fields(cls)}
     unknown = sorted(set(values) - names)
     if unknown:
         key = f"{where}.{unknown[0]}" if where else unknown[0]
-        raise ConfigError(f"{FILE}: {key}: unknown key; expected one of {sorted(names)}")
+        raise ConfigError(f"{WHAT}: {key}: unknown key; expected one of {sorted(names)}")
     missing = sorted(names - set(values))
     if missing:
         key = f"{where}.{missing[0]}" if where else missing[0]
-        raise ConfigError(f"{FILE}: {key}: missing (its default is in conf/{FILE})")
+        raise ConfigError(f"{WHAT}: {key}: missing (every default is in conf/{FILE})")
 
 
 def _number(value: Any, key: str, *, optional: bool = False) -> float | None:
     if value is None and optional:
         return None
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{FILE}: {key}: expected a finite number, got {value!r}")
+        raise ConfigError(f"{WHAT}: {key}: expected a finite number, got {value!r}")
     return float(value)
 
 
@@ -106,20 +107,20 @@ def _build(cls: type, values: Mapping[str, Any], where: str) -> Any:
             out[f.name] = _build(hint, value, key)
         elif f.name == "gravity":
             if not isinstance(value, (list, tuple)) or len(value) != 3:
-                raise ConfigError(f"{FILE}: {key}: expected 3 numbers (m/s^2), got {value!r}")
+                raise ConfigError(f"{WHAT}: {key}: expected 3 numbers (m/s^2), got {value!r}")
             out[f.name] = tuple(_number(v, key) for v in value)
         elif hint is bool:
             if not isinstance(value, bool):
-                raise ConfigError(f"{FILE}: {key}: expected true or false, got {value!r}")
+                raise ConfigError(f"{WHAT}: {key}: expected true or false, got {value!r}")
             out[f.name] = value
         elif f.name == "gate_probability":
             out[f.name] = _number(value, key, optional=True)
             if out[f.name] is not None and not 0.0 < out[f.name] < 1.0:
-                raise ConfigError(f"{FILE}: {key}: expected a probability in (0, 1) or null")
+                raise ConfigError(f"{WHAT}: {key}: expected a probability in (0, 1) or null")
         else:
             out[f.name] = _number(value, key)
             if out[f.name] <= 0:
-                raise ConfigError(f"{FILE}: {key}: expected a value > 0, got {value!r}")
+                raise ConfigError(f"{WHAT}: {key}: expected a value > 0, got {value!r}")
     return cls(**out)
 
 
@@ -136,7 +137,7 @@ def _set(tree: dict[str, Any], dotted: str, value: Any) -> None:
 
 
 def load(overrides: Sequence[str] = (), path: Path | None = None) -> FusionSettings:
-    """conf/fuse.yaml (or ``path``) with ``KEY=VALUE`` overrides (values read as YAML)."""
+    """conf/fuse/default.yaml (or ``path``) with ``KEY=VALUE`` overrides (values read as YAML)."""
     path = path or config_dir() / FILE
     try:
         tree = yaml.safe_load(path.read_text(encoding="utf-8"))
@@ -147,4 +148,7 @@ def load(overrides: Sequence[str] = (), path: Path | None = None) -> FusionSetti
         if not sep or not key:
             raise ConfigError(f"--set: expected KEY=VALUE, got {item!r}")
         _set(tree, key.strip(), yaml.safe_load(text))
-    return FusionSettings.from_dict(tree)
+    try:
+        return FusionSettings.from_dict(tree)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None

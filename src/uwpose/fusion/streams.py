@@ -139,7 +139,7 @@ class DvlStream:
 class PoseStream:
     """Regressor poses T_WC: camera centre (m) and w-first quaternion camera-to-world.
 
-    ``covariance`` (6 x 6 per row, one for all rows, or None for conf/fuse.yaml's
+    ``covariance`` (6 x 6 per row, one for all rows, or None for conf/fuse/default.yaml's
     ``pose.position_std`` / ``pose.orientation_std_deg``) is over (dp, eps): dp the
     position error in W, eps the rotation error as a rotation vector in W, a *left*
     perturbation: R_measured = Exp(eps) R_true.

@@ -1,4 +1,4 @@
-# The fusion filter's settings (uwpose.fusion; docs/fusion.md). Unknown keys are errors.
+# The fusion filter's settings (uwpose.fusion.settings; docs/fusion.md). Unknown keys are errors.
 # Noise figures are densities, as datasheets give them; the defaults are a tactical-grade
 # MEMS IMU of the kind small ROVs carry.
 gravity: [0.0, 0.0, -9.81]     # g_W in the world frame (z up), m/s^2
