@@ -535,6 +535,9 @@ def test_poses_before_the_imu_are_skipped_and_counted() -> None:
     assert result.frame_index[0] == np.argmax(rec.poses.t >= 0.5)
     assert result.counts["pose"].skipped == result.frame_index[0]
     assert result.counts["depth"].skipped == np.sum(rec.depth.t < rec.poses.t[5])
+    start = rec.poses.t[result.frame_index[0]]
+    assert result.counts["imu"].skipped == np.sum(imu.t <= start)
+    assert result.counts["imu"].used == np.sum(imu.t > start)
 
 
 def test_conf_fuse_holds_every_setting_and_unknown_keys_are_errors(tmp_path) -> None:

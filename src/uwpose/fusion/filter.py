@@ -35,7 +35,7 @@ from uwpose.fusion.streams import (
 logger = logging.getLogger(__name__)
 
 IMU, INIT, DEPTH, DVL, POSE = range(5)
-STREAMS = {DEPTH: "depth", DVL: "dvl", POSE: "pose"}
+STREAMS = {IMU: "imu", DEPTH: "depth", DVL: "dvl", POSE: "pose"}
 
 
 def _matrix(q_wxyz: np.ndarray) -> np.ndarray:
@@ -272,6 +272,7 @@ class _Run:
             if kind == IMU:
                 if self.ekf is not None:
                     self.propagate_to(t)
+                self.counts["imu"]["used" if self.ekf is not None else "skipped"] += 1
                 self.last_imu = i
             elif kind == INIT:
                 if self.last_imu < 0:
@@ -320,7 +321,6 @@ class _Run:
                 [states[k] for k in self.frame_epochs], [covs[k] for k in self.frame_epochs]
             )
         counts = {name: StreamCounts(**c) for name, c in self.counts.items()}
-        counts["imu"] = StreamCounts(used=len(self.imu.t))
         return FusionResult(
             np.array(self.frames, dtype=int), np.array(self.accepted), filtered, smoothed, counts
         )
