@@ -420,23 +420,27 @@ def test_fused_poses_beat_the_raw_regressor_poses() -> None:
 
 def test_the_gate_keeps_gross_pose_errors_out() -> None:
     """Gross errors (1 m, 20 deg) on 10 % of the poses: with the gates the fused median
-    position error rises by less than 20 % against the clean run; without them by more."""
+    position and orientation errors rise by less than 20 % against the clean run;
+    without them by more (and by more than 20 %)."""
     clean = record(HELIX, 30.0, Noise(seed=12))
     rng = np.random.default_rng(4)
     rows = np.sort(rng.choice(np.arange(5, len(clean.poses.t)), len(clean.poses.t) // 10, False))
     dirty = with_outliers(clean, rows, seed=2)
     median = {}
     for name, cfg in (("gated", settings()), ("ungated", settings("pose.gate_probability=null"))):
-        median[name, "clean"] = np.median(errors(run(clean, cfg).filtered)[0])
+        median[name, "clean"] = np.median(errors(run(clean, cfg).filtered), axis=1)
         result = run(dirty, cfg)
-        median[name, "dirty"] = np.median(errors(result.filtered)[0])
+        median[name, "dirty"] = np.median(errors(result.filtered), axis=1)
         if name == "gated":
             assert result.counts["pose"].rejected >= len(rows)
             assert not result.accepted[np.isin(result.frame_index, rows)].any()
     rise = {n: median[n, "dirty"] / median[n, "clean"] - 1 for n in ("gated", "ungated")}
-    print(f"median rise with gating {rise['gated']:.3f}, without {rise['ungated']:.3f}")
-    assert rise["gated"] < 0.2
-    assert rise["ungated"] > max(0.2, 2 * rise["gated"])
+    print(
+        f"median rise (position, orientation) with gating {rise['gated']}, "
+        f"without {rise['ungated']}"
+    )
+    assert np.all(rise["gated"] < 0.2)
+    assert np.all(rise["ungated"] > np.maximum(0.2, 2 * rise["gated"]))
 
 
 def test_a_dvl_dropout_grows_the_position_covariance_and_it_recovers() -> None:

@@ -313,6 +313,8 @@ class _Run:
         )
 
     def result(self) -> FusionResult:
+        if not self.frames:
+            raise RecordingError(f"pose.t: no pose at or after the start at {self.t:.6f} s")
         filtered = self.trajectory([s for s, _ in self.outputs], [c for _, c in self.outputs])
         smoothed = None
         if self.keep_history:
