@@ -1,6 +1,6 @@
 # The fusion filter's settings (uwpose.fusion.settings; docs/fusion.md). Unknown keys are errors.
-# Noise figures are densities, as datasheets give them; the defaults are a tactical-grade
-# MEMS IMU of the kind small ROVs carry.
+# Noise figures are densities, as datasheets give them; the defaults are a low-cost MEMS
+# IMU of the kind small ROVs carry (angle random walk 3.4 deg/sqrt(h), 1 mg/sqrt(Hz)).
 gravity: [0.0, 0.0, -9.81]     # g_W in the world frame (z up), m/s^2
 imu:
   gyro_noise: 1.0e-3           # white gyro noise, rad/s/sqrt(Hz)       (0.057 deg/s/sqrt(Hz))
