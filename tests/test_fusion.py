@@ -154,23 +154,30 @@ def pose_nees(traj: Trajectory, helix: Helix = HELIX) -> np.ndarray:
 def test_noisy_runs_are_consistent_nees_within_chi_square_bounds() -> None:
     """Monte Carlo: the average pose NEES over the runs at each frame lies inside its
     two-sided 99 % chi-square interval at (nearly) every frame, and its mean over the
-    track is near 6, the pose's dimension."""
+    track is near 6, the pose's dimension; for the filter (5.5 measured) and for the
+    smoother (6.0)."""
     runs, duration, dof = 8, 15.0, 6
     cfg = settings()
-    nees = []
+    nees: dict[str, list[np.ndarray]] = {"filtered": [], "smoothed": []}
     for seed in range(runs):
         noise = Noise(
             seed=100 + seed,
             gyro_bias=cfg.initial.gyro_bias_std,
             accel_bias=cfg.initial.accel_bias_std,
         )
-        nees.append(pose_nees(run(record(HELIX, duration, noise), cfg).filtered))
-    average = np.mean(nees, axis=0)
+        result = run(record(HELIX, duration, noise), cfg, smooth=True)
+        nees["filtered"].append(pose_nees(result.filtered))
+        nees["smoothed"].append(pose_nees(result.smoothed))
     low, high = chi2.ppf([0.005, 0.995], runs * dof) / runs
-    inside = np.mean((average > low) & (average < high))
-    print(f"ANEES mean {average.mean():.2f}, inside {inside:.3f}, bounds {low:.2f} {high:.2f}")
-    assert inside >= 0.95, (inside, average.mean())
-    assert 0.8 * dof < average.mean() < 1.2 * dof
+    for name, values in nees.items():
+        average = np.mean(values, axis=0)
+        inside = np.mean((average > low) & (average < high))
+        print(
+            f"{name}: ANEES mean {average.mean():.2f}, inside {inside:.3f}, "
+            f"bounds {low:.2f} {high:.2f}"
+        )
+        assert inside >= 0.95, (name, inside, average.mean())
+        assert 0.8 * dof < average.mean() < 1.2 * dof, name
 
 
 # -- reference: batch least squares --------------------------------------------------------
