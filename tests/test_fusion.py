@@ -29,6 +29,7 @@ from uwpose.fusion import (
     PoseStream,
     Trajectory,
     fuse,
+    gate_threshold,
     load,
     so3,
 )
@@ -549,6 +550,14 @@ def test_poses_before_the_imu_are_skipped_and_counted() -> None:
     start = rec.poses.t[result.frame_index[0]]
     assert result.counts["imu"].skipped == np.sum(imu.t <= start)
     assert result.counts["imu"].used == np.sum(imu.t > start)
+
+
+def test_the_gates_are_the_chi_square_quantiles() -> None:
+    for dof in (1, 3, 6):
+        assert gate_threshold(0.997, dof) == pytest.approx(chi2.ppf(0.997, dof), rel=1e-12)
+    assert gate_threshold(None, 6) is None
+    assert settings().smooth is False and run(_short()).smoothed is None
+    assert run(_short(), settings("smooth=true")).smoothed is not None
 
 
 def test_conf_fuse_holds_every_setting_and_unknown_keys_are_errors(tmp_path) -> None:

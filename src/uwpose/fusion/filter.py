@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
-from scipy.stats import chi2
+from scipy.special import chdtri
 
 from uwpose.errors import ConfigError, RecordingError
 from uwpose.fusion import so3
@@ -105,8 +105,10 @@ class FusionResult:
 
 
 def gate_threshold(probability: float | None, dof: int) -> float | None:
-    """The chi-square bound a normalised innovation squared must not exceed."""
-    return None if probability is None else float(chi2.ppf(probability, dof))
+    """The chi-square bound a normalised innovation squared must not exceed: the
+    ``probability`` quantile with ``dof`` degrees of freedom (scipy.special's inverse
+    survival function; scipy.stats would double the package's import time)."""
+    return None if probability is None else float(chdtri(dof, 1.0 - probability))
 
 
 class _Run:
