@@ -113,10 +113,10 @@ def circling(seconds: float) -> tuple[ImuStream, PoseStream, DepthStream, DvlStr
 
 def fresh_filter(settings) -> ErrorStateEkf:
     noise = Noise(
-        settings.imu.gyro_noise,
-        settings.imu.accel_noise,
-        settings.imu.gyro_bias_walk,
-        settings.imu.accel_bias_walk,
+        settings.imu.gyro_noise_density,
+        settings.imu.accel_noise_density,
+        settings.imu.gyro_random_walk,
+        settings.imu.accel_random_walk,
         settings.gravity_vector,
     )
     state = NominalState(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3))

@@ -112,10 +112,10 @@ class Helix:
 class Noise:
     """Sensor noise as the filter's settings describe it (densities), and its seed."""
 
-    gyro: float = 1.0e-3
-    accel: float = 1.0e-2
-    gyro_walk: float = 1.0e-5
-    accel_walk: float = 1.0e-4
+    gyro: float = 6.98e-5  # conf/fuse/default.yaml's imu figures
+    accel: float = 9.81e-4
+    gyro_walk: float = 2.0e-5
+    accel_walk: float = 3.0e-4
     gyro_bias: float = 0.0  # std of the initial bias draw, rad/s
     accel_bias: float = 0.0  # m/s^2
     depth: float = 0.01  # m

@@ -1,19 +1,20 @@
 # The fusion filter's settings (uwpose.fusion.settings; docs/fusion.md). Unknown keys are errors.
-# Noise figures are densities, as datasheets give them; the defaults are a low-cost MEMS
-# IMU of the kind small ROVs carry (angle random walk 3.4 deg/sqrt(h), 1 mg/sqrt(Hz)).
+# Noise figures are densities, as datasheets give them, named as the recordings' sensor
+# settings name them (conf/scenarios/_base.yaml); the defaults are the simulated IMU's, a
+# low-cost MEMS part of the kind small ROVs carry (ICM-20602 class).
 gravity: [0.0, 0.0, -9.81]     # g_W in the world frame (z up), m/s^2
 imu:
-  gyro_noise: 1.0e-3           # white gyro noise, rad/s/sqrt(Hz)       (0.057 deg/s/sqrt(Hz))
-  accel_noise: 1.0e-2          # white accelerometer noise, m/s^2/sqrt(Hz)
-  gyro_bias_walk: 1.0e-5       # gyro bias random walk, rad/s^2/sqrt(Hz)
-  accel_bias_walk: 1.0e-4      # accelerometer bias random walk, m/s^3/sqrt(Hz)
+  gyro_noise_density: 6.98e-5  # white gyro noise, rad/s/sqrt(Hz) (4 mdps/sqrt(Hz))
+  accel_noise_density: 9.81e-4 # white accelerometer noise, m/s^2/sqrt(Hz) (100 ug/sqrt(Hz))
+  gyro_random_walk: 2.0e-5     # gyro bias random walk, rad/s^2/sqrt(Hz)
+  accel_random_walk: 3.0e-4    # accelerometer bias random walk, m/s^3/sqrt(Hz)
   max_gap: 0.1                 # s: a longer step between IMU samples is an error (dropout)
 initial:                       # prior spread at the first pose, where it gives none
   position_std: 0.05           # m (only for an initial state given without covariance)
   orientation_std_deg: 2.0     # deg, likewise
   velocity_std: 0.5            # m/s: a single pose says nothing about velocity
-  gyro_bias_std: 0.01          # rad/s
-  accel_bias_std: 0.1          # m/s^2
+  gyro_bias_std: 8.7e-4        # rad/s: the turn-on bias left after a boot calibration
+  accel_bias_std: 0.02         # m/s^2, likewise
 pose:                          # the regressor's poses
   position_std: 0.05           # m, when the pose stream carries no covariance
   orientation_std_deg: 1.0     # deg, likewise (isotropic)

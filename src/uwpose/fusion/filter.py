@@ -131,10 +131,10 @@ class _Run:
         self.r_bd = _matrix(extrinsics.dvl_quaternion)
         self.dvl_arm = extrinsics.dvl_lever_arm
         self.noise = Noise(
-            settings.imu.gyro_noise,
-            settings.imu.accel_noise,
-            settings.imu.gyro_bias_walk,
-            settings.imu.accel_bias_walk,
+            settings.imu.gyro_noise_density,
+            settings.imu.accel_noise_density,
+            settings.imu.gyro_random_walk,
+            settings.imu.accel_random_walk,
             settings.gravity_vector,
         )
         self.gates = {

@@ -26,10 +26,10 @@ WHAT = "fusion settings"  # how messages name them (a dict may come from elsewhe
 
 @dataclass(frozen=True)
 class ImuNoise:
-    gyro_noise: float  # white gyro noise density, rad/s/sqrt(Hz)
-    accel_noise: float  # white accelerometer noise density, m/s^2/sqrt(Hz)
-    gyro_bias_walk: float  # gyro bias random walk density, rad/s^2/sqrt(Hz)
-    accel_bias_walk: float  # accelerometer bias random walk density, m/s^3/sqrt(Hz)
+    gyro_noise_density: float  # white gyro noise density, rad/s/sqrt(Hz)
+    accel_noise_density: float  # white accelerometer noise density, m/s^2/sqrt(Hz)
+    gyro_random_walk: float  # gyro bias random walk density, rad/s^2/sqrt(Hz)
+    accel_random_walk: float  # accelerometer bias random walk density, m/s^3/sqrt(Hz)
     max_gap: float  # s: a longer propagation step (an IMU dropout) is an error
 
 
