@@ -127,17 +127,18 @@ def test_exact_sensors_on_a_constant_rate_track_give_the_truth_to_rounding() -> 
     assert result.counts["pose"].used == len(rec.poses.t) and result.accepted.all()
 
 
-def test_exact_sensors_on_the_helix_converge_at_first_order() -> None:
-    """On the helix the hold is first order: errors stay below 0.5 mm and 0.05 deg at
-    200 Hz (0.11 mm, 0.012 deg median measured) and halve with the IMU step."""
+def test_exact_sensors_on_the_helix_stay_within_the_integration_error() -> None:
+    """On the helix the midpoint rule is not exact: errors stay below 0.2 mm and 0.002
+    deg at 200 Hz (0.06 mm and 0.0004 deg median measured) and fall with the IMU step,
+    to at most 0.6 of them at 400 Hz (0.42 and 0.41 measured)."""
     medians = []
     for rate in (200.0, 400.0):
         result = run(record(HELIX, 20.0, imu_rate=rate), initial=true_start(HELIX, 0.0))
         position, orientation = errors(result.filtered)
-        assert position.max() < 2e-3 and orientation.max() < 0.05
+        assert position.max() < 2e-4 and orientation.max() < 0.002
         medians.append((np.median(position), np.median(orientation)))
     ratio = np.array(medians[1]) / np.array(medians[0])
-    assert np.all((ratio > 0.4) & (ratio < 0.6)), ratio
+    assert np.all(ratio < 0.6), ratio
 
 
 # -- consistency -------------------------------------------------------------------------
@@ -152,11 +153,13 @@ def pose_nees(traj: Trajectory, helix: Helix = HELIX) -> np.ndarray:
     return np.einsum("ni,ni->n", e, np.linalg.solve(traj.covariance, e[..., None])[..., 0])
 
 
-def test_noisy_runs_are_consistent_nees_within_chi_square_bounds() -> None:
+@pytest.mark.parametrize("imu_rate", [200.0, 100.0])
+def test_noisy_runs_are_consistent_nees_within_chi_square_bounds(imu_rate: float) -> None:
     """Monte Carlo: the average pose NEES over the runs at each frame lies inside its
     two-sided 99 % chi-square interval at (nearly) every frame, and its mean over the
-    track is near 6, the pose's dimension; for the filter (5.5 measured) and for the
-    smoother (6.0)."""
+    track is near 6, the pose's dimension; for the filter (5.8 measured at 200 Hz, 6.2
+    at 100 Hz) and for the smoother (6.3, 7.1: the integration error, unmodelled,
+    weighs more against its smaller covariance)."""
     runs, duration, dof = 8, 15.0, 6
     cfg = settings()
     nees: dict[str, list[np.ndarray]] = {"filtered": [], "smoothed": []}
@@ -166,7 +169,7 @@ def test_noisy_runs_are_consistent_nees_within_chi_square_bounds() -> None:
             gyro_bias=cfg.initial.gyro_bias_std,
             accel_bias=cfg.initial.accel_bias_std,
         )
-        result = run(record(HELIX, duration, noise), cfg, smooth=True)
+        result = run(record(HELIX, duration, noise, imu_rate=imu_rate), cfg, smooth=True)
         nees["filtered"].append(pose_nees(result.filtered))
         nees["smoothed"].append(pose_nees(result.smoothed))
     low, high = chi2.ppf([0.005, 0.995], runs * dof) / runs
@@ -224,13 +227,25 @@ class Batch:
             ref.append(self.propagate(ref[-1], np.array([j])))
         self.ref = tuple(np.concatenate([r[k] for r in ref]) for k in range(5))
 
+    def imu_at(self, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The IMU at the middle of each step, interpolated between the samples around it."""
+        imu, k = self.rec.imu, self.held[steps]
+        mid = 0.5 * (self.t[steps] + self.t[steps + 1])
+        gyro = np.stack([np.interp(mid, imu.t, imu.gyro[:, i]) for i in range(3)], 1)
+        accel = np.stack([np.interp(mid, imu.t, imu.accel[:, i]) for i in range(3)], 1)
+        after = k + 1 >= len(imu.t)  # held after the last sample
+        gyro[after], accel[after] = imu.gyro[k[after]], imu.accel[k[after]]
+        return gyro, accel
+
     def propagate(self, x: tuple, steps: np.ndarray) -> tuple:
+        """The midpoint rule: the force rotated by the attitude at mid-step."""
         p, v, r, bg, ba = x
-        k, dt = self.held[steps], self.dt[steps][:, None]
-        force = self.rec.imu.accel[k] - ba
-        a = np.einsum("nij,nj->ni", r, force) + GRAVITY
-        turn = Rotation.from_rotvec((self.rec.imu.gyro[k] - bg) * dt).as_matrix()
-        return p + v * dt + 0.5 * a * dt**2, v + a * dt, r @ turn, bg, ba
+        dt = self.dt[steps][:, None]
+        gyro, accel = self.imu_at(steps)
+        half = Rotation.from_rotvec(0.5 * (gyro - bg) * dt).as_matrix()
+        r_mid = r @ half
+        a = np.einsum("nij,nj->ni", r_mid, accel - ba) + GRAVITY
+        return p + v * dt + 0.5 * a * dt**2, v + a * dt, r_mid @ half, bg, ba
 
     def states(self, xi: np.ndarray) -> tuple:
         xi = xi.reshape(self.n, 15)

@@ -6,8 +6,9 @@ dx = (dp, dv, dtheta, db_g, db_a) with the orientation error a *right* (body-fra
 perturbation, R_true = R_nominal Exp(dtheta). Each update is gated by its chi-square
 bound (``threshold``; None: no gate) on the normalised innovation squared.
 
-Propagation is first order with the latest IMU sample held over the step (a causal
-zero-order hold): R <- R Exp((w - b_g) dt), a = R (f - b_a) + g, p <- p + v dt + a dt^2/2,
+Propagation is the midpoint rule: the caller gives the IMU's rate and specific force
+at the middle of the step (``uwpose.fusion.filter`` interpolates the samples), and with
+E = Exp((w - b_g) dt / 2): R <- R E E, a = R E (f - b_a) + g, p <- p + v dt + a dt^2/2,
 v <- v + a dt. Its error-state Jacobian F and the process noise Q (white noise and bias
 random walks integrated over dt) are in docs/fusion.md. Arrays are preallocated and
 the rotation maps are ``uwpose.fusion.so3``'s: the per-step cost is a few 15 x 15
@@ -163,16 +164,21 @@ class ErrorStateEkf:
     # -- propagation -------------------------------------------------------------------
 
     def propagate(self, dt: float, gyro: np.ndarray, accel: np.ndarray) -> None:
-        """Advance by ``dt`` seconds holding the IMU sample (gyro, specific force)."""
+        """Advance by ``dt`` seconds with the IMU's rate and specific force at the middle
+        of the step (midpoint rule: the force is rotated by the attitude at mid-step)."""
         s = self.state
         force = accel - s.accel_bias
+        turn = (gyro - s.gyro_bias) * dt
         rotation = s.rotation
-        rf_skew = rotation @ so3.skew(force)
-        accel_w = rotation @ force + self.noise.gravity
+        half = so3.exp(0.5 * turn)
+        force_mid = half @ force  # the force in the start frame, rotated to mid-step
+        # R_mid [f]x = R [E f]x E: d(R_mid f)/d(dtheta) = -R [E f]x (E = Exp(w dt / 2)).
+        rf_skew = rotation @ so3.skew(force_mid)
+        accel_w = rotation @ force_mid + self.noise.gravity
         half_dt2 = 0.5 * dt * dt
         s.position += s.velocity * dt + accel_w * half_dt2
         s.velocity += accel_w * dt
-        step = so3.exp((gyro - s.gyro_bias) * dt)
+        step = half @ half
         s.rotation = rotation @ step
         self._steps += 1
         if self._steps % 1000 == 0:  # products of exp() drift off SO(3) by rounding
@@ -188,9 +194,10 @@ class ErrorStateEkf:
             self._q = q1 * dt + q2 * (dt * dt) + q3 * (dt * dt * dt)
             self._dt = dt
         f[P, TH] = rf_skew * -half_dt2
-        f[P, BA] = rotation * -half_dt2
+        r_half = rotation @ half
+        f[P, BA] = r_half * -half_dt2
         f[V, TH] = rf_skew * -dt
-        f[V, BA] = rotation * -dt
+        f[V, BA] = r_half * -dt
         f[TH, TH] = step.T
         cov = f @ self.covariance @ f.T
         cov += self._q

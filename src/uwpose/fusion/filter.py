@@ -1,9 +1,12 @@
 """Causal fusion of a recording's streams: IMU, depth, DVL and regressor poses in time
 order, one fused camera pose (with covariance) per camera frame; optionally smoothed.
 
-Order of events: by stamp; at equal stamps the IMU sample first (it is then the one
-held over the next step), then depth, DVL, and the pose last, so that a camera frame's
-output has seen every reading up to its stamp. The filter starts at the first pose
+Order of events: by stamp; at equal stamps the IMU sample first, then depth, DVL, and
+the pose last, so that a camera frame's output has seen every reading up to its stamp.
+Each step to the next stamp takes the IMU interpolated at its middle between the
+samples around it (the midpoint rule, ``ErrorStateEkf.propagate``): a reading between
+two IMU samples uses the next one, so online its state comes one IMU period late; after
+the last sample, the last is held. The filter starts at the first pose
 stamped at or after the first IMU sample (or at a given initial state); readings
 before the start are skipped and counted.
 """
@@ -224,8 +227,21 @@ class _Run:
                 f"{t:.6f} s (a gap of {held:.3f} s, more than imu.max_gap "
                 f"{self.settings.imu.max_gap} s)"
             )
-        self.ekf.propagate(dt, self.imu.gyro[self.last_imu], self.imu.accel[self.last_imu])
+        gyro, accel = self.imu_at(0.5 * (self.t + t))
+        self.ekf.propagate(dt, gyro, accel)
         self.t = t
+
+    def imu_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Gyro and specific force at ``t`` (the middle of a step): interpolated between
+        the last sample and the next, held after the last one."""
+        k, imu = self.last_imu, self.imu
+        if k + 1 >= len(imu.t):
+            return imu.gyro[k], imu.accel[k]
+        w = (t - imu.t[k]) / (imu.t[k + 1] - imu.t[k])
+        return (
+            imu.gyro[k] + w * (imu.gyro[k + 1] - imu.gyro[k]),
+            imu.accel[k] + w * (imu.accel[k + 1] - imu.accel[k]),
+        )
 
     def measure(self, kind: int, i: int) -> bool:
         ekf, gate = self.ekf, self.gates[kind]
