@@ -110,7 +110,7 @@ def test_so3_maps_agree_with_scipy(angle: float) -> None:
 
 
 def test_exact_sensors_on_a_constant_rate_track_give_the_truth_to_rounding() -> None:
-    """Constant yaw rate and climb: the held IMU sample is exact over every step, so the
+    """Constant yaw rate and climb: the midpoint rule is exact over every step, so the
     filter must reproduce the truth to rounding, through every update."""
     spin = Helix(radius=0.0, climb=0.1, roll=(0.0, 0.0, 0.0), pitch=(0.0, 0.0, 0.0))
     rec = record(spin, 20.0)
@@ -202,7 +202,7 @@ class Batch:
         self.kind = np.array([e[2] for e in kinds])
         self.t = np.array([e[1] for e in kinds])
         self.n = n = len(kinds)
-        self.held = np.searchsorted(rec.imu.t, self.t, side="right") - 1  # the held sample
+        self.held = np.searchsorted(rec.imu.t, self.t, side="right") - 1  # last sample at or before
         self.dt = np.diff(self.t)
         self.rec, self.cfg = rec, cfg
         self.r_bd = Rotation.from_quat(EXTRINSICS.dvl_quaternion, scalar_first=True).as_matrix()
