@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import urllib.error
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -14,12 +15,15 @@ from omegaconf import OmegaConf
 from uwpose.config import app_config_dir
 from uwpose.models import (
     BACKBONES,
+    CORNERS,
     HEADS,
+    CornerLSTMHead,
     LSTMHead,
     PoseRegressor,
     WeightsError,
     build_backbone,
     build_loss,
+    corner_scan_orders,
     hub_cache_path,
     quaternion_distance,
 )
@@ -62,11 +66,20 @@ def backbone_parameters(name: str) -> int:
     return weights.meta["num_params"] - CLASSIFIER[name]
 
 
-def head_parameters(head: str, d: int, hidden: int = 256) -> int:
+def lstm_parameters(inputs: int, hidden: int) -> int:
+    """One direction of nn.LSTM: four gates' input and recurrent weights, two biases each."""
+    return 4 * hidden * (inputs + hidden) + 8 * hidden
+
+
+def head_parameters(head: str, d: int, hidden: int = 256, corner_channels: int = 256) -> int:
     fc = d * 2048 + 2048
     if head == "affine":
         return fc + 2048 * 7 + 7
-    lstm = lambda inputs: 2 * (4 * hidden * (inputs + hidden) + 8 * hidden)  # noqa: E731
+    if head == "lstm_corners":
+        # 1x1 conv d -> corner_channels, four single-direction LSTMs, FC 3 / FC 4.
+        conv = d * corner_channels + corner_channels
+        return conv + 4 * lstm_parameters(corner_channels, hidden) + 4 * hidden * 7 + 7
+    lstm = lambda inputs: 2 * lstm_parameters(inputs, hidden)  # noqa: E731
     return fc + lstm(64) + lstm(32) + 4 * hidden * 7 + 7
 
 
@@ -87,7 +100,7 @@ def images(batch: int, size: int = 32, seed: int = 0) -> torch.Tensor:
 
 def test_registry_holds_the_issue_backbones_and_both_heads() -> None:
     # The shape and size test below runs over the registry: it must not shrink silently.
-    assert set(BACKBONES) >= set(FEATURE_DIM) and set(HEADS) == {"affine", "lstm"}
+    assert set(BACKBONES) >= set(FEATURE_DIM) and set(HEADS) == {"affine", "lstm", "lstm_corners"}
 
 
 @pytest.mark.parametrize("head", HEADS)
@@ -128,6 +141,133 @@ def test_lstm_head_is_deterministic_and_works_for_batch_of_one() -> None:
     torch.testing.assert_close(single[0], first[0][:1], atol=1e-5, rtol=1e-4)
     head = LSTMHead(16, lstm_hidden=8)
     assert head(torch.randn(1, 16))[0].shape == (1, 3)
+
+
+# -- the corner-scanning LSTM head (lstm_corners) ------------------------------------
+
+
+def scan_inputs(head: CornerLSTMHead, feature_map: torch.Tensor) -> list[torch.Tensor]:
+    """Run ``head`` and return the input sequence each of its four LSTMs received."""
+    seen: list[torch.Tensor] = []
+    hooks = [
+        lstm.register_forward_hook(lambda _m, args, _out: seen.append(args[0].detach()))
+        for lstm in head.scans
+    ]
+    try:
+        head(feature_map)
+    finally:
+        for hook in hooks:
+            hook.remove()
+    return seen
+
+
+def test_corner_scans_are_snakes_from_the_four_corners() -> None:
+    # A 3 x 4 map whose single channel holds each cell's row-major index:
+    #    0  1  2  3
+    #    4  5  6  7
+    #    8  9 10 11
+    expected = [
+        [0, 1, 2, 3, 7, 6, 5, 4, 8, 9, 10, 11],  # top-left, along the rows
+        [3, 7, 11, 10, 6, 2, 1, 5, 9, 8, 4, 0],  # top-right, down the columns
+        [11, 10, 9, 8, 4, 5, 6, 7, 3, 2, 1, 0],  # bottom-right, along the rows
+        [8, 4, 0, 1, 5, 9, 10, 6, 2, 3, 7, 11],  # bottom-left, up the columns
+    ]
+    assert CORNERS == ("top_left", "top_right", "bottom_right", "bottom_left")
+    assert [list(order) for order in corner_scan_orders(3, 4)] == expected
+    head = CornerLSTMHead(1, channels=None, lstm_hidden=4).eval()
+    cells = torch.arange(12, dtype=torch.float32).view(1, 1, 3, 4)
+    with torch.no_grad():
+        seen = scan_inputs(head, cells)
+    assert [seq[0, :, 0].tolist() for seq in seen] == expected
+    assert {seq[0, 0, 0].item() for seq in seen} == {0, 3, 11, 8}  # four different corners
+    # Every step of every scan goes to a 4-neighbour: a snake never jumps across the map.
+    for order in expected:
+        steps = [divmod(a, 4) for a in order]
+        assert all(abs(r - q) + abs(c - d) == 1 for (r, c), (q, d) in pairwise(steps))
+
+
+def test_corner_scans_turn_with_the_image() -> None:
+    # With the same weights in the four LSTMs, turning a square map a quarter turn
+    # clockwise hands each corner's view to the next scan: the final states rotate.
+    torch.manual_seed(0)
+    head = CornerLSTMHead(3, channels=None, lstm_hidden=5, dropout=0.0).eval()
+    for lstm in head.scans[1:]:
+        lstm.load_state_dict(head.scans[0].state_dict())
+    finals = {}
+
+    def record(index: int):
+        return lambda _m, _args, out: finals.__setitem__(index, out[1][0][0].detach())
+
+    for i, lstm in enumerate(head.scans):
+        lstm.register_forward_hook(record(i))
+    feature_map = torch.zeros(1, 3, 4, 4)
+    feature_map[0, :, 0, 0] = torch.tensor([1.0, -2.0, 0.5])  # one non-zero cell: top-left
+    with torch.no_grad():
+        head(feature_map)
+        before = [finals[i] for i in range(4)]
+        head(torch.rot90(feature_map, -1, dims=(2, 3)))  # the impulse now at the top-right
+        after = [finals[i] for i in range(4)]
+    for k in range(4):
+        torch.testing.assert_close(after[k], before[(k - 1) % 4])
+    # The impulse comes at a different step of each scan (0, 15, 12 and 3 on this 4 x 4
+    # map): four different final states.
+    assert len({tuple(f.flatten().tolist()) for f in before}) == 4
+
+
+@pytest.mark.parametrize("crop", [64, 224])
+@pytest.mark.parametrize("backbone", list(BACKBONES))
+def test_corner_head_shapes_follow_each_backbones_map(backbone: str, crop: int) -> None:
+    model = make(backbone, "lstm_corners").eval()
+    x = images(1, size=crop, seed=2)
+    with torch.no_grad():
+        feature_map, _ = model.backbone(model._prepare(x), spatial=True)
+        seen = scan_inputs(model.head, feature_map)
+        position, quaternion = model(x)
+    cells = feature_map.shape[2] * feature_map.shape[3]
+    assert feature_map.shape[1] == FEATURE_DIM[backbone]
+    assert cells == (4 if crop == 64 else 49)  # stride 32: 2 x 2 and 7 x 7 cells
+    assert all(seq.shape == (1, cells, 256) for seq in seen)
+    assert position.shape == (1, 3) and quaternion.shape == (1, 4)
+    assert torch.all(torch.isfinite(position)) and torch.all(torch.isfinite(quaternion))
+
+
+@pytest.mark.parametrize("backbone", ["resnet18", "googlenet"])
+def test_corner_head_batch_of_one_in_train_and_eval_mode(backbone: str) -> None:
+    torch.manual_seed(0)
+    model = make(backbone, "lstm_corners", aux_heads=True, dropout=0.1)
+    x = images(1, size=64, seed=3)
+    model.train()
+    outputs = model._outputs(x, with_aux=True)
+    assert all(p.shape == (1, 3) and q.shape == (1, 4) for p, q in outputs)
+    sum(p.sum() + q.sum() for p, q in outputs).backward()
+    for name, param in model.head.named_parameters():
+        assert param.grad is not None and torch.all(torch.isfinite(param.grad)), name
+    assert any(param.grad.abs().sum() > 0 for param in model.head.scans.parameters())
+    model.eval()
+    with torch.no_grad():
+        position, quaternion = model(x)
+    assert position.shape == (1, 3) and quaternion.shape == (1, 4)
+
+
+def test_corner_head_is_deterministic() -> None:
+    model = make("resnet18", "lstm_corners").eval()
+    batch = images(3, size=64, seed=4)
+    with torch.no_grad():
+        first, second = model(batch), model(batch)
+        single = model(batch[1:2])
+    assert torch.equal(first[0], second[0]) and torch.equal(first[1], second[1])
+    torch.testing.assert_close(single[0], first[0][1:2], atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(single[1], first[1][1:2], atol=1e-5, rtol=1e-4)
+
+
+def test_corner_head_settings() -> None:
+    model = make("resnet50", "lstm_corners", lstm_hidden=32, corner_channels=None)
+    assert model.config.display_name == "poselstm_corners_resnet50"
+    assert model.head.reduce is None  # the LSTMs read the 2048 channels themselves
+    expected = backbone_parameters("resnet50") + 4 * lstm_parameters(2048, 32) + 4 * 32 * 7 + 7
+    assert sum(p.numel() for p in model.parameters()) == expected
+    with pytest.raises(ValueError, match="model.corner_channels: expected null or >= 1, got 0"):
+        make("resnet18", "lstm_corners", corner_channels=0)
 
 
 def test_quaternion_distance_is_hemisphere_consistent() -> None:

@@ -1,9 +1,11 @@
 """Feature extractors over torchvision classifiers, by name.
 
-A backbone maps a normalised image batch (B, 3, H, W) to a pooled feature (B, D).
-GoogLeNet can also return the maps after inception 4a and 4d, where PoseNet's
-auxiliary regressors sit. Classifier layers are removed, so every parameter of a
-backbone is trained (DDP requires that) and counted.
+A backbone maps a normalised image batch (B, 3, H, W) to a pooled feature (B, D), or,
+with ``spatial=True``, to its final feature map before global pooling (B, D, h, w):
+D channels (``out_dim``) on a grid of about H / 32 x W / 32 cells. GoogLeNet can also
+return the maps after inception 4a and 4d, where PoseNet's auxiliary regressors sit.
+Classifier layers are removed, so every parameter of a backbone is trained (DDP
+requires that) and counted.
 
 Pretrained ImageNet weights load through torchvision's weight enums and the torch
 hub cache, or from a local file (``weights_path``); nothing is downloaded at import.
@@ -38,14 +40,15 @@ class Backbone(nn.Module):
         self.tap_channels = tap_channels
 
     def forward(
-        self, x: torch.Tensor, with_taps: bool = False
+        self, x: torch.Tensor, with_taps: bool = False, spatial: bool = False
     ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """(pooled feature (B, D), or the final map (B, D, h, w) if ``spatial``; taps)."""
         taps = []
         for i, segment in enumerate(self.segments):
             x = segment(x)
             if with_taps and i < len(self.segments) - 1:
                 taps.append(x)
-        return torch.flatten(self.pool(x), 1), taps
+        return (x if spatial else torch.flatten(self.pool(x), 1)), taps
 
 
 def _googlenet_segments(net: nn.Module) -> list[nn.Module]:

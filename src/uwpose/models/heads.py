@@ -1,11 +1,21 @@
-"""Pose regression heads: pooled feature -> (position (B, 3), raw quaternion (B, 4)).
+"""Pose regression heads: backbone output -> (position (B, 3), raw quaternion (B, 4)).
 
 - ``AffineHead`` (PoseNet, Kendall et al. 2015): FC 2048 + ReLU + dropout, FC 3 / FC 4.
 - ``LSTMHead`` (PoseLSTM, Walch et al. 2017; the seed paper's "with LSTM"): FC 2048 +
   ReLU, reshaped to a 32 x 64 grid; one bidirectional LSTM reads its 32 rows and one
-  its 64 columns, i.e. four directional LSTMs from the four corners. Their final
-  hidden states are concatenated, then dropout, FC 3 / FC 4. Initial states are
-  zeros, so the head is deterministic in eval mode.
+  its 64 columns, i.e. four directional LSTMs from the four corners of that grid. The
+  grid is a reshaped vector of the globally pooled feature, so no image layout is left
+  in it. Their final hidden states are concatenated, then dropout, FC 3 / FC 4.
+- ``CornerLSTMHead`` (the seed paper's text: "four LSTMs which parse the DCNN-output
+  feature map in different directions starting at each of the four image corners"):
+  four LSTMs over the backbone's final spatial map (C x h x w, before global pooling),
+  each scanning its h * w cells in a snake from one image corner
+  (``corner_scan_orders``), their final hidden states concatenated, then dropout,
+  FC 3 / FC 4.
+
+Initial LSTM states are zeros, so both LSTM heads are deterministic in eval mode. A
+head whose ``spatial`` is true takes the feature map (B, C, h, w); the others take the
+pooled feature (B, C).
 - ``AuxRegressor``: PoseNet's auxiliary regressor on a GoogLeNet inception map.
 
 Quaternions are returned raw; ``PoseRegressor`` unit-normalises them.
@@ -13,13 +23,18 @@ Quaternions are returned raw; ``PoseRegressor`` unit-normalises them.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from uwpose.errors import ConfigError
 
-HEADS = ("affine", "lstm")
+HEADS = ("affine", "lstm", "lstm_corners")
+# Where each of CornerLSTMHead's four scans starts, in the order of its LSTMs.
+CORNERS = ("top_left", "top_right", "bottom_right", "bottom_left")
 
 
 class _PoseOutput(nn.Module):
@@ -33,6 +48,8 @@ class _PoseOutput(nn.Module):
 
 
 class AffineHead(nn.Module):
+    spatial = False  # takes the pooled feature
+
     def __init__(self, in_dim: int, hidden: int = 2048, dropout: float = 0.5):
         super().__init__()
         self.fc = nn.Linear(in_dim, hidden)
@@ -44,6 +61,8 @@ class AffineHead(nn.Module):
 
 
 class LSTMHead(nn.Module):
+    spatial = False  # takes the pooled feature
+
     def __init__(
         self,
         in_dim: int,
@@ -73,6 +92,85 @@ class LSTMHead(nn.Module):
         return self.out(self.dropout(h))
 
 
+@lru_cache(maxsize=64)
+def corner_scan_orders(height: int, width: int) -> tuple[tuple[int, ...], ...]:
+    """The order in which each of the four corner scans visits the cells of an
+    ``height`` x ``width`` map, as flat row-major indices (``row * width + col``).
+
+    Scan k is a snake (boustrophedon) over the map turned by k x 90 degrees
+    counter-clockwise, i.e. over the map as seen from corner k, so the four scans are one
+    scan rotated to each corner:
+
+    0. top-left: along the top row to the right, the next row back to the left, ...
+    1. top-right: down the right column, up the next column to its left, ...
+    2. bottom-right: along the bottom row to the left, the row above to the right, ...
+    3. bottom-left: up the left column, down the next column to its right, ...
+
+    Why a snake: every step goes to a neighbouring cell, so the recurrent state never
+    jumps from one edge of the map to the other as a row-major scan does at each row end
+    (which also ends two of four row-major scans where others start: a reversed copy).
+    """
+    grid = np.arange(height * width).reshape(height, width)
+    orders = []
+    for k in range(len(CORNERS)):
+        turned = np.rot90(grid, k).copy()
+        turned[1::2] = turned[1::2, ::-1]  # every other row backwards: a snake
+        orders.append(tuple(int(i) for i in turned.reshape(-1)))
+    return tuple(orders)
+
+
+class CornerLSTMHead(nn.Module):
+    """Four LSTMs over the backbone's spatial map, one from each image corner.
+
+    (B, C, h, w) -> optional 1x1 conv to ``channels`` + ReLU -> four sequences of the
+    h * w cells, in the orders of ``corner_scan_orders`` (top-left, top-right,
+    bottom-right, bottom-left) -> four LSTMs (``lstm_hidden`` units each, zero initial
+    states) -> final hidden states concatenated (4 x lstm_hidden) -> dropout -> FC 3 /
+    FC 4. The sequence length follows the map: any backbone and any crop, a 1 x 1 map
+    included (then the four scans read the same single cell).
+
+    The 1x1 conv (``channels``; None: none) shares one projection of the C backbone
+    channels between the four LSTMs: without it each LSTM's input weights grow with C
+    (4 x 256 x 2048 per LSTM for ResNet-50, 8.4 M for the four against 0.5 M for the
+    shared conv to 256), and every backbone's head gets the same LSTM sizes.
+    """
+
+    spatial = True  # takes the feature map before global pooling
+
+    def __init__(
+        self,
+        in_channels: int,
+        channels: int | None = 256,
+        lstm_hidden: int = 256,
+        dropout: float = 0.5,
+    ):
+        super().__init__()
+        if channels is not None and channels < 1:
+            raise ConfigError(f"model.corner_channels: expected null or >= 1, got {channels}")
+        self.reduce = None if channels is None else nn.Conv2d(in_channels, channels, 1)
+        width = in_channels if channels is None else channels
+        self.scans = nn.ModuleList(nn.LSTM(width, lstm_hidden, batch_first=True) for _ in CORNERS)
+        self.dropout = nn.Dropout(dropout)
+        self.out = _PoseOutput(len(CORNERS) * lstm_hidden)
+
+    def sequences(self, feature_map: torch.Tensor) -> list[torch.Tensor]:
+        """(B, C, h, w) -> the four scans' input sequences, each (B, h * w, C')."""
+        x = feature_map if self.reduce is None else F.relu(self.reduce(feature_map))
+        height, width = int(x.shape[2]), int(x.shape[3])
+        # (B, h * w, C'): one row per cell, in row-major order; the scans gather from it.
+        cells = x.flatten(2).transpose(1, 2)
+        orders = corner_scan_orders(height, width)
+        return [cells[:, torch.tensor(order, device=x.device)] for order in orders]
+
+    def forward(self, feature_map: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        # No initial state given: nn.LSTM starts from zeros (deterministic predictions).
+        finals = [
+            lstm(seq)[1][0][0]
+            for lstm, seq in zip(self.scans, self.sequences(feature_map), strict=True)
+        ]
+        return self.out(self.dropout(torch.cat(finals, dim=1)))
+
+
 class AuxRegressor(nn.Module):
     """avgpool to 4 x 4, 1x1 conv 128 + ReLU, FC 1024 + ReLU, dropout 0.7, FC 3 / FC 4.
 
@@ -100,9 +198,15 @@ def build_head(
     dropout: float = 0.5,
     lstm_hidden: int = 256,
     lstm_grid: tuple[int, int] = (32, 64),
+    corner_channels: int | None = 256,
 ) -> nn.Module:
+    """A head over ``in_dim`` backbone channels (the pooled feature's size)."""
     if name == "affine":
         return AffineHead(in_dim, hidden=hidden, dropout=dropout)
     if name == "lstm":
         return LSTMHead(in_dim, grid=lstm_grid, lstm_hidden=lstm_hidden, dropout=dropout)
+    if name == "lstm_corners":
+        return CornerLSTMHead(
+            in_dim, channels=corner_channels, lstm_hidden=lstm_hidden, dropout=dropout
+        )
     raise ConfigError(f"model.head: unknown head {name!r}; known heads: {', '.join(HEADS)}")

@@ -29,6 +29,9 @@ from uwpose.models.heads import HEADS, AuxRegressor, build_head
 from uwpose.models.losses import build_loss, pose_terms, position_units
 from uwpose.models.positions import denormalise_positions, position_scaling
 
+# A model's derived name is <family>_<backbone> (ModelConfig.display_name).
+FAMILIES = {"affine": "posenet", "lstm": "poselstm", "lstm_corners": "poselstm_corners"}
+
 # best.ckpt and early stopping follow this validation score (see ``SelectionConfig``).
 MONITOR = "val/score"
 
@@ -79,7 +82,7 @@ class ModelConfig:
 
     backbone: str = "googlenet"
     head: str = "affine"
-    name: str | None = None  # None: posenet_<backbone> (affine) or poselstm_<backbone>
+    name: str | None = None  # None: <family of the head (FAMILIES)>_<backbone>
     pretrained: str = "none"
     weights_path: str | None = None
     aux_heads: bool = False  # PoseNet's auxiliary regressors; GoogLeNet only
@@ -88,6 +91,7 @@ class ModelConfig:
     dropout: float = 0.5
     lstm_hidden: int = 256
     lstm_grid: tuple[int, int] = (32, 64)
+    corner_channels: int | None = 256  # lstm_corners: 1x1 conv to this many (None: none)
     channels_last: bool = True
     zero_init_residual: bool = False  # ResNets: residual branches start at zero
 
@@ -104,8 +108,7 @@ class ModelConfig:
 
     @property
     def display_name(self) -> str:
-        family = "poselstm" if self.head == "lstm" else "posenet"
-        return self.name or f"{family}_{self.backbone}"
+        return self.name or f"{FAMILIES.get(self.head, self.head)}_{self.backbone}"
 
 
 def model_name(config: dict[str, Any]) -> str:
@@ -235,6 +238,7 @@ class PoseRegressor(pl.LightningModule):
             dropout=cfg.dropout,
             lstm_hidden=cfg.lstm_hidden,
             lstm_grid=cfg.lstm_grid,
+            corner_channels=cfg.corner_channels,
         )
         # Auxiliary regressors exist only where the backbone has taps (GoogLeNet).
         taps = self.backbone.tap_channels if cfg.aux_heads else ()
@@ -265,7 +269,10 @@ class PoseRegressor(pl.LightningModule):
     ) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """(position, unit quaternion) of the final head, then of the auxiliary heads."""
         use_aux = with_aux and len(self.aux) > 0
-        feature, taps = self.backbone(self._prepare(images), with_taps=use_aux)
+        # The corner-scanning head reads the map before global pooling (head.spatial).
+        feature, taps = self.backbone(
+            self._prepare(images), with_taps=use_aux, spatial=self.head.spatial
+        )
         raw = [self.head(feature)] + (
             [aux(t) for aux, t in zip(self.aux, taps, strict=True)] if use_aux else []
         )

@@ -1,0 +1,18 @@
+# The corner-scanning LSTM head (the seed paper's text: four LSTMs that scan the final
+# feature map from the four image corners, docs/architecture.md "Models") on GoogLeNet,
+# with PoseNet's auxiliary (affine) regressors on inception 4a and 4d as in
+# poselstm_googlenet, which is Walch et al.'s PoseLSTM instead.
+name: null                 # null: derived, posenet_ / poselstm_ / poselstm_corners_<backbone>
+backbone: googlenet        # googlenet resnet18 resnet34 resnet50 mobilenet_v3_large efficientnet_b0
+head: lstm_corners         # affine | lstm | lstm_corners
+pretrained: none           # none | imagenet (torchvision weights via the torch hub cache)
+weights_path: null         # a local ImageNet state dict instead of the hub cache
+aux_heads: true            # PoseNet auxiliary regressors (GoogLeNet only; ignored otherwise)
+aux_loss_weight: 0.3
+feature_dim: 2048          # affine head: FC 2048 + ReLU + dropout
+dropout: 0.5
+lstm_hidden: 256           # lstm heads: hidden units per direction (lstm) or per corner scan
+lstm_grid: [32, 64]        # lstm head: FC output reshaped to rows x columns
+corner_channels: 256       # lstm_corners head: 1x1 conv of the feature map to this many channels (null: none)
+channels_last: true
+zero_init_residual: false  # ResNets: each residual branch starts at zero (ignored otherwise)
