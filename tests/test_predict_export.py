@@ -521,3 +521,55 @@ def test_package_import_stays_light() -> None:
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "uwpose.inference"
+
+
+# -- the corner-scanning LSTM head ---------------------------------------------------
+
+
+@pytest.mark.slow  # two exports of a ResNet-18: 86 s on a loaded 2-core CPU
+def test_corner_lstm_head_exports_to_onnx_and_torchscript(tmp_path: Path) -> None:
+    """The lstm_corners head (four LSTMs over the 3 x 3 map of a 96 px crop) through both
+    export formats: the same poses as the torch pipeline, for a square and a resized
+    image. An untrained model suffices: parity is about the graph, not the weights."""
+    import onnx
+    import onnxruntime
+
+    from uwpose.export import export_metadata, export_onnx, export_torchscript
+    from uwpose.export_format import INPUT_NAME
+    from uwpose.models import PoseRegressor
+
+    torch.manual_seed(0)
+    normalisation = {
+        "position_min": [-0.2, -0.3, 0.1], "position_max": [0.2, 0.3, 0.5],
+        "image_mean": [0.3, 0.5, 0.4], "image_std": [0.2, 0.25, 0.2],
+        "crop": 96, "image_size": 100, "dataset": "unit", "source_fingerprint": "0" * 16,
+    }  # fmt: skip
+    config = {"backbone": "resnet18", "head": "lstm_corners", "lstm_hidden": 16,
+              "corner_channels": 32, "dropout": 0.1}  # fmt: skip
+    model = PoseRegressor(model=config, normalisation=normalisation).eval()
+    onnx_path, script_path = tmp_path / "corners.onnx", tmp_path / "corners.pt"
+    export_onnx(model, onnx_path, export_metadata(model, "onnx"))
+    export_torchscript(model, script_path, export_metadata(model, "torchscript"))
+    graph = onnx.load(str(onnx_path)).graph
+    # Each nn.LSTM is one ONNX LSTM node (what int8's dynamic LSTM quantisation finds).
+    assert sum(node.op_type == "LSTM" for node in graph.node) == 4
+    rng = np.random.default_rng(1)
+    raw = [rng.integers(0, 256, shape, dtype=np.uint8) for shape in
+           ((100, 100, 3), (100, 100, 3), (120, 90, 3))]  # fmt: skip
+    session = onnxruntime.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    scripted = torch.jit.load(str(script_path))
+    pipeline = build_pipeline(model)
+    reference = []
+    for image in raw:
+        with torch.no_grad():
+            position, quaternion = pipeline(torch.from_numpy(image))
+        reference.append(np.concatenate([position.numpy(), quaternion.double().numpy()]))
+        onnx_position, onnx_quaternion = session.run(None, {INPUT_NAME: image})
+        with torch.no_grad():
+            script_position, script_quaternion = scripted(torch.from_numpy(image))
+        for p, q in ((onnx_position, onnx_quaternion),
+                     (script_position.numpy(), script_quaternion.numpy())):  # fmt: skip
+            assert p.dtype == np.float64 and q.shape == (4,) and q[0] >= 0
+            _assert_same_poses(np.concatenate([p, q.astype(np.float64)])[None], reference[-1][None])
+    # Different images give different poses: the parity above is not of a constant.
+    assert np.linalg.norm(reference[0][:3] - reference[1][:3]) > 1e-6
