@@ -91,6 +91,18 @@ def test_multirun_nests_each_trial_under_a_parent_run(tiny: Path, tmp_path: Path
     assert SWEEP_SUMMARY_NAME in {a.path for a in artifacts}
 
 
+@pytest.mark.slow  # 55 s on a loaded 2-core CPU: one trial's process start and epoch
+def test_multirun_with_the_corner_lstm_preset(tiny: Path, tmp_path: Path) -> None:
+    # The corner-scanning head is a preset like the others: a sweep may choose it.
+    sweep = tmp_path / "sweep"
+    args = sweep_args(tiny, sweep, "model=poselstm_corners_resnet50")
+    result = run_cli(*args, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    summary = json.loads((sweep / "0" / "train_summary.json").read_text())
+    assert summary["model"] == "poselstm_corners_resnet50" and summary["head"] == "lstm_corners"
+    assert (sweep / "0" / "best.ckpt").is_file() and summary["failure"] is None
+
+
 def test_sweep_table_shows_what_varies_and_marks_missing_results(tmp_path: Path) -> None:
     for trial, beta in enumerate((10, 30)):
         (tmp_path / str(trial) / ".hydra").mkdir(parents=True)
