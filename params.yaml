@@ -33,6 +33,11 @@ train:
 evaluate:
   batch_size: 64
 
+# Any preset of conf/train/model/ may be listed; the corner-scanning LSTM head
+# (poselstm_corners_resnet50, docs/recipe.md "The corner-scanning LSTM head") is not, to
+# keep `dvc repro` short: add it here (each model trains on every dataset) or run it once
+# with `dvc exp run -S 'models=[posenet_googlenet,posenet_resnet50,poselstm_resnet50,
+# poselstm_corners_resnet50]'`; the report stage reads this list and shows its column.
 models:
   - posenet_googlenet
   - posenet_resnet50
