@@ -327,7 +327,13 @@ def test_mean_position_baseline(floor: Path) -> None:
 # batch 8 1/1.9, 128 frames 1/3.3: shorter runs fail the honest 1/3 bar.
 LEARNING_EPOCHS = 14
 LEARNING = ("experiment=demo", f"trainer.max_epochs={LEARNING_EPOCHS}")
-PRESETS = ("posenet_googlenet", "posenet_resnet50", "poselstm_resnet50", "poselstm_googlenet")
+PRESETS = (
+    "posenet_googlenet",
+    "posenet_resnet50",
+    "poselstm_resnet50",
+    "poselstm_googlenet",
+    "poselstm_corners_resnet50",
+)
 
 
 class Trained(NamedTuple):
