@@ -33,6 +33,10 @@ SPEC_TOPICS = {
     "/stereo/left/camera_info": "sensor_msgs/msg/CameraInfo",
     "/stereo/right/camera_info": "sensor_msgs/msg/CameraInfo",
     "/tracking/camera_pose": "geometry_msgs/msg/PoseStamped",
+    "/imu/data": "sensor_msgs/msg/Imu",
+    "/pressure": "sensor_msgs/msg/FluidPressure",
+    "/dvl/twist": "geometry_msgs/msg/TwistWithCovarianceStamped",
+    "/tf_static": "tf2_msgs/msg/TFMessage",
 }
 TANK_ARGS = {"frames": 20, "seed": 3, "size": "240x180"}
 SIM_ARGS = {"frames": 40, "seed": 1, "size": "240x180"}

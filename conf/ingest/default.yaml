@@ -26,6 +26,11 @@ topics:
   # geometry_msgs PoseStamped | PoseWithCovarianceStamped | TransformStamped,
   # nav_msgs/Odometry, or tf2_msgs/TFMessage (/tf, with pose.tf_parent/tf_child)
   pose: /tracking/camera_pose
+  # Vehicle sensors (section "sensors" below); null = none. Each becomes a table per
+  # sequence, sensors/<sequence>/<kind>.csv; a topic named here must be in every bag.
+  imu: null                # sensor_msgs/Imu; its frame_id is the body frame
+  depth: null              # sensor_msgs/FluidPressure (Pa), converted to the sensor's height
+  dvl: null                # geometry_msgs TwistWithCovarianceStamped | TwistStamped (DVL frame)
 
 pose:                      # rosbag, euroc, tum, csv (Cambridge / 7-Scenes give camera poses)
   of: camera               # camera: pose of the left camera optical frame; body: of a vehicle body
@@ -54,6 +59,24 @@ stereo:
 calibration: null          # Kalibr camchain YAML (path relative to SOURCE or absolute)
 cameras: null              # {left: {width, height, K: 3x3, distortion: [...]}, right: ...}
 T_lr: null                 # right camera in the left camera frame {position, quaternion}
+
+# --- Vehicle sensors (topics.imu/depth/dvl, euroc.imu/depth/dvl) -------------------------
+sensors:
+  # Extrinsics in the body frame (= the IMU's frame): {position: [x, y, z], quaternion:
+  # [w, x, y, z]} or a 4x4 matrix. null = from the recording: /tf_static from the IMU's
+  # frame_id to the image / pressure / DVL frame_id (bags), sensor.yaml T_BS (EuRoC).
+  T_body_camera: null      # the left camera optical frame in the body frame (T_BC)
+  T_body_depth: null       # the pressure sensor (only its position matters)
+  T_body_dvl: null         # the DVL frame
+  kalibr: null             # Kalibr camchain-imucam YAML: T_BC = (cam0 T_cam_imu)^-1; wins
+                           # over the recording, loses to T_body_camera (path as calibration)
+  # Pressure P (Pa) -> world height of the sensor: z = surface_z - (P - surface_pressure) /
+  # (water_density * gravity). Fresh water 997-1000, sea water about 1025 kg/m^3.
+  pressure:
+    water_density: 1000.0  # kg/m^3
+    surface_pressure: 101325.0   # Pa, the air pressure on the water
+    surface_z: 0.0         # world height of the water surface (m)
+    gravity: 9.81          # m/s^2
 
 # --- Splits: never by shuffling neighbouring frames ------------------------------------
 splits:
@@ -91,6 +114,9 @@ euroc:
   left: cam0
   right: cam1              # null = monocular
   pose: state_groundtruth_estimate0   # folder whose data.csv holds t, p xyz, q wxyz (body)
+  imu: null                # e.g. imu0: data.csv "#timestamp [ns],w_RS_S xyz [rad s^-1],a_RS_S xyz [m s^-2]"
+  depth: null              # e.g. depth0: data.csv "#timestamp [ns],p [Pa]"
+  dvl: null                # e.g. dvl0: data.csv "#timestamp [ns],v_x,v_y,v_z [m s^-1]" (DVL frame)
 tum:
   images: rgb.txt          # "timestamp filename" lines
   trajectory: groundtruth.txt         # "timestamp tx ty tz qx qy qz qw" (camera to world)

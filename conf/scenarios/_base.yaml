@@ -70,3 +70,35 @@ pose_topic:
   margin_s: 0.2               # tracker runs this long before the first and after the last image
   jitter_s: 0.0015            # timing jitter of the tracker stamps (s, standard deviation)
 tracking_noise: {position_m: 0.003, rotation_deg: 0.3}   # measured = true + white noise
+
+# The vehicle's navigation sensors, in every recording (uwpose.synth.sensors; docs/sensors.md
+# for the parts and where each figure comes from). Body frame B = the IMU's frame, rigidly on
+# the camera rig: x forward, y left, z up (ROS REP 103). World z up, gravity (0, 0, -g).
+sensors:
+  body_frame: imu_link        # frame_id of the IMU messages and parent of the /tf_static extrinsics
+  gravity_mps2: 9.81
+  # The left camera optical frame in B (T_BC; Kalibr's T_cam_imu is its inverse): 15 cm ahead
+  # of the IMU, half the baseline to the left, 5 cm below; optical z forward = body x.
+  T_body_camera: {position: [0.15, 0.04, -0.05], quaternion: [0.5, -0.5, 0.5, -0.5]}
+  imu:                        # TDK InvenSense ICM-20602 class (BlueROV2 Navigator / Pixhawk)
+    rate_hz: 100               # plenty for a slow ROV; 200 Hz would double the messages in a bag
+    gyro_noise_density: 6.98e-5     # rad/s/sqrt(Hz): datasheet 4 mdps/sqrt(Hz)
+    gyro_random_walk: 2.0e-5        # rad/s^2/sqrt(Hz): assumed (no datasheet figure)
+    gyro_bias_std: 8.7e-4           # rad/s (0.05 deg/s) turn-on bias left after the boot calibration: assumed
+    accel_noise_density: 9.81e-4    # m/s^2/sqrt(Hz): datasheet 100 ug/sqrt(Hz)
+    accel_random_walk: 3.0e-4       # m/s^3/sqrt(Hz): assumed
+    accel_bias_std: 0.02            # m/s^2 turn-on bias after calibration: assumed
+  depth:                      # pressure sensor (Blue Robotics Bar30 class), sensor_msgs/FluidPressure
+    rate_hz: 10
+    frame_id: pressure_link
+    noise_m: 0.01             # white pressure noise in metres of water (assumed: thrusters, waves)
+    water_density: 997.0      # kg/m^3: fresh water at 25 C (the tank)
+    surface_pressure_pa: 101325.0   # air pressure on the water surface
+    position: [-0.10, 0.0, 0.05]    # pressure port in B (m)
+  dvl:                        # Doppler velocity log (Water Linked DVL A50 class), bottom lock
+    rate_hz: 10
+    frame_id: dvl_link
+    noise_mps: 0.002          # white noise per ping and axis (assumed; long-term accuracy 1 mm/s)
+    dropouts: {start_probability: 0.01, mean_pings: 6}   # lost bottom lock: runs of missing pings
+    # DVL frame in B: 12 cm below the IMU, x forward, y right, z down (its own axes).
+    T_body_dvl: {position: [0.0, 0.0, -0.12], quaternion: [0.0, 1.0, 0.0, 0.0]}

@@ -6,6 +6,7 @@ format: euroc
 frames: 14400
 camera: {rate_hz: 20}
 texture_filter_range_m: 2.0
+sensors: {depth: {water_density: 1025.0}}   # sea water
 
 trajectory:
   kind: spiral

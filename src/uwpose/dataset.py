@@ -6,9 +6,12 @@ Layout (docs/architecture.md, "Dataset directory")::
       manifest.csv    one row per image (columns in MANIFEST_COLUMNS)
       metadata.json   intrinsics, stereo extrinsic, frames, units, provenance
       images/...      image files, referenced by relative paths in the manifest
+      sensors/<sequence>/{imu,depth,dvl}.csv   optional vehicle sensor tables
+                      (SENSOR_COLUMNS; listed in metadata.json "sensors")
 
 ``load_dataset`` validates everything a later stage relies on and names the file,
-the row and the field of the first problem it finds.
+the row and the field of the first problem it finds. A dataset without sensors (most
+public datasets) has no "sensors" entry and no sensors/ folder.
 """
 
 from __future__ import annotations
@@ -56,6 +59,29 @@ POSE_CONVENTION = (
 )
 CAMERA_FRAME = "optical: x right, y down, z forward"
 UNITS = {"position": "m", "timestamp": "s", "angle": "deg"}
+SENSORS_DIR = "sensors"
+# Vehicle sensor tables: column -> unit. imu: gyro w_B and specific force
+# f_B = R_WB^T (a_W - g_W) in the body (IMU) frame; depth: world height z_W of the
+# pressure sensor; dvl: velocity over ground of the DVL, in the DVL's frame.
+SENSOR_COLUMNS: dict[str, dict[str, str]] = {
+    "imu": {
+        "timestamp": "s",
+        "wx": "rad/s",
+        "wy": "rad/s",
+        "wz": "rad/s",
+        "ax": "m/s^2",
+        "ay": "m/s^2",
+        "az": "m/s^2",
+    },
+    "depth": {"timestamp": "s", "z": "m"},
+    "dvl": {"timestamp": "s", "vx": "m/s", "vy": "m/s", "vz": "m/s"},
+}
+SENSOR_MEANING = {
+    "imu": "angular rate w_B and specific force f_B = R_WB^T (a_W - g_W) of the body (IMU) "
+    "frame, in the body frame; g_W = (0, 0, -g)",
+    "depth": "world height z_W of the pressure sensor, converted from pressure (pressure)",
+    "dvl": "velocity over ground of the DVL origin, in the DVL frame (extrinsics.T_body_dvl)",
+}
 
 
 @dataclass
@@ -144,6 +170,148 @@ class Manifest:
 
 
 @dataclass
+class SensorTable:
+    """One sensor's readings in one sequence: stamps (int ns) and values (N, columns - 1)
+    in the order and units of ``SENSOR_COLUMNS[kind]``."""
+
+    kind: str
+    stamps_ns: np.ndarray
+    values: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.stamps_ns = np.asarray(self.stamps_ns, dtype=np.int64).reshape(-1)
+        width = len(SENSOR_COLUMNS[self.kind]) - 1
+        self.values = np.asarray(self.values, dtype=np.float64).reshape(len(self.stamps_ns), width)
+
+    def __len__(self) -> int:
+        return len(self.stamps_ns)
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return tuple(SENSOR_COLUMNS[self.kind])
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        """Float seconds, as in the manifest (``stamps_ns`` keeps the exact nanoseconds)."""
+        return self.stamps_ns * 1e-9
+
+    def column(self, name: str) -> np.ndarray:
+        return self.values[:, self.columns.index(name) - 1]
+
+
+def validate_sensor_table(table: SensorTable, source: str | Path) -> None:
+    """Stamps positive and increasing, values finite; DatasetError naming line and field."""
+    columns, stamps = table.columns, table.stamps_ns
+    missing = np.flatnonzero(stamps <= 0)
+    if missing.size:
+        raise DatasetError(
+            f"{source}: line {int(missing[0]) + 2}, field 'timestamp': missing or not positive"
+        )
+    back = np.flatnonzero(np.diff(stamps) <= 0)
+    if back.size:
+        i = int(back[0]) + 1
+        now, before = _seconds(int(stamps[i])), _seconds(int(stamps[i - 1]))
+        raise DatasetError(
+            f"{source}: line {i + 2}, field 'timestamp': {now} s does not come after the "
+            f"previous row's {before} s (stamps must increase)"
+        )
+    bad = ~np.isfinite(table.values)
+    if np.any(bad):
+        row, col = (int(v[0]) for v in np.nonzero(bad))
+        raise DatasetError(
+            f"{source}: line {row + 2}, field '{columns[col + 1]}': expected a finite number "
+            f"({SENSOR_COLUMNS[table.kind][columns[col + 1]]}), got {table.values[row, col]}"
+        )
+
+
+def _seconds(stamp_ns: int) -> str:
+    return f"{stamp_ns // 1_000_000_000}.{stamp_ns % 1_000_000_000:09d}"
+
+
+def write_sensor_table(path: str | os.PathLike, table: SensorTable) -> None:
+    """CSV with a header of the columns; stamps as exact decimal seconds."""
+    lines = [",".join(table.columns)]
+    for stamp, row in zip(table.stamps_ns.tolist(), table.values.tolist(), strict=True):
+        lines.append(",".join([_seconds(stamp), *(repr(float(v)) for v in row)]))
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with atomic_file(path) as handle:
+        handle.write("\n".join(lines) + "\n")
+
+
+def _stamp_ns(text: str) -> int:
+    """Decimal seconds to integer nanoseconds, exactly; -1 when it is not a time."""
+    whole, _, frac = text.strip().partition(".")
+    if not whole.isdigit() or (frac and not frac.isdigit()) or len(frac) > 9:
+        return -1
+    return int(whole) * 1_000_000_000 + int((frac + "000000000")[:9])
+
+
+def read_sensor_table(path: str | os.PathLike, kind: str) -> SensorTable:
+    """Read and validate one table (header, columns, stamps, finite values)."""
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: sensor table not found") from None
+    expected = list(SENSOR_COLUMNS[kind])
+    header = lines[0].split(",") if lines else []
+    if header != expected:
+        raise DatasetError(f"{path}: line 1: expected the columns {expected}, got {header}")
+    stamps, rows = [], []
+    for number, line in enumerate(lines[1:], start=2):
+        fields = line.split(",")
+        if len(fields) != len(expected):
+            raise DatasetError(
+                f"{path}: line {number}: expected {len(expected)} fields, got {len(fields)}"
+            )
+        stamp = _stamp_ns(fields[0])
+        if stamp < 0:
+            raise DatasetError(
+                f"{path}: line {number}, field 'timestamp': expected seconds, got {fields[0]!r}"
+            )
+        stamps.append(stamp)
+        rows.append(
+            [
+                _float(v, f"{path}: line {number}", c)
+                for v, c in zip(fields[1:], expected[1:], strict=True)
+            ]
+        )
+    if not rows:
+        raise DatasetError(f"{path}: no rows")
+    table = SensorTable(kind, np.array(stamps, dtype=np.int64), np.array(rows))
+    validate_sensor_table(table, path)
+    return table
+
+
+def _sensor_entries(metadata: dict[str, Any], meta_path: Path) -> dict[str, dict[str, str]]:
+    """metadata['sensors']['tables'] checked: sequence -> kind -> relative path."""
+    sensors = metadata.get("sensors")
+    if sensors is None:
+        return {}
+    tables = sensors.get("tables") if isinstance(sensors, dict) else None
+    if not isinstance(tables, dict):
+        raise DatasetError(
+            f"{meta_path}, field 'sensors.tables': expected a mapping sequence -> kind -> path"
+        )
+    units = sensors.get("units", {})
+    for sequence, entry in tables.items():
+        for kind, rel in (entry or {}).items():
+            where = f"{meta_path}, field 'sensors.tables.{sequence}.{kind}'"
+            if kind not in SENSOR_COLUMNS:
+                raise DatasetError(
+                    f"{where}: unknown sensor, expected one of {list(SENSOR_COLUMNS)}"
+                )
+            if not isinstance(rel, str) or not _inside(rel):
+                raise DatasetError(f"{where}: path {rel!r} escapes the dataset directory")
+            if units.get(kind) != SENSOR_COLUMNS[kind]:
+                raise DatasetError(
+                    f"{meta_path}, field 'sensors.units.{kind}': expected {SENSOR_COLUMNS[kind]}, "
+                    f"got {units.get(kind)!r}"
+                )
+    return tables
+
+
+@dataclass
 class Dataset:
     root: Path
     manifest: Manifest
@@ -158,6 +326,16 @@ class Dataset:
 
     def split(self, name: str) -> Manifest:
         return self.manifest.split(name)
+
+    def sensor_sequences(self) -> list[str]:
+        """Sequences with sensor tables (none for a dataset without sensors)."""
+        return sorted((self.metadata.get("sensors") or {}).get("tables", {}))
+
+    def sensors(self, sequence: str) -> dict[str, SensorTable]:
+        """The sensor tables of ``sequence`` by kind (imu, depth, dvl); {} when it has none.
+        Units, frames and extrinsics: ``metadata['sensors']``."""
+        entry = (self.metadata.get("sensors") or {}).get("tables", {}).get(sequence, {})
+        return {kind: read_sensor_table(self.root / rel, kind) for kind, rel in entry.items()}
 
 
 def write_manifest(path: str | os.PathLike, manifest: Manifest) -> None:
@@ -180,10 +358,33 @@ def base_metadata(name: str, **extra: Any) -> dict[str, Any]:
     }
 
 
-def write_dataset(root: str | os.PathLike, manifest: Manifest, metadata: dict[str, Any]) -> None:
-    """Write manifest and metadata into ``root`` (images must already be there)."""
+def write_dataset(
+    root: str | os.PathLike,
+    manifest: Manifest,
+    metadata: dict[str, Any],
+    sensors: dict[str, dict[str, SensorTable]] | None = None,
+) -> None:
+    """Write manifest and metadata into ``root`` (images must already be there).
+
+    ``sensors``: sequence -> kind -> table, written to ``sensors/<sequence>/<kind>.csv``;
+    ``metadata['sensors']`` (frames, extrinsics, ...) gains their paths and units."""
     root = Path(root)
     validate_manifest(manifest, root, root / MANIFEST_NAME)
+    if sensors:
+        metadata = dict(metadata)
+        section = dict(metadata.get("sensors") or {})
+        tables: dict[str, dict[str, str]] = {}
+        for sequence, by_kind in sensors.items():
+            for kind, table in by_kind.items():
+                rel = f"{SENSORS_DIR}/{sequence}/{kind}.csv"
+                validate_sensor_table(table, rel)
+                write_sensor_table(root / rel, table)
+                tables.setdefault(sequence, {})[kind] = rel
+        kinds = sorted({k for by_kind in sensors.values() for k in by_kind})
+        section["tables"] = tables
+        section["units"] = {kind: dict(SENSOR_COLUMNS[kind]) for kind in kinds}
+        section["meaning"] = {kind: SENSOR_MEANING[kind] for kind in kinds}
+        metadata["sensors"] = section
     write_manifest(root / MANIFEST_NAME, manifest)
     write_json(root / METADATA_NAME, metadata)
 
@@ -312,6 +513,9 @@ def load_dataset(root: str | os.PathLike) -> Dataset:
     manifest_path = root / MANIFEST_NAME
     manifest = read_manifest(manifest_path)
     validate_manifest(manifest, root, manifest_path)
+    for entry in _sensor_entries(metadata, meta_path).values():
+        for kind, rel in entry.items():
+            read_sensor_table(root / rel, kind)
     return Dataset(root=root, manifest=manifest, metadata=metadata)
 
 
@@ -324,9 +528,13 @@ def file_sha256(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
 
 
 def dataset_fingerprint(root: str | os.PathLike) -> str:
-    """Short content hash of manifest and metadata (images are hashed by DVC)."""
+    """Short content hash of manifest, metadata and the sensor tables (images are hashed
+    by DVC). A dataset without sensors hashes as before they existed."""
     root = Path(root)
     digest = hashlib.sha256()
     for name in (MANIFEST_NAME, METADATA_NAME):
         digest.update(file_sha256(root / name).encode())
+    tables = (read_json(root / METADATA_NAME).get("sensors") or {}).get("tables", {})
+    for rel in sorted(rel for entry in tables.values() for rel in entry.values()):
+        digest.update(f"{rel}:{file_sha256(root / rel)}".encode())
     return digest.hexdigest()[:16]

@@ -169,3 +169,21 @@ def write_camchain(path: Path, cameras: dict[str, Any], t_lr: Pose | None) -> No
             entry["T_cn_cnm1"] = t_lr.inverse().as_matrix().tolist()
         out[f"cam{index}"] = entry
     Path(path).write_text(yaml.safe_dump(out, sort_keys=False), encoding="utf-8")
+
+
+def read_kalibr_imucam(path: Path) -> Pose:
+    """T_BC, the left camera in the IMU (body) frame, from a Kalibr camchain-imucam YAML:
+    cam0 ``T_cam_imu`` maps IMU coordinates into camera coordinates, so T_BC is its inverse."""
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise RecordingError(
+            f"{path}: Kalibr file not found (config key 'sensors.kalibr')"
+        ) from None
+    try:
+        t_cam_imu = np.asarray(data["cam0"]["T_cam_imu"], dtype=np.float64).reshape(4, 4)
+        return Pose.from_matrix(t_cam_imu).inverse()
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RecordingError(
+            f"{path}, field 'cam0.T_cam_imu': expected a 4x4 matrix (IMU to camera) ({exc})"
+        ) from None

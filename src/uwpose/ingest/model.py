@@ -93,6 +93,68 @@ class PoseTrack:
         return len(self.stamps_ns)
 
 
+# Sensor kinds and the fields of their values, as messages / files name them.
+SENSOR_FIELDS = {
+    "imu": (
+        "angular_velocity.x",
+        "angular_velocity.y",
+        "angular_velocity.z",
+        "linear_acceleration.x",
+        "linear_acceleration.y",
+        "linear_acceleration.z",
+    ),
+    "depth": ("fluid_pressure",),
+    "dvl": ("twist.linear.x", "twist.linear.y", "twist.linear.z"),
+}
+
+
+@dataclass
+class SensorStream:
+    """One sensor of one sequence as read: imu (gyro rad/s, specific force m/s^2), depth
+    (pressure Pa) or dvl (m/s in its frame). ``where`` names the topic or file; ``fields``
+    the value columns by the recording's own names; ``lines`` the file line of each row
+    (None for messages)."""
+
+    kind: str
+    stamps_ns: np.ndarray
+    values: np.ndarray
+    where: str
+    frame_id: str = ""
+    fields: tuple[str, ...] = ()
+    lines: np.ndarray | None = None
+
+    def check(self) -> None:
+        """Raise RecordingError naming the message or line and the field of the first
+        missing stamp, non-finite value or stamp that does not move forward."""
+        stamps = np.asarray(self.stamps_ns, dtype=np.int64)
+        values = np.asarray(self.values, dtype=np.float64).reshape(len(stamps), -1)
+        fields = self.fields or SENSOR_FIELDS[self.kind]
+        if not len(stamps):
+            raise RecordingError(f"{self.where}: no {self.kind} readings")
+        missing = np.flatnonzero(stamps <= 0)
+        if missing.size:
+            raise RecordingError(
+                f"{self.where}: {self._row(int(missing[0]))}: header stamp missing (zero)"
+            )
+        bad = ~np.isfinite(values)
+        if np.any(bad):
+            row, col = (int(v[0]) for v in np.nonzero(bad))
+            raise RecordingError(
+                f"{self.where}: {self._row(row)}, stamp {format_stamp(int(stamps[row]))}, field "
+                f"{fields[col]!r}: expected a finite number, got {values[row, col]}"
+            )
+        back = np.flatnonzero(np.diff(stamps) <= 0)
+        if back.size:
+            i = int(back[0]) + 1
+            raise RecordingError(
+                f"{self.where}: {self._row(i)}: timestamps go backwards or repeat: "
+                f"{format_stamp(int(stamps[i]))} after {format_stamp(int(stamps[i - 1]))}"
+            )
+
+    def _row(self, i: int) -> str:
+        return f"line {int(self.lines[i])}" if self.lines is not None else f"message {i + 1}"
+
+
 @dataclass
 class RawSequence:
     """One pass (bag, EuRoC pass, scene sequence) as a reader found it."""
@@ -109,6 +171,10 @@ class RawSequence:
     native_splits: np.ndarray | None = None
     # Camera in the body frame when ``poses`` is of a body (None: poses are of the camera).
     body_camera: Pose | None = None
+    # Vehicle sensors by kind, and the extrinsics the recording gives for them (keys of
+    # conf/ingest sensors: T_body_camera, T_body_depth, T_body_dvl; body = the IMU frame).
+    sensors: dict[str, SensorStream] = field(default_factory=dict)
+    sensor_extrinsics: dict[str, Pose] = field(default_factory=dict)
 
 
 @dataclass

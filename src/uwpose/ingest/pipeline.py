@@ -24,13 +24,14 @@ from uwpose.dataset import (
     METADATA_NAME,
     SPLITS,
     Manifest,
+    SensorTable,
     base_metadata,
     write_dataset,
 )
 from uwpose.errors import ConfigError, RecordingError
-from uwpose.geometry import compose_arrays
+from uwpose.geometry import Pose, compose_arrays
 from uwpose.ingest import splits as splitting
-from uwpose.ingest.calib import pose_dict, pose_from_config, read_camchain
+from uwpose.ingest.calib import pose_dict, pose_from_config, read_camchain, read_kalibr_imucam
 from uwpose.ingest.config import config_path, load_config, plain
 from uwpose.ingest.formats import detect_format, load_reader
 from uwpose.ingest.model import Calibration, PoseTrack, RawSequence, Recording
@@ -67,7 +68,10 @@ def ingest(
         manifest = _assemble(recording, cfg, sink, summary, carving)
         calibration = _calibration(recording.calibration, cfg, source, sink, summary)
         metadata = _metadata(source, out, name, cfg, recording, calibration, summary)
-        write_dataset(tmp, manifest, metadata)
+        tables, metadata["sensors"] = _sensors(recording, cfg, source)
+        if not tables:
+            del metadata["sensors"]
+        write_dataset(tmp, manifest, metadata, tables)
     return summary
 
 
@@ -365,3 +369,94 @@ def _metadata(
         T_lr=pose_dict(calib.T_lr),
         provenance=provenance,
     )
+
+
+# --- vehicle sensors ---------------------------------------------------------------------
+
+# Which extrinsic each sensor needs (body = the IMU frame); the pressure sensor's is optional:
+# its table is a world height, whatever its lever arm.
+NEEDED_EXTRINSICS = {"imu": "T_body_camera", "dvl": "T_body_dvl"}
+EXTRINSIC_KEYS = ("T_body_camera", "T_body_depth", "T_body_dvl")
+
+
+def _sensors(
+    recording: Recording, cfg: DictConfig, source: Path
+) -> tuple[dict[str, dict[str, SensorTable]], dict[str, Any]]:
+    """Sensor tables per sequence (pressure converted to height) and their metadata."""
+    pressure = cfg.sensors.pressure
+    per_metre = float(pressure.water_density) * float(pressure.gravity)
+    if not per_metre > 0:
+        raise ConfigError(
+            f"sensors.pressure: water_density x gravity must be positive, got {per_metre}"
+        )
+    tables: dict[str, dict[str, SensorTable]] = {}
+    sources: dict[str, dict[str, str]] = {}
+    frame_ids: dict[str, str] = {}
+    for seq in recording.sequences:
+        for kind, stream in seq.sensors.items():
+            values = stream.values
+            if kind == "depth":  # z = surface_z - (P - P_surface) / (rho g)
+                values = (
+                    float(pressure.surface_z)
+                    - (values - float(pressure.surface_pressure)) / per_metre
+                )
+            tables.setdefault(seq.name, {})[kind] = SensorTable(kind, stream.stamps_ns, values)
+            sources.setdefault(seq.name, {})[kind] = stream.where
+            frame_ids.setdefault(kind, stream.frame_id)
+    if not tables:
+        return {}, {}
+    kinds = {kind for by_kind in tables.values() for kind in by_kind}
+    extrinsics = _sensor_extrinsics(recording, cfg, source, kinds)
+    section = {
+        "body_frame": (
+            f"{frame_ids['imu']!r}: the IMU's frame, rigidly on the camera rig"
+            if "imu" in frame_ids
+            else "none: no IMU"
+        ),
+        "gravity": f"g_W = (0, 0, -{float(pressure.gravity)}) m/s^2 in the world frame (z up)",
+        "frame_ids": frame_ids,
+        "extrinsics": {key: pose_dict(extrinsics.get(key)) for key in EXTRINSIC_KEYS},
+        "pressure": {
+            **plain(pressure),
+            "formula": "z = surface_z - (P - surface_pressure) / (water_density * gravity)",
+        },
+        "sources": sources,
+    }
+    return tables, section
+
+
+def _sensor_extrinsics(
+    recording: Recording, cfg: DictConfig, source: Path, kinds: set[str]
+) -> dict[str, Pose]:
+    """Each extrinsic from the config, else (T_body_camera) the Kalibr file, else the
+    recording, which must give the same one in every sequence."""
+    found: dict[str, Pose] = {}
+    for key in EXTRINSIC_KEYS:
+        configured = pose_from_config(plain(cfg.sensors[key]), f"sensors.{key}")
+        if configured is not None:
+            found[key] = configured
+            continue
+        if key == "T_body_camera" and (path := config_path(source, cfg.sensors.kalibr)):
+            found[key] = read_kalibr_imucam(path)
+            continue
+        poses = [
+            (s.name, s.sensor_extrinsics[key])
+            for s in recording.sequences
+            if key in s.sensor_extrinsics
+        ]
+        if poses:
+            first_name, first = poses[0]
+            for name, pose in poses[1:]:
+                if not np.allclose(pose.as_vector(), first.as_vector(), atol=1e-9):
+                    raise RecordingError(
+                        f"{source}: sequence {name!r} gives another {key} than {first_name!r}; "
+                        f"set sensors.{key}"
+                    )
+            found[key] = first
+    for kind, key in NEEDED_EXTRINSICS.items():
+        if kind in kinds and key not in found:
+            raise RecordingError(
+                f"{source}: no {key} for the {kind} (not on /tf_static from the IMU frame, nor "
+                f"in sensor.yaml); set sensors.{key} (or sensors.kalibr for the camera)"
+            )
+    return found

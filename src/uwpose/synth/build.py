@@ -16,11 +16,14 @@ from uwpose.geometry import matrix_from_quat
 from uwpose.synth.camera import Intrinsics, StereoRig
 from uwpose.synth.render import Renderer, Sensor, lighting_from_config
 from uwpose.synth.scene import Scene, build_scene
+from uwpose.synth.sensors import PassSensors, simulate_pass
 from uwpose.synth.settings import PASSES, Settings, load_scene, load_water
 from uwpose.synth.trajectory import PassMotion, TrajectoryError, Wobble, make_plan, tracking_noise
 from uwpose.synth.water import Lamp, Water, with_particle_load
 
 SEED_TEXTURES, SEED_WOBBLE, SEED_TRACKING, SEED_SENSOR, SEED_PARTICLES, SEED_WATER = range(1, 7)
+# The navigation sensors' streams (uwpose.synth.sensors): SEED_SENSOR is the camera's.
+SEED_GYRO, SEED_ACCEL, SEED_DEPTH, SEED_DVL = range(7, 11)
 
 Passes = dict[str, tuple[PassMotion, np.ndarray]]
 
@@ -210,6 +213,15 @@ def measured_poses(settings: Settings, index: int, motion: PassMotion, stamps: n
     noise = settings.spec.tracking_noise
     pos, quat = tracking_noise(pos, quat, rng, noise.position_m, noise.rotation_deg)
     return pose_stamps, pos, quat
+
+
+def measured_sensors(
+    settings: Settings, index: int, motion: PassMotion, stamps: np.ndarray, surface_z: float
+) -> PassSensors:
+    """IMU, pressure and DVL readings of a pass (``surface_z``: the scene's water surface)."""
+    seeds = {"gyro": SEED_GYRO, "accel": SEED_ACCEL, "depth": SEED_DEPTH, "dvl": SEED_DVL}
+    rngs = {k: np.random.default_rng([settings.seed, v, index]) for k, v in seeds.items()}
+    return simulate_pass(settings.spec.sensors, surface_z, motion, stamps, rngs)
 
 
 def sensor_gain(settings: Settings, renderer: Renderer, passes: Passes, exposure: float) -> float:

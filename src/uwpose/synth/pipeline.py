@@ -36,6 +36,7 @@ from uwpose.synth.build import (
     make_rig,
     make_scene,
     measured_poses,
+    measured_sensors,
     particle_loads,
     pass_rate,
     pass_renderer,
@@ -194,9 +195,13 @@ def write_pass(
     keep: set[int],
     log: Callable[[str], None],
     scene_world: str = "tank",
+    surface_z: float = 0.0,
 ) -> dict[int, bytes]:
-    """Render one pass into its bag or EuRoC folder; returns the left images at ``keep``."""
+    """Render one pass into its bag or EuRoC folder; returns the left images at ``keep``.
+
+    ``surface_z``: world height of the scene's water surface (the pressure sensor's zero)."""
     positions, quats = motion.poses_at(stamps)
+    sensors = measured_sensors(settings, index, motion, stamps, surface_z)
     t0 = int(stamps[0])
     blocks = water_blocks(len(stamps), len(_WORKER["renderers"]))
     jobs = [
@@ -207,11 +212,13 @@ def write_pass(
     if settings.format == "rosbag":
         writer = writers.BagWriter(root / "bags" / motion.name, rig, scene_world)
         writer.queue_poses(*measured_poses(settings, index, motion, stamps))
+        writer.queue_sensors(sensors, settings.spec.sensors)
         writers.write_ground_truth(
             root / "ground_truth" / f"{motion.name}.csv", stamps, positions, quats
         )
     else:
         writer = writers.EurocWriter(root / motion.name, rig, pass_rate(motion, stamps))
+        writer.write_sensors(sensors, settings.spec.sensors)
     step = max(50, len(jobs) // 10)
     for k, (left, right) in enumerate(render_pairs(jobs, workers)):
         writer.write_frame(int(stamps[k]), left, right)
@@ -225,7 +232,12 @@ def write_pass(
         dt = 1_000_000  # 1 ms central difference for the EuRoC velocity columns
         ahead, _ = motion.poses_at(stamps + dt)
         behind, _ = motion.poses_at(stamps - dt)
-        writer.close(stamps, positions, quats, (ahead - behind) / (2 * dt / 1e9))
+        imu = sensors.imu
+        biases = np.concatenate([imu.gyro_bias, imu.accel_bias], axis=1)
+        at_images = np.stack(
+            [np.interp(stamps, imu.stamps_ns, biases[:, i]) for i in range(6)], axis=1
+        )
+        writer.close(stamps, positions, quats, (ahead - behind) / (2 * dt / 1e9), at_images)
     return kept
 
 
@@ -276,12 +288,28 @@ def _write_recording(
         _WORKER["renderers"] = pass_renderers[name]
         keep = set(np.linspace(0, len(stamps) - 1, per_pass).round().astype(int).tolist())
         kept[name] = write_pass(
-            root, settings, rig, index, motion, stamps, workers, keep, log, scene.world_name
+            root,
+            settings,
+            rig,
+            index,
+            motion,
+            stamps,
+            workers,
+            keep,
+            log,
+            scene.world_name,
+            scene.lighting.ambient.surface_z,
         )
     render_seconds = time.perf_counter() - started
     config = writers.ingest_config(
-        settings.format, scene.world_name, scene.world_frame, list(PASSES)
+        settings.format,
+        scene.world_name,
+        scene.world_frame,
+        list(PASSES),
+        settings.spec.sensors,
+        scene.lighting.ambient.surface_z,
     )
+    writers.write_kalibr_imucam(root / writers.KALIBR_FILE, rig, settings.spec.sensors)
     writers.write_ingest_yaml(root / "ingest.yaml", config)
     record = sidecar.scenario_record(settings, scene, rig, renderer, passes)
     (root / "scenario.json").write_text(json.dumps(record, indent=2) + "\n")

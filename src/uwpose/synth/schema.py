@@ -99,6 +99,58 @@ class TrackingNoise:
 
 
 @dataclass(frozen=True)
+class Extrinsic:
+    position: Vec3  # m, in the parent frame
+    quaternion: tuple[float, float, float, float]  # w, x, y, z: child axes into the parent
+
+
+@dataclass(frozen=True)
+class ImuSpec:
+    rate_hz: float
+    gyro_noise_density: float  # rad/s/sqrt(Hz)
+    gyro_random_walk: float  # rad/s^2/sqrt(Hz)
+    gyro_bias_std: float  # rad/s, turn-on bias per pass
+    accel_noise_density: float  # m/s^2/sqrt(Hz)
+    accel_random_walk: float  # m/s^3/sqrt(Hz)
+    accel_bias_std: float  # m/s^2
+
+
+@dataclass(frozen=True)
+class DepthSpec:
+    rate_hz: float
+    frame_id: str
+    noise_m: float  # pressure noise, in metres of water
+    water_density: float  # kg/m^3
+    surface_pressure_pa: float
+    position: Vec3  # pressure port in the body frame
+
+
+@dataclass(frozen=True)
+class DvlDropouts:
+    start_probability: float  # per ping
+    mean_pings: float  # mean length of a dropout
+
+
+@dataclass(frozen=True)
+class DvlSpec:
+    rate_hz: float
+    frame_id: str
+    noise_mps: float
+    dropouts: DvlDropouts
+    T_body_dvl: Extrinsic
+
+
+@dataclass(frozen=True)
+class SensorsSpec:
+    body_frame: str
+    gravity_mps2: float
+    T_body_camera: Extrinsic
+    imu: ImuSpec
+    depth: DepthSpec
+    dvl: DvlSpec
+
+
+@dataclass(frozen=True)
 class WobbleSpec:
     position_m: float
     angle_deg: float
@@ -206,6 +258,7 @@ class Scenario:
     preview: Preview
     pose_topic: PoseTopic
     tracking_noise: TrackingNoise
+    sensors: SensorsSpec
     trajectory: Trajectory
 
 

@@ -178,6 +178,8 @@ def scenario_record(
             }
             for m in scene.markers
         ],
+        # The navigation sensors' settings (uwpose.synth.sensors); body frame = the IMU's.
+        "sensors": cfg["sensors"],
         "trajectory": cfg["trajectory"],
         "jpeg_quality": spec.jpeg_quality if settings.format == "rosbag" else None,
     }

@@ -28,8 +28,10 @@ ground truth is exact; the tank's pose topic adds tracking noise on top.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from uwpose.errors import TrajectoryError  # re-exported
@@ -44,7 +46,7 @@ from uwpose.synth.schema import (
     Trajectory,
 )
 
-PLAN_SAMPLES = 4000  # dense plan points per pass, interpolated linearly
+PLAN_SAMPLES = 4000  # dense plan points per pass, joined by a cubic spline (Plan.at)
 
 
 @dataclass(frozen=True)
@@ -61,11 +63,23 @@ class Plan:
         turning = float(np.sum(np.max(np.abs(np.diff(self.angles, axis=0)), axis=1)))
         return length, turning
 
+    @cached_property
+    def _spline(self) -> CubicSpline:
+        return CubicSpline(self.s, np.concatenate([self.position, self.angles], axis=1))
+
     def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        s = np.clip(s, 0.0, 1.0)
-        pos = np.stack([np.interp(s, self.s, self.position[:, i]) for i in range(3)], -1)
-        ang = np.stack([np.interp(s, self.s, self.angles[:, i]) for i in range(3)], -1)
-        return pos, ang
+        """Position and angles at ``s``: a C2 cubic spline through the plan points.
+
+        Twice differentiable, so the IMU's accelerations and turn rates (second and first
+        derivatives, uwpose.synth.sensors) are those of the very poses the images show;
+        a linear interpolation would put a velocity kink at every plan point. Within one
+        plan step beyond either end the end pieces extend the spline (the IMU's central
+        differences reach a millisecond past the first and last image); further out the
+        vehicle holds the end pose.
+        """
+        margin = 1.0 / max(len(self.s) - 1, 1)
+        values = self._spline(np.clip(np.asarray(s, np.float64), -margin, 1.0 + margin))
+        return values[..., :3], values[..., 3:]
 
 
 def _ease(x: np.ndarray) -> np.ndarray:

@@ -6,6 +6,12 @@ One pass = one sequence, named after the folder holding ``mav0``. Images are
 [fu, fv, cu, cv]``, ``distortion_coefficients`` and ``resolution``. The ground truth
 ``data.csv`` rows are ``timestamp, p_RS_R xyz, q_RS wxyz, ...``: the body pose, so the
 camera pose is T_W_cam0 = T_W_body * T_BS(cam0), and T_lr = T_BS(cam0)^-1 T_BS(cam1).
+
+Vehicle sensors, when ``euroc.imu`` / ``depth`` / ``dvl`` name their folders: EuRoC's
+``imu0/data.csv`` (``#timestamp [ns], w_RS_S xyz [rad s^-1], a_RS_S xyz [m s^-2]``) and
+the same layout for ``depth0`` (``p [Pa]``) and ``dvl0`` (``v_x, v_y, v_z [m s^-1]``, DVL
+frame). Each folder's sensor.yaml T_BS places it in the folder's body frame, so the
+extrinsics in the IMU's frame are T_BS(imu)^-1 T_BS(sensor).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from uwpose.ingest.model import (
     PoseTrack,
     RawSequence,
     Recording,
+    SensorStream,
     check_increasing,
 )
 from uwpose.ingest.sink import ImageSink
@@ -35,6 +42,7 @@ from uwpose.ingest.sink import ImageSink
 NAME = "euroc"
 DESCRIPTION = "EuRoC / ASL folders (mav0 per pass)"
 DISTORTION_MODELS = {"radial-tangential": "plumb_bob", "radtan": "plumb_bob"}
+SENSOR_COLUMNS = {"imu": 6, "depth": 1, "dvl": 3}  # value columns after the stamp
 
 
 def find_passes(source: Path) -> list[tuple[str, Path]]:
@@ -134,6 +142,62 @@ def read_groundtruth(path: Path) -> PoseTrack:
     return PoseTrack.build(stamps, data[:, :3], data[:, 3:7], str(path))
 
 
+def read_sensor_folder(mav0: Path, folder: str, kind: str) -> tuple[SensorStream, Pose]:
+    """One sensor folder: its data.csv as a stream and its T_BS."""
+    table = mav0 / folder / "data.csv"
+    if not table.is_file():
+        raise RecordingError(
+            f"{table}: not found (config euroc.{kind} names the folder {folder!r}); "
+            f"folders present: {sorted(p.name for p in mav0.iterdir() if p.is_dir())}"
+        )
+    width = SENSOR_COLUMNS[kind]
+    header = table.read_text(encoding="utf-8").splitlines()[:1]
+    names = [c.strip().lstrip("#") for c in header[0].split(",")] if header else []
+    fields = tuple(names[1 : 1 + width]) if len(names) > width else ()
+    stamps, rows, lines = [], [], []
+    for line, cols in read_table(table, 1 + width, ","):
+        try:
+            stamps.append(int(cols[0]) if cols[0] else 0)
+        except ValueError:
+            raise RecordingError(
+                f"{table}: line {line}, field {names[0] if names else 'timestamp'!r}: expected a "
+                f"timestamp in ns, got {cols[0]!r}"
+            ) from None
+        rows.append(floats(cols, slice(1, 1 + width), table, line))
+        lines.append(line)
+    stream = SensorStream(
+        kind,
+        np.asarray(stamps, dtype=np.int64),
+        np.asarray(rows, dtype=np.float64).reshape(-1, width),
+        str(table),
+        folder,
+        fields,
+        np.asarray(lines),
+    )
+    stream.check()
+    return stream, sensor_pose(
+        read_sensor(mav0 / folder / "sensor.yaml"), mav0 / folder / "sensor.yaml"
+    )
+
+
+def read_sensors(
+    mav0: Path, cfg: DictConfig, t_bs_left: Pose
+) -> tuple[dict[str, SensorStream], dict[str, Pose]]:
+    """The configured sensor folders and their extrinsics in the IMU's frame."""
+    streams, poses = {}, {}
+    for kind in ("imu", "depth", "dvl"):
+        if folder := cfg.euroc[kind]:
+            streams[kind], poses[kind] = read_sensor_folder(mav0, folder, kind)
+    extrinsics = {}
+    if "imu" in poses:
+        imu_inv = poses["imu"].inverse()
+        extrinsics["T_body_camera"] = imu_inv * t_bs_left
+        for kind, key in (("depth", "T_body_depth"), ("dvl", "T_body_dvl")):
+            if kind in poses:
+                extrinsics[key] = imu_inv * poses[kind]
+    return streams, extrinsics
+
+
 def read_pass(
     name: str, mav0: Path, cfg: DictConfig, sink: ImageSink
 ) -> tuple[RawSequence, Calibration]:
@@ -158,6 +222,7 @@ def read_pass(
         pose_source=str(gt),
         body_camera=body_camera or t_bs_left,
     )
+    sequence.sensors, sequence.sensor_extrinsics = read_sensors(mav0, cfg, t_bs_left)
     return sequence, Calibration(cameras, t_lr, f"{mav0 / opts.left / 'sensor.yaml'} (T_BS)")
 
 

@@ -7,7 +7,9 @@ topics: image bytes go straight to the staging directory (compressed images are 
 re-encoded; raw images of any encoding and compressed Bayer mosaics become 8-bit PNG,
 uwpose.rosbag_io), CameraInfo gives intrinsics and the baseline, and the pose comes from a
 PoseStamped / PoseWithCovarianceStamped / TransformStamped / Odometry topic or a /tf
-chain. Stamps are header stamps, never the bag's receive time.
+chain. Stamps are header stamps, never the bag's receive time. The vehicle sensors
+named in ``topics.imu`` / ``depth`` / ``dvl`` are collected in the same pass, and their
+extrinsics looked up in /tf_static from the IMU's frame_id (the body frame).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from uwpose.ingest.model import (
     PoseTrack,
     RawSequence,
     Recording,
+    SensorStream,
     check_increasing,
     format_stamp,
 )
@@ -62,6 +65,13 @@ POSE_TYPES = (
     TF_TYPE,
 )
 TF_STATIC = "/tf_static"
+SENSOR_TYPES = {
+    "imu": ("sensor_msgs/msg/Imu",),
+    "depth": ("sensor_msgs/msg/FluidPressure",),
+    "dvl": ("geometry_msgs/msg/TwistWithCovarianceStamped", "geometry_msgs/msg/TwistStamped"),
+}
+# The extrinsic of each sensor kind (conf/ingest sensors.*) and the frame it places.
+EXTRINSIC_KEYS = {"depth": "T_body_depth", "dvl": "T_body_dvl"}
 
 
 # --- discovery ------------------------------------------------------------------------
@@ -156,6 +166,42 @@ class _Poses:
         )
 
 
+class _Sensor:
+    """Collects one sensor topic: header stamp and the values of SENSOR_FIELDS[kind]."""
+
+    def __init__(self, kind: str, msgtype: str, where: str) -> None:
+        self.kind, self.msgtype, self.where = kind, msgtype, where
+        self.stamps: list[int] = []
+        self.rows: list[tuple[float, ...]] = []
+        self.frame_id = ""
+
+    def __call__(self, msg: Any) -> None:
+        if self.kind == "imu":
+            w, a = msg.angular_velocity, msg.linear_acceleration
+            row: tuple[float, ...] = (w.x, w.y, w.z, a.x, a.y, a.z)
+        elif self.kind == "depth":
+            row = (msg.fluid_pressure,)
+        else:
+            twist = msg.twist.twist if "WithCovariance" in self.msgtype else msg.twist
+            row = (twist.linear.x, twist.linear.y, twist.linear.z)
+        if not self.stamps:
+            self.frame_id = msg.header.frame_id.lstrip("/")
+        self.stamps.append(header_stamp(msg))
+        self.rows.append(row)
+
+    def stream(self) -> SensorStream:
+        width = 6 if self.kind == "imu" else 1 if self.kind == "depth" else 3
+        stream = SensorStream(
+            self.kind,
+            np.asarray(self.stamps, dtype=np.int64),
+            np.asarray(self.rows, dtype=np.float64).reshape(-1, width),
+            self.where,
+            self.frame_id,
+        )
+        stream.check()
+        return stream
+
+
 class _First:
     """Keeps the first message of a topic (CameraInfo)."""
 
@@ -193,6 +239,7 @@ def _wanted(cfg: DictConfig) -> dict[str, tuple[str, tuple[str, ...]]]:
         ("right_image", IMAGE_TYPES),
         ("left_info", (INFO_TYPE,)),
         ("right_info", (INFO_TYPE,)),
+        *SENSOR_TYPES.items(),
     ):
         if t[key]:
             wanted[key] = (t[key], types)
@@ -227,8 +274,34 @@ class _BagRead:
             self.handlers[pose_topic] = lambda m: self.tf.add(m, static=False)
         else:
             self.handlers[pose_topic] = self.poses
+        self.sensors = {
+            kind: _Sensor(kind, topics[wanted[kind][0]].msgtype, where + wanted[kind][0])
+            for kind in SENSOR_TYPES
+            if kind in wanted
+        }
+        for kind, collector in self.sensors.items():
+            self.handlers[wanted[kind][0]] = collector
         if TF_STATIC in topics:
             self.handlers[TF_STATIC] = lambda m: self.tf.add(m, static=True)
+
+    def sensor_extrinsics(self, streams: dict[str, SensorStream], camera: str, path: Path):
+        """The /tf_static poses of the camera, pressure sensor and DVL in the IMU's frame,
+        where the bag has them (the config may give what it lacks)."""
+        if "imu" not in streams or not streams["imu"].frame_id:
+            return {}
+        body = streams["imu"].frame_id
+        frames = {"T_body_camera": camera}
+        frames.update(
+            {EXTRINSIC_KEYS[k]: streams[k].frame_id for k in EXTRINSIC_KEYS if k in streams}
+        )
+        found = {}
+        for key, frame in frames.items():
+            if frame:
+                try:
+                    found[key] = self.tf.static_pose(body, frame, f"{path}: /tf_static")
+                except RecordingError:
+                    continue  # not in the bag: from the config, or an error naming the key
+        return found
 
 
 def _pose_track(read: _BagRead, cfg: DictConfig, path: Path) -> PoseTrack:
@@ -283,6 +356,8 @@ def read_bag(name: str, path: Path, cfg: DictConfig, sink: ImageSink) -> tuple[R
         pose_source=f"{path}: topic {cfg.topics.pose}",
         body_camera=_body_camera(read, track, cfg, left.frame_id, path),
     )
+    sequence.sensors = {kind: c.stream() for kind, c in read.sensors.items()}
+    sequence.sensor_extrinsics = read.sensor_extrinsics(sequence.sensors, left.frame_id, path)
     infos = {k.split("_")[0]: c.msg for k, c in read.infos.items()}
     for side, msg in infos.items():
         if msg is None:
