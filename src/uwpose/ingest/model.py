@@ -134,7 +134,7 @@ class SensorStream:
         missing = np.flatnonzero(stamps <= 0)
         if missing.size:
             raise RecordingError(
-                f"{self.where}: {self._row(int(missing[0]))}: header stamp missing (zero)"
+                f"{self.where}: {self._row(int(missing[0]))}: stamp missing (zero or empty)"
             )
         bad = ~np.isfinite(values)
         if np.any(bad):
