@@ -335,6 +335,18 @@ def test_fingerprint_covers_the_sensor_tables(tank_dataset: Path, tmp_path: Path
     load_dataset(copy)  # still valid
 
 
+def test_augment_keeps_the_sensor_tables(tank_dataset: Path, tmp_path: Path) -> None:
+    from uwpose.augment import augment_stereo
+
+    augmented = augment_stereo(tank_dataset, tmp_path / "aug")
+    source = load_dataset(tank_dataset)
+    assert augmented.sensor_sequences() == source.sensor_sequences()
+    for kind, table in source.sensors("test").items():
+        copy = augmented.sensors("test")[kind]
+        assert np.array_equal(copy.stamps_ns, table.stamps_ns)
+        assert np.array_equal(copy.values, table.values)
+
+
 def test_simulator_round_trip_and_kalibr_extrinsics(simulator: Path, tmp_path: Path) -> None:
     settings = resolve("simulator", **SIM_ARGS)
     spec = settings.spec.sensors

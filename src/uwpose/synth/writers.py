@@ -369,12 +369,7 @@ class EurocWriter:
                 "accelerometer_random_walk": spec.imu.accel_random_walk,
             },
             IMU_HEADER,
-            [
-                ",".join([str(t), *(f"{x:.9f}" for x in w), *(f"{x:.9f}" for x in a)])
-                for t, w, a in zip(
-                    imu.stamps_ns.tolist(), imu.gyro.tolist(), imu.accel.tolist(), strict=True
-                )
-            ],
+            _csv_rows(imu.stamps_ns, np.concatenate([imu.gyro, imu.accel], axis=1), "%.9f"),
         )
         depth = sensors.depth
         port = Pose(np.asarray(spec.depth.position, float), [1.0, 0.0, 0.0, 0.0])
@@ -390,10 +385,7 @@ class EurocWriter:
                 "noise_std_pa": spec.depth.noise_m * per_metre,
             },
             DEPTH_HEADER,
-            [
-                f"{t},{p:.3f}"
-                for t, p in zip(depth.stamps_ns.tolist(), depth.pressure_pa.tolist(), strict=True)
-            ],
+            _csv_rows(depth.stamps_ns, depth.pressure_pa[:, None], "%.3f"),
         )
         dvl = sensors.dvl
         self._sensor_folder(
@@ -407,10 +399,7 @@ class EurocWriter:
                 "noise_std_mps": spec.dvl.noise_mps,
             },
             DVL_HEADER,
-            [
-                ",".join([str(t), *(f"{x:.9f}" for x in v)])
-                for t, v in zip(dvl.stamps_ns.tolist(), dvl.velocity.tolist(), strict=True)
-            ],
+            _csv_rows(dvl.stamps_ns, dvl.velocity, "%.9f"),
         )
 
     def close(
@@ -463,6 +452,12 @@ IMU_HEADER = (
 )
 DEPTH_HEADER = "#timestamp [ns],p [Pa]"
 DVL_HEADER = "#timestamp [ns],v_x [m s^-1],v_y [m s^-1],v_z [m s^-1]"
+
+
+def _csv_rows(stamps_ns: np.ndarray, values: np.ndarray, number: str) -> list[str]:
+    """``stamp,v1,v2,...`` rows: integer nanoseconds, then each value in ``number``."""
+    fmt = ",".join(["%d"] + [number] * values.shape[1])
+    return [fmt % row for row in zip(stamps_ns.tolist(), *values.T.tolist(), strict=True)]
 
 
 def _matrix_entry(pose: Pose) -> dict[str, Any]:
