@@ -279,7 +279,10 @@ def test_sensor_files_are_byte_deterministic(simulator: Path, tmp_path: Path) ->
 @pytest.fixture(scope="module")
 def tank_dataset(tank: Path, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("ds") / "tank1"
-    ingest(tank, out)
+    summary = ingest(tank, out)
+    rows = summary.sensors["train"]
+    assert set(rows) == {"imu", "depth", "dvl"} and rows["imu"] > 5 * rows["depth"]
+    assert "sensor tables: depth " in summary.format_text()
     return out
 
 
@@ -305,9 +308,22 @@ def test_tank_round_trip_tables_equal_truth_plus_noise(tank_dataset: Path) -> No
     assert np.std(error) == pytest.approx(spec.depth.noise_m, rel=0.15)
     # DVL: the true velocity of the DVL in its own frame, mm/s noise, some pings lost.
     dvl = tables["dvl"]
-    state = sensors.body_motion(motion, t_bc, dvl.stamps_ns)
-    true_v = sensors.dvl_velocity(state, sensors.extrinsic_pose(spec.dvl.T_body_dvl))
+    # The truth from the DVL origin's world positions 1 ms either side, rotated into the
+    # DVL frame (independent of the simulator's own velocity formula).
+    t_bd = sensors.extrinsic_pose(spec.dvl.T_body_dvl)
+    r_bd = t_bd.rotation.as_matrix()
+
+    def dvl_origin(stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        state = sensors.body_motion(motion, t_bc, stamps)
+        return state.position + state.rotation @ t_bd.position, state.rotation @ r_bd
+
+    ahead, _ = dvl_origin(dvl.stamps_ns + 1_000_000)
+    behind, _ = dvl_origin(dvl.stamps_ns - 1_000_000)
+    _, r_wd = dvl_origin(dvl.stamps_ns)
+    true_v = np.einsum("nji,nj->ni", r_wd, (ahead - behind) / 2e-3)
     assert np.std(dvl.values - true_v) == pytest.approx(spec.dvl.noise_mps, rel=0.15)
+    state = sensors.body_motion(motion, t_bc, dvl.stamps_ns)
+    assert np.allclose(sensors.dvl_velocity(state, t_bd), true_v, atol=1e-5)
     assert np.max(np.abs(true_v)) > 0.05  # the vehicle moves
     grid = sensors.sample_stamps(int(stamps[0]), int(stamps[-1]), spec.dvl.rate_hz)
     assert set(dvl.stamps_ns) < set(grid) and len(dvl) < len(grid)

@@ -15,6 +15,10 @@ topics:
   left_info: null                          # intrinsics come from the camchain below
   right_info: null
   pose: /tf
+  # The vehicle's sensors, if the bag has them (docs/sensors.md): tables per sequence.
+  # imu: /imu/data_raw                     # sensor_msgs/Imu; its frame_id = the body frame
+  # depth: /depth/pressure                 # sensor_msgs/FluidPressure (Pa)
+  # dvl: /dvl/twist                        # TwistWithCovarianceStamped, DVL frame
 pose:
   of: body
   tf_parent: odom

@@ -67,10 +67,11 @@ def ingest(
         summary = IngestSummary(out=out, format=name, sequences=[])
         manifest = _assemble(recording, cfg, sink, summary, carving)
         calibration = _calibration(recording.calibration, cfg, source, sink, summary)
+        tables, sensor_section = _sensors(recording, cfg, source)
+        summary.sensors = {seq: {k: len(t) for k, t in by.items()} for seq, by in tables.items()}
         metadata = _metadata(source, out, name, cfg, recording, calibration, summary)
-        tables, metadata["sensors"] = _sensors(recording, cfg, source)
-        if not tables:
-            del metadata["sensors"]
+        if tables:
+            metadata["sensors"] = sensor_section
         write_dataset(tmp, manifest, metadata, tables)
     return summary
 

@@ -66,6 +66,8 @@ class IngestSummary:
     warnings: list[str] = field(default_factory=list)
     # splits.val_from_train: its settings, whether val was carved, per sequence what.
     val_from_train: dict[str, Any] | None = None
+    # Sensor table rows per sequence and kind (imu, depth, dvl); empty without sensors.
+    sensors: dict[str, dict[str, int]] = field(default_factory=dict)
 
     @property
     def read(self) -> int:
@@ -107,6 +109,7 @@ class IngestSummary:
             "sequences": [s.as_dict() for s in self.sequences],
             "warnings": list(self.warnings),
             "val_from_train": self.val_from_train,
+            "sensors": {seq: dict(kinds) for seq, kinds in self.sensors.items()},
         }
 
     def format_text(self) -> str:
@@ -134,6 +137,12 @@ class IngestSummary:
             )
         if (carved := self._carved_text()) is not None:
             lines.append(carved)
+        if self.sensors:
+            rows: Counter[str] = Counter()
+            for kinds in self.sensors.values():
+                rows.update(kinds)
+            listed = ", ".join(f"{kind} {n}" for kind, n in sorted(rows.items()))
+            lines.append(f"  sensor tables: {listed} rows over {len(self.sensors)} sequence(s)")
         return "\n".join(lines)  # the warnings are logged as warnings
 
     def _carved_text(self) -> str | None:
