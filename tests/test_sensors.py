@@ -323,7 +323,7 @@ def test_tank_round_trip_tables_equal_truth_plus_noise(tank_dataset: Path) -> No
     true_v = np.einsum("nji,nj->ni", r_wd, (ahead - behind) / 2e-3)
     assert np.std(dvl.values - true_v) == pytest.approx(spec.dvl.noise_mps, rel=0.15)
     state = sensors.body_motion(motion, t_bc, dvl.stamps_ns)
-    assert np.allclose(sensors.dvl_velocity(state, t_bd), true_v, atol=1e-5)
+    assert np.allclose(sensors.dvl_velocity(state, t_bd), true_v, atol=1e-4)
     assert np.max(np.abs(true_v)) > 0.05  # the vehicle moves
     grid = sensors.sample_stamps(int(stamps[0]), int(stamps[-1]), spec.dvl.rate_hz)
     assert set(dvl.stamps_ns) < set(grid) and len(dvl) < len(grid)

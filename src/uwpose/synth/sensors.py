@@ -9,8 +9,12 @@ evaluated directly at each sensor stamp: no resampling of the per-image poses.
 
 - IMU: gyro ``w_B`` (rad/s) and specific force ``f_B = R_WB^T (a_W - g_W)`` (m/s^2).
   Velocity, acceleration and turn rate come from central differences of the motion over
-  1 ms (``DIFF_NS``): the motion is smooth on that scale, and a 1 ms step keeps the
-  truncation error (~h^2) and the float rounding (~1e-16 m / h^2) below 1e-6 m/s^2.
+  50 us (``DIFF_NS``). The spline's third derivative jumps at its knots, where the
+  difference errs by about the step times the jump (1 ms steps erred by up to 0.07 m/s^2
+  at tank1's lane changes and 0.25 m/s^2 at tank2's sharpest turns); at 50 us, against
+  20 us steps, the accelerations of all three scenarios agree to 5e-4 m/s^2 and the rates
+  to 1e-5 rad/s, while float rounding (~1e-15 m / h^2) stays below 1e-4 m/s^2: far below
+  the accelerometer's noise of 0.01 m/s^2 per sample.
   Noise: white noise of density ``sigma`` (per-sample std ``sigma * sqrt(rate)``) plus a
   bias that starts at a random turn-on value and random-walks with density
   ``sigma_b`` (per-sample step ``sigma_b / sqrt(rate)``), the discrete model of Kalibr
@@ -37,7 +41,7 @@ from uwpose.synth.camera import R_BODY_OPTICAL
 from uwpose.synth.schema import DepthSpec, DvlSpec, Extrinsic, ImuSpec, SensorsSpec
 from uwpose.synth.trajectory import PassMotion
 
-DIFF_NS = 1_000_000  # central-difference step (1 ms) of velocities, accelerations, rates
+DIFF_NS = 50_000  # central-difference step (50 us) of velocities, accelerations, rates
 
 
 def extrinsic_pose(value: Extrinsic) -> Pose:
