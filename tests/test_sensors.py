@@ -519,6 +519,18 @@ def test_bad_euroc_sensor_file_fails_naming_it_and_writes_nothing(
     assert not out.exists()
 
 
+def test_passes_with_other_extrinsics_are_refused(simulator: Path, tmp_path: Path) -> None:
+    source = _euroc_copy(simulator, tmp_path)
+    sensor = source / "val" / "mav0" / "imu0" / "sensor.yaml"
+    data = yaml.safe_load(sensor.read_text())
+    data["T_BS"]["data"][3] += 0.01  # the IMU 1 cm further along cam0's x in one pass
+    sensor.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    with pytest.raises(RecordingError, match="gives another T_body_camera than"):
+        ingest(source, out, overrides=["sensors.kalibr=null"])
+    assert not out.exists()
+
+
 def test_configured_sensor_folder_or_topic_absent(
     simulator: Path, tank: Path, tmp_path: Path
 ) -> None:

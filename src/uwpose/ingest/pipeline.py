@@ -448,7 +448,7 @@ def _sensor_extrinsics(
         if poses:
             first_name, first = poses[0]
             for name, pose in poses[1:]:
-                if not np.allclose(pose.as_vector(), first.as_vector(), atol=1e-9):
+                if not np.allclose(pose.as_matrix(), first.as_matrix(), atol=1e-9):
                     raise RecordingError(
                         f"{source}: sequence {name!r} gives another {key} than {first_name!r}; "
                         f"set sensors.{key}"
