@@ -17,6 +17,7 @@ stages:
         - src/uwpose/config.py
         - src/uwpose/errors.py
         - src/uwpose/geometry.py
+        - src/uwpose/trajectory_io.py
         - conf/scenarios
         - conf/scenes
         - conf/water
@@ -78,6 +79,25 @@ stages:
     outs:
       - data/datasets/tank1_aug
 
+  # Novel views from stereo depth (docs/synthesize.md): not in params.yaml `datasets` by
+  # default; add tank1_nvs there to normalise, train and evaluate on it.
+  synthesize:
+    cmd: uwpose synthesize data/datasets/tank1 --out data/datasets/tank1_nvs
+    deps:
+      - data/datasets/tank1
+      - src/uwpose/synthesize.py
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
+      - src/uwpose/config.py
+      - src/uwpose/dataset.py
+      - src/uwpose/errors.py
+      - src/uwpose/geometry.py
+      - src/uwpose/image_quality.py
+      - src/uwpose/log.py
+      - conf/synthesize
+    outs:
+      - data/datasets/tank1_nvs
+
   normalise:
     foreach: ${datasets}
     do:
@@ -89,6 +109,7 @@ stages:
         - src/uwpose/atomic.py
         - src/uwpose/dataset.py
         - src/uwpose/errors.py
+        - src/uwpose/geometry.py
         - src/uwpose/log.py
         - src/uwpose/normalised.py
       outs:

@@ -39,8 +39,8 @@ from uwpose.models.regressor import (
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 # conf/ folders read as plain YAML, not by Hydra: generate's scenarios, scenes and water,
-# ingest's and export's settings (docs/architecture.md, "Configuration").
-PLAIN = {"scenarios", "scenes", "water", "ingest", "export"}
+# ingest's, export's and synthesize's settings (docs/architecture.md, "Configuration").
+PLAIN = {"scenarios", "scenes", "water", "ingest", "export", "synthesize"}
 # The settings each app requires (``???``), given so that its configs resolve.
 REQUIRED = {
     "train": ["run_dir=/tmp/uwpose-config-test"],

@@ -29,6 +29,7 @@ VERBS = {
     "generate": "uwpose.generate",
     "ingest": "uwpose.ingest",
     "augment": "uwpose.augment",
+    "synthesize": "uwpose.synthesize",
     "normalise": "uwpose.normalise",
     "baselines": "uwpose.baselines_stage",
     "train": "uwpose.train",

@@ -6,6 +6,8 @@ Layout (docs/architecture.md, "Dataset directory")::
       manifest.csv    one row per image (columns in MANIFEST_COLUMNS)
       metadata.json   intrinsics, stereo extrinsic, frames, units, provenance
       images/...      image files, referenced by relative paths in the manifest
+      views.csv       optional: rows derived from other rows (VIEW_COLUMNS), e.g. the
+                      novel views of ``synthesize``: pose = source pose * T_offset
 
 ``load_dataset`` validates everything a later stage relies on and names the file,
 the row and the field of the first problem it finds.
@@ -24,6 +26,7 @@ import numpy as np
 
 from uwpose.atomic import atomic_file, read_json, write_json
 from uwpose.errors import DatasetError  # re-exported: uwpose.dataset.DatasetError
+from uwpose.geometry import rotation_from_quat
 
 FORMAT_NAME = "uwpose-dataset"
 FORMAT_VERSION = 1
@@ -55,6 +58,12 @@ POSE_CONVENTION = (
     "vectors into the world frame"
 )
 CAMERA_FRAME = "optical: x right, y down, z forward"
+# Derived views (optional views.csv): the row ``id`` was made from the row ``source_id``
+# as seen from T_offset, the new camera's pose in the source camera's frame, so that
+# T_wc(id) = T_wc(source_id) * T_offset. Further columns are the producer's own.
+VIEWS_NAME = "views.csv"
+VIEW_COLUMNS = ("id", "source_id", "tx", "ty", "tz", "qw", "qx", "qy", "qz")
+VIEW_POSE_TOLERANCE_M = 1e-9  # manifest floats are written with repr: compositions round-trip
 UNITS = {"position": "m", "timestamp": "s", "angle": "deg"}
 
 
@@ -144,10 +153,25 @@ class Manifest:
 
 
 @dataclass
+class DerivedViews:
+    """Rows of views.csv: ``ids[i]`` seen from ``offsets`` (T_offset) of ``source_ids[i]``."""
+
+    ids: np.ndarray
+    source_ids: np.ndarray
+    positions: np.ndarray  # (N, 3) T_offset translation, source camera frame (m)
+    quaternions: np.ndarray  # (N, 4) T_offset rotation, w-first, w >= 0
+    extra: dict[str, list[str]] = field(default_factory=dict)  # producer's columns, as text
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+@dataclass
 class Dataset:
     root: Path
     manifest: Manifest
     metadata: dict[str, Any]
+    views: DerivedViews | None = None
 
     @property
     def name(self) -> str:
@@ -290,6 +314,80 @@ def validate_manifest(manifest: Manifest, root: Path, source: Path) -> None:
                 raise DatasetError(f"{where}, field '{column}': image file {root / rel} not found")
 
 
+def write_views(path: str | os.PathLike, views: DerivedViews) -> None:
+    columns = [*VIEW_COLUMNS, *views.extra]
+    with atomic_file(path) as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(columns)
+        for i in range(len(views)):
+            p, q = views.positions[i], views.quaternions[i]
+            extra = [views.extra[c][i] for c in views.extra]
+            writer.writerow(
+                [
+                    views.ids[i],
+                    views.source_ids[i],
+                    *map(repr, map(float, p)),
+                    *map(repr, map(float, q)),
+                    *extra,
+                ]
+            )
+
+
+def read_views(path: str | os.PathLike) -> DerivedViews:
+    path = Path(path)
+    with open(path, newline="", encoding="utf-8") as handle:
+        reader = csv.DictReader(handle)
+        header = list(reader.fieldnames or [])
+        missing = [c for c in VIEW_COLUMNS if c not in header]
+        if missing:
+            raise DatasetError(
+                f"{path}: missing column(s) {missing}; expected {list(VIEW_COLUMNS)}"
+            )
+        rows = list(reader)
+    numbers = np.zeros((len(rows), 7))
+    for line, row in enumerate(rows, start=2):
+        where = f"{path}: line {line} (id {row.get('id')!r})"
+        numbers[line - 2] = [_float(row[c], where, c) for c in VIEW_COLUMNS[2:]]
+    extra = {c: [row[c] or "" for row in rows] for c in header if c not in VIEW_COLUMNS}
+    return DerivedViews(
+        ids=np.array([row["id"] for row in rows], dtype=object),
+        source_ids=np.array([row["source_id"] for row in rows], dtype=object),
+        positions=numbers[:, :3],
+        quaternions=numbers[:, 3:],
+        extra=extra,
+    )
+
+
+def validate_views(views: DerivedViews, manifest: Manifest, source: Path) -> None:
+    """Every derived row and its source are manifest rows, and its pose is the source's
+    pose composed with its offset (T_wc = T_wc_source * T_offset)."""
+    index = {ident: i for i, ident in enumerate(manifest.ids)}
+    for i in range(len(views)):
+        where = f"{source}: line {i + 2} (id {views.ids[i]!r})"
+        for column, ident in (("id", views.ids[i]), ("source_id", views.source_ids[i])):
+            if ident not in index:
+                raise DatasetError(f"{where}, field '{column}': {ident!r} is no manifest row")
+        norm = float(np.linalg.norm(views.quaternions[i]))
+        if not np.all(np.isfinite(views.positions[i])) or abs(norm - 1.0) > 1e-6:
+            raise DatasetError(f"{where}, fields 'tx..qz': expected a finite unit-quaternion pose")
+    if not len(views):
+        return
+    rows = np.array([index[i] for i in views.ids])
+    src = np.array([index[i] for i in views.source_ids])
+    rot = rotation_from_quat(manifest.quaternions[src])
+    positions = manifest.positions[src] + rot.apply(views.positions)
+    composed = (rot * rotation_from_quat(views.quaternions)).as_quat(scalar_first=True)
+    dot = np.abs(np.sum(composed * manifest.quaternions[rows], axis=1))
+    gap = np.linalg.norm(positions - manifest.positions[rows], axis=1)
+    bad = np.flatnonzero((gap > VIEW_POSE_TOLERANCE_M) | (dot < 1.0 - 1e-12))
+    if bad.size:
+        i = int(bad[0])
+        raise DatasetError(
+            f"{source}: line {i + 2} (id {views.ids[i]!r}): the manifest pose is not the pose of "
+            f"{views.source_ids[i]!r} composed with the offset (T_wc = T_wc_source * T_offset)"
+        )
+
+
 def load_dataset(root: str | os.PathLike) -> Dataset:
     """Read and validate a dataset directory."""
     root = Path(root)
@@ -312,7 +410,11 @@ def load_dataset(root: str | os.PathLike) -> Dataset:
     manifest_path = root / MANIFEST_NAME
     manifest = read_manifest(manifest_path)
     validate_manifest(manifest, root, manifest_path)
-    return Dataset(root=root, manifest=manifest, metadata=metadata)
+    views = None
+    if (root / VIEWS_NAME).is_file():
+        views = read_views(root / VIEWS_NAME)
+        validate_views(views, manifest, root / VIEWS_NAME)
+    return Dataset(root=root, manifest=manifest, metadata=metadata, views=views)
 
 
 def file_sha256(path: str | os.PathLike, chunk: int = 1 << 20) -> str:

@@ -66,10 +66,20 @@ def register(subparsers: Any) -> None:
         "--no-preview", action="store_true", help="skip preview.png and trajectory.png"
     )
     parser.add_argument("--quiet", action="store_true", help="print only the summary line")
+    parser.add_argument(
+        "--poses",
+        type=Path,
+        help="instead of the scenario's passes: render the left camera exactly at these "
+        "poses (CSV with px,py,pz,qw,qx,qy,qz and optional id,timestamp, or TUM) into "
+        "OUT/images/<id>.png and OUT/poses.csv, noise-free, in the water of the recorded "
+        "frame whose stamp a pose carries (oracle views for `uwpose synthesize --oracle`)",
+    )
     parser.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.poses is not None:
+        return _run_poses(args)
     from uwpose.synth import generate
 
     workers = args.workers if args.workers > 0 else len(os.sched_getaffinity(0))
@@ -96,4 +106,26 @@ def _run(args: argparse.Namespace) -> int:
         f"water {summary.water}, {summary.seconds:.1f} s "
         f"({summary.pairs_per_second:.1f} pairs/s rendered)"
     )
+    return 0
+
+
+def _run_poses(args: argparse.Namespace) -> int:
+    from uwpose.synth.oracle import render_poses
+
+    log = (lambda message: None) if args.quiet else logger.info
+    count = render_poses(
+        args.scenario,
+        args.poses,
+        args.out,
+        frames=args.frames,
+        seed=args.seed,
+        water=args.water,
+        turbidity=args.turbidity,
+        water_variation=args.water_variation,
+        size=args.size,
+        baseline=args.baseline,
+        caustics=args.caustics,
+        log=log,
+    )
+    logger.info(f"rendered {count} poses of {args.poses} ({args.scenario}) -> {args.out}")
     return 0

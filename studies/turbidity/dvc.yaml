@@ -30,6 +30,7 @@ stages:
       - src/uwpose/config.py
       - src/uwpose/errors.py
       - src/uwpose/geometry.py
+      - src/uwpose/trajectory_io.py
       - conf/scenarios
       - conf/scenes
       # All presets, not only this recording's: every water's sensor gain is set against
@@ -76,6 +77,7 @@ stages:
       - src/uwpose/atomic.py
       - src/uwpose/dataset.py
       - src/uwpose/errors.py
+      - src/uwpose/geometry.py
       - src/uwpose/log.py
       - src/uwpose/normalised.py
     outs:
