@@ -374,3 +374,38 @@ def test_ssim_agrees_with_torchmetrics():
     )
     # torchmetrics also averages the border pixels (whose windows leave the image)
     assert image_quality.ssim(a, b) == pytest.approx(float(theirs), abs=1e-2)
+
+
+# ----------------------------------------------------------------------------- oracle
+
+
+def test_generate_poses_renders_the_recording_at_its_own_poses(tmp_path):
+    """The oracle renders a recorded frame's exact pose like the recording (lossless PNG,
+    same water and caustics time; only the recording's sensor noise and specks differ),
+    and a pose 10 cm to the side clearly differently."""
+    raw = tmp_path / "sim"
+    args = ["--frames", "40", "--size", "64x48", "--seed", "1"]
+    assert main(["generate", "simulator", "--out", str(raw), *args, "--no-preview"]) == 0
+    mav = raw / "train" / "mav0"
+    lines = (mav / "state_groundtruth_estimate0" / "data.csv").read_text().splitlines()[1:]
+    picks = [lines[k].split(",")[:8] for k in (0, 7, 14)]  # ns stamps: exact as text
+    poses = tmp_path / "poses.csv"
+    with open(poses, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["id", "timestamp", "px", "py", "pz", "qw", "qx", "qy", "qz"])
+        for stamp, *values in picks:
+            pose = Pose([float(v) for v in values[:3]], [float(v) for v in values[3:]])
+            side = pose * Pose([0.1, 0, 0], [1, 0, 0, 0])
+            for ident, p in ((stamp, pose), (f"{stamp}_side", side)):
+                writer.writerow([ident, f"{int(stamp) / 1e9:.9f}", *p.as_vector().tolist()])
+    oracle = tmp_path / "oracle"
+    assert main(["generate", "simulator", "--out", str(oracle), *args, "--poses", str(poses)]) == 0
+    with open(oracle / "poses.csv", newline="") as handle:
+        table = {r["id"]: r for r in csv.DictReader(handle)}
+    for ident, *_ in picks:
+        assert table[ident]["pass"] == "train" and table[ident]["frame"] != ""
+        recorded = cv2.imread(str(mav / "cam0" / "data" / f"{ident}.png"))
+        same = cv2.imread(str(oracle / table[ident]["image"]))
+        side = cv2.imread(str(oracle / table[f"{ident}_side"]["image"]))
+        assert image_quality.psnr(recorded, same) > 28
+        assert image_quality.psnr(recorded, side) < image_quality.psnr(recorded, same) - 3
