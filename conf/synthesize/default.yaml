@@ -14,6 +14,8 @@ envelope:                  # each offset component drawn uniformly in [-value, +
   pitch_deg: 2.0           # about camera x
   roll_deg: 2.0            # about camera z
 stereo:                    # OpenCV StereoSGBM on the grey images of a rectified pair
+  mode: sgbm_3way          # sgbm (5 paths) | sgbm_3way (3 paths, parallel, ~2x faster, as
+                           # many consistent pixels on tank1) | hh (8 paths) | hh4
   min_depth_m: 0.25        # nearest depth searched: numDisparities = f * b / min_depth_m, rounded up to 16
   block_size: 5            # matching window, pixels (odd)
   uniqueness_ratio: 10     # percent margin of the best cost over the second best

@@ -58,6 +58,12 @@ logger = logging.getLogger(__name__)
 
 SPLATS = ("nearest", "2x2")
 SAMPLINGS = ("bilinear", "splat")
+SGBM_MODES = {
+    "sgbm": cv2.STEREO_SGBM_MODE_SGBM,  # 5 directions
+    "sgbm_3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY,  # 3 directions, parallel: ~2x faster
+    "hh": cv2.STEREO_SGBM_MODE_HH,  # 8 directions, full-image buffers
+    "hh4": cv2.STEREO_SGBM_MODE_HH4,
+}
 INPAINT_METHODS = {"telea": cv2.INPAINT_TELEA, "ns": cv2.INPAINT_NS}
 IMAGE_FOLDER = "images/nvs"  # new images: images/nvs/<sequence>/<id>.png
 MASK_FOLDER = "nvs_masks"  # their pixel masks (MASK_MEASURED, MASK_FILLED, MASK_HOLE)
@@ -69,7 +75,8 @@ ORACLE_POSES = "poses.csv"
 # (occlusions, the left band SGBM cannot search), or no source pixel reached it (inpainted).
 MASK_MEASURED, MASK_FILLED, MASK_HOLE = 255, 128, 0
 PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 3]
-SOURCE_BITS = 40  # z-buffer key: (distance bin, source pixel index)
+REMAP_COLUMNS = 4096
+SOURCE_BITS = 27  # z-buffer key, int32: (distance bin: 4 bits, source pixel index)
 
 
 # ----------------------------------------------------------------------------- settings
@@ -107,6 +114,7 @@ def _check_settings(cfg: dict[str, Any], path: Path) -> None:
     for key, value in cfg["envelope"].items():
         need(float(value) >= 0, f"envelope.{key}", "a number >= 0")
     stereo = cfg["stereo"]
+    need(stereo["mode"] in SGBM_MODES, "stereo.mode", f"one of {sorted(SGBM_MODES)}")
     need(stereo["min_depth_m"] > 0, "stereo.min_depth_m", "a depth > 0")
     need(
         stereo["block_size"] % 2 == 1 and stereo["block_size"] >= 1,
@@ -206,7 +214,7 @@ def _matcher(rig: StereoRig, stereo: dict[str, Any]) -> Any:
         uniquenessRatio=int(stereo["uniqueness_ratio"]),
         speckleWindowSize=int(stereo["speckle_window"]),
         speckleRange=int(stereo["speckle_range"]),
-        mode=cv2.STEREO_SGBM_MODE_SGBM,
+        mode=SGBM_MODES[stereo["mode"]],
     )
 
 
@@ -282,28 +290,26 @@ def forward_warp(
     sampling: str = "bilinear",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Z-buffered forward warp of ``image`` (source pixels at camera-frame ``points``,
-    (H*W, 3)) into the camera at ``offset`` (its pose in the source camera's frame).
+    (3, H*W) float32) into the camera at ``offset`` (its pose in the source camera's frame).
 
     Returns the warped image (holes black) and its mask. Each source pixel lands on its
     rounded target pixel (``nearest``) or on the four around it (``2x2``); per target pixel
     the nearest surface wins: candidates within ``depth_tolerance`` (relative) of the
     nearest count as that surface (stereo depth is noisy by a few percent), and among them
     the one closest to the pixel centre. Two ``np.minimum.at``: the nearest depth, then
-    packed int64 keys (distance bin, source index) of the candidates on that surface.
+    packed int32 keys (distance bin, source index) of the candidates on that surface.
 
     ``sampling``: ``splat`` gives each target pixel its winner's colour (positions rounded
     to whole pixels: up to half a pixel off); ``bilinear`` takes the winner's depth as the
     target pixel's, maps the pixel centre back into the source image and interpolates
     there (the forward warp decides visibility, the backward map the colour)."""
     h, w = rig.height, rig.width
-    r_sn = offset.rotation.as_matrix()
-    cam = (points - offset.position) @ r_sn  # R_sn^T (P_s - t_sn), row vectors
-    z = cam[:, 2]
+    x, y, z = _to_target(points, offset)
     front = z > 1e-6
-    src = np.flatnonzero(front)
+    src = np.flatnonzero(front).astype(np.int32)
     z = z[front]
-    u = rig.K[0, 0] * cam[front, 0] / z + rig.K[0, 2]
-    v = rig.K[1, 1] * cam[front, 1] / z + rig.K[1, 2]
+    u = np.float32(rig.K[0, 0]) * x[front] / z + np.float32(rig.K[0, 2])
+    v = np.float32(rig.K[1, 1]) * y[front] / z + np.float32(rig.K[1, 2])
     if splat == "nearest":
         corners = [(np.rint(u), np.rint(v))]
     else:
@@ -312,21 +318,25 @@ def forward_warp(
     targets, depths, keys = [], [], []
     for cu, cv in corners:
         inside = (cu >= 0) & (cu < w) & (cv >= 0) & (cv < h)
-        dist = np.minimum(np.hypot(cu - u, cv - v) * 8.0, 15.0).astype(np.int64)
-        targets.append((cv[inside] * w + cu[inside]).astype(np.int64))
+        du, dv = cu[inside] - u[inside], cv[inside] - v[inside]
+        # squared distance to the pixel centre (0 .. 2 px^2) in 16 bins
+        dist = np.minimum(du * du + dv * dv, np.float32(2.0)) * np.float32(7.5)
+        targets.append(cv[inside].astype(np.int32) * w + cu[inside].astype(np.int32))
         depths.append(z[inside])
-        keys.append((dist[inside] << SOURCE_BITS) | src[inside])
-    target, depth, key = (np.concatenate(x) for x in (targets, depths, keys))
-    nearest = np.full(h * w, np.inf)
+        keys.append((dist.astype(np.int32) << SOURCE_BITS) | src[inside])
+    target, depth, key = (np.concatenate(parts) for parts in (targets, depths, keys))
+    nearest = np.full(h * w, np.inf, dtype=np.float32)
     np.minimum.at(nearest, target, depth)
-    surface = depth <= nearest[target] * (1.0 + depth_tolerance)
-    empty = np.iinfo(np.int64).max
-    buffer = np.full(h * w, empty, dtype=np.int64)
+    surface = depth <= nearest[target] * np.float32(1.0 + depth_tolerance)
+    empty = np.iinfo(np.int32).max
+    buffer = np.full(h * w, empty, dtype=np.int32)
     np.minimum.at(buffer, target[surface], key[surface])
     reached = buffer != empty
     winner = buffer[reached] & ((1 << SOURCE_BITS) - 1)
     if sampling == "bilinear":
-        colours = _resample(image, rig, offset, np.flatnonzero(reached), cam[winner, 2])
+        colours = _resample(
+            image, rig, offset, np.flatnonzero(reached), _winner_depth(z, src, winner)
+        )
     else:
         colours = image.reshape(-1, image.shape[-1])[winner]
     out = np.zeros((h * w, image.shape[-1]), dtype=np.uint8)
@@ -336,22 +346,42 @@ def forward_warp(
     return out.reshape(h, w, -1), mask.reshape(h, w)
 
 
+def _to_target(points: np.ndarray, offset: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Source-frame points (3, N) in the target camera: R_sn^T (P - t_sn), written out per
+    component (a BLAS matrix product of (N, 3) by (3, 3) is slower, and its threads fight
+    the process's other work on a loaded machine)."""
+    r = offset.rotation.as_matrix().astype(np.float32)
+    d = [points[i] - np.float32(offset.position[i]) for i in range(3)]
+    return tuple(d[0] * r[0, j] + d[1] * r[1, j] + d[2] * r[2, j] for j in range(3))
+
+
+def _winner_depth(z: np.ndarray, src: np.ndarray, winner: np.ndarray) -> np.ndarray:
+    """Target-frame depth of the winning source pixels (``z`` is indexed like ``src``)."""
+    lookup = np.zeros(int(src[-1]) + 1 if src.size else 1, dtype=np.float32)
+    lookup[src] = z
+    return lookup[winner]
+
+
 def _resample(
     image: np.ndarray, rig: StereoRig, offset: Pose, pixels: np.ndarray, depth: np.ndarray
 ) -> np.ndarray:
     """Colours of target ``pixels`` (flat indices) at ``depth`` (target frame): their
     points mapped into the source camera, bilinear samples of ``image`` there."""
-    k = rig.K
-    u = (pixels % rig.width).astype(np.float64)
-    v = (pixels // rig.width).astype(np.float64)
-    cam = np.stack([(u - k[0, 2]) / k[0, 0] * depth, (v - k[1, 2]) / k[1, 1] * depth, depth], -1)
-    src = cam @ offset.rotation.as_matrix().T + offset.position  # T_sn applied to the points
-    map_x = (k[0, 0] * src[:, 0] / src[:, 2] + k[0, 2]).astype(np.float32)
-    map_y = (k[1, 1] * src[:, 1] / src[:, 2] + k[1, 2]).astype(np.float32)
-    sampled = cv2.remap(
-        image, map_x[None, :], map_y[None, :], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-    )
-    return sampled.reshape(-1, image.shape[-1])
+    k = rig.K.astype(np.float32)
+    u = (pixels % rig.width).astype(np.float32)
+    v = (pixels // rig.width).astype(np.float32)
+    cam = ((u - k[0, 2]) / k[0, 0] * depth, (v - k[1, 2]) / k[1, 1] * depth, depth)
+    r = offset.rotation.as_matrix().astype(np.float32)
+    t = offset.position.astype(np.float32)
+    # T_sn applied to the points: R_sn P + t_sn
+    x, y, z = (cam[0] * r[i, 0] + cam[1] * r[i, 1] + cam[2] * r[i, 2] + t[i] for i in range(3))
+    map_x = k[0, 0] * x / z + k[0, 2]
+    map_y = k[1, 1] * y / z + k[1, 2]
+    # remap takes maps of fewer than 32767 columns: lay the list out in rows
+    rows = -(-len(pixels) // REMAP_COLUMNS)
+    maps = [np.resize(m, rows * REMAP_COLUMNS).reshape(rows, REMAP_COLUMNS) for m in (map_x, map_y)]
+    sampled = cv2.remap(image, *maps, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return sampled.reshape(-1, image.shape[-1])[: len(pixels)]
 
 
 def offsets_for(source_id: str, count: int, cfg: dict[str, Any]) -> list[Pose]:
@@ -396,7 +426,7 @@ def synthesize_pair(
     if fraction < cfg["stereo"]["min_valid_fraction"]:
         return PairResult(fraction, [])
     depth = (rig.fx * rig.baseline) / fill_disparity(d, consistent)
-    points = rig.rays() * depth.reshape(-1, 1)
+    points = (rig.rays() * depth.reshape(-1, 1)).T.astype(np.float32)  # (3, H * W)
     measured = consistent.ravel()
     views: list[View | None] = []
     for offset in offsets:
