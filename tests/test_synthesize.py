@@ -210,6 +210,14 @@ def test_new_rows_have_exact_composed_poses_and_held_out_splits_are_untouched(tm
         for rel in a.images:
             assert (source / rel).read_bytes() == (out / rel).read_bytes()
     assert len(data.split("train")) == 3 + len(data.views)
+    # the pose list for the oracle renders: the new rows, as generate --poses reads them
+    from uwpose.synth.oracle import read_pose_list
+
+    ids, stamps, poses = read_pose_list(out / "nvs_poses.csv")
+    rows = [index[i] for i in ids]
+    assert ids == list(data.views.ids)
+    np.testing.assert_array_equal(poses[:, :3], data.manifest.positions[rows])
+    np.testing.assert_allclose(stamps, data.manifest.timestamps[rows], atol=1e-9)
     # the contract holds: a manifest pose that is not the composition is refused
     with open(out / "manifest.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))

@@ -71,6 +71,7 @@ SUMMARY_NAME = "synthesize.json"
 QUALITY_NAME = "quality.json"
 QUALITY_TABLE = "quality.csv"
 ORACLE_POSES = "poses.csv"
+POSE_LIST = "nvs_poses.csv"  # the new rows' poses, as `uwpose generate --poses` reads them
 # Mask codes: the pixel came from a left-right consistent disparity, from a filled-in one
 # (occlusions, the left band SGBM cannot search), or no source pixel reached it (inpainted).
 MASK_MEASURED, MASK_FILLED, MASK_HOLE = 255, 128, 0
@@ -629,6 +630,7 @@ def synthesize_dataset(
         }
         write_dataset(tmp, Manifest.concatenate([dataset.manifest, extra]), metadata)
         write_views(tmp / VIEWS_NAME, derived)
+        write_pose_list(tmp / POSE_LIST, extra)
         if oracle is not None:
             quality = measure_quality(load_dataset(tmp), Path(oracle))
             write_quality(tmp, quality)
@@ -638,6 +640,16 @@ def synthesize_dataset(
 
 
 # ----------------------------------------------------------------------------- quality
+
+
+def write_pose_list(path: Path, rows: Manifest) -> None:
+    """id, timestamp, px..qz of the new rows: the pose list for the oracle renders."""
+    with atomic_file(path) as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(["id", "timestamp", "px", "py", "pz", "qw", "qx", "qy", "qz"])
+        for i in range(len(rows)):
+            pose = [float(v) for v in (*rows.positions[i], *rows.quaternions[i])]
+            writer.writerow([rows.ids[i], f"{rows.timestamps[i]:.9f}", *map(repr, pose)])
 
 
 def read_oracle(oracle: Path) -> dict[str, Path]:
