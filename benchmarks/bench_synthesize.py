@@ -68,11 +68,11 @@ def main() -> int:
     pairs, rig = render_pairs(args.size, args.pairs)
     offsets = [offsets_for(f"bench{i}", k, cfg) for i in range(len(pairs))]
 
-    def run(encode: bool) -> tuple[float, int, int]:
-        best, made, rejected = np.inf, 0, 0
+    def run(encode: bool) -> tuple[float, float, int, int]:
+        best, cpu, made, rejected = np.inf, np.inf, 0, 0
         for _ in range(args.repeat):
             made = rejected = 0
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             for (left, right), offs in zip(pairs, offsets, strict=True):
                 for view in synthesize_pair(left, right, rig, offs, cfg).views:
                     if view is None:
@@ -83,28 +83,34 @@ def main() -> int:
                         cv2.imencode(".png", view.image, PNG_PARAMS)
                         cv2.imencode(".png", view.mask, PNG_PARAMS)
             best = min(best, time.perf_counter() - start)
-        return best, made, rejected
+            cpu = min(cpu, time.process_time() - start_cpu)
+        return best, cpu, made, rejected
 
     views = len(pairs) * k
     for encode in (False, True):
-        seconds, made, rejected = run(encode)
+        seconds, cpu, made, rejected = run(encode)
         label = "with PNG encoding" if encode else "in memory"
         print(
             f"synthesize {args.size}, {k} views/pair, {label}: {views / seconds:.1f} views/s "
-            f"({made} kept, {rejected} rejected for holes; {seconds / views * 1e3:.1f} ms/view)"
+            f"({made} kept, {rejected} rejected for holes; {seconds / views * 1e3:.1f} ms/view; "
+            f"CPU time {cpu / views * 1e3:.1f} ms/view, all threads)"
         )
     rng = np.random.default_rng(0)
     h, w = pairs[0][0].shape[:2]
     map_x = (np.arange(w)[None, :] + rng.uniform(-2, 2, (h, w))).astype(np.float32)
     map_y = (np.arange(h)[:, None] + rng.uniform(-2, 2, (h, w))).astype(np.float32)
-    best = np.inf
+    best, cpu = np.inf, np.inf
     for _ in range(args.repeat):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         for left, _ in pairs:
             for _ in range(k):
                 cv2.remap(left, map_x, map_y, cv2.INTER_LINEAR)
         best = min(best, time.perf_counter() - start)
-    print(f"reference cv2.remap {args.size}: {views / best:.1f} images/s")
+        cpu = min(cpu, time.process_time() - start_cpu)
+    print(
+        f"reference cv2.remap {args.size}: {views / best:.1f} images/s "
+        f"(CPU time {cpu / views * 1e3:.2f} ms/image)"
+    )
     return 0
 
 

@@ -417,3 +417,24 @@ def test_generate_poses_renders_the_recording_at_its_own_poses(tmp_path):
         side = cv2.imread(str(oracle / table[f"{ident}_side"]["image"]))
         assert image_quality.psnr(recorded, same) > 28
         assert image_quality.psnr(recorded, side) < image_quality.psnr(recorded, same) - 3
+
+
+def test_tum_pose_lists_are_read_scalar_last(tmp_path):
+    from uwpose.synth.oracle import read_pose_list
+    from uwpose.trajectory_io import read_tum, write_tum
+
+    poses = np.array([[0.1, 0.2, 0.3, *canonical_quat([0.9, 0.1, -0.2, 0.3])],
+                      [1.0, 2.0, 3.0, 1.0, 0.0, 0.0, 0.0]])  # fmt: skip
+    path = tmp_path / "poses.tum"
+    write_tum(path, np.array([1.5, 2.5]), poses)
+    stamps, back = read_tum(path)
+    np.testing.assert_allclose(stamps, [1.5, 2.5])
+    np.testing.assert_allclose(back, poses, atol=1e-9)
+    ids, stamps, listed = read_pose_list(path)
+    assert ids == ["000000", "000001"]
+    np.testing.assert_allclose(listed, poses, atol=1e-9)
+    path.write_text("1.0 2.0 3.0\n")
+    from uwpose.errors import InputError
+
+    with pytest.raises(InputError, match="line 1: expected 8 numbers"):
+        read_tum(path)
