@@ -75,7 +75,7 @@ POSE_LIST = "nvs_poses.csv"  # the new rows' poses, as `uwpose generate --poses`
 # Mask codes: the pixel came from a left-right consistent disparity, from a filled-in one
 # (occlusions, the left band SGBM cannot search), or no source pixel reached it (inpainted).
 MASK_MEASURED, MASK_FILLED, MASK_HOLE = 255, 128, 0
-PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 3]
+PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1]  # fastest zlib: 5 % larger than 3, 40 % less CPU
 REMAP_COLUMNS = 4096
 SOURCE_BITS = 27  # z-buffer key, int32: (distance bin: 4 bits, source pixel index)
 
