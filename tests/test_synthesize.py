@@ -282,9 +282,8 @@ def test_synthesis_is_deterministic_and_the_cli_runs_it(tmp_path, capsys):
     source = write_plane_dataset(tmp_path / "src", train=2)
     a, b = tmp_path / "a", tmp_path / "b"
     synthesize_dataset(source, a, ["stereo.min_depth_m=0.4"])
-    assert (
-        main(["synthesize", str(source), "--out", str(b), "--set", "stereo.min_depth_m=0.4"]) == 0
-    )
+    command = ["synthesize", str(source), "--out", str(b), "--set", "stereo.min_depth_m=0.4"]
+    assert main([*command, "--workers", "2"]) == 0  # a process pool: the same bytes
     for name in ("manifest.csv", "views.csv"):
         assert (a / name).read_bytes() == (b / name).read_bytes()
     files = sorted(p.relative_to(a) for p in (a / "images" / "nvs").rglob("*.png"))

@@ -18,10 +18,12 @@ from __future__ import annotations
 import csv
 import logging
 import math
+import multiprocessing
+import os
 import shutil
 import time
 import zlib
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -493,14 +495,58 @@ def _read(path: Path, rig: StereoRig) -> np.ndarray:
     return image
 
 
-def _write_png(path: Path, image: np.ndarray) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), image, PNG_PARAMS):
-        raise OSError(f"{path}: writing the PNG failed")
+_WORKER: dict[str, Any] = {}  # what the pair jobs read: set before the pool forks
+
+
+def _pair_job(i: int) -> tuple[int, list[tuple[bytes, bytes, float, float] | None] | None]:
+    """Synthesise the views of pair ``i`` and encode them (runs in a worker process or
+    in-process); None for a textureless pair, None per view rejected for holes."""
+    dataset, pairs, rig, cfg = (_WORKER[k] for k in ("dataset", "pairs", "rig", "cfg"))
+    left = _read(dataset.image_path(pairs.images[i]), rig)
+    right = _read(dataset.image_path(pairs.stereo_images[i]), rig)
+    offsets = offsets_for(str(pairs.ids[i]), int(cfg["views_per_pair"]), cfg)
+    result = synthesize_pair(left, right, rig, offsets, cfg)
+    if not result.views:
+        return i, None
+    encoded = []
+    for view in result.views:
+        if view is None:
+            encoded.append(None)
+            continue
+        image, mask = (_png(x) for x in (view.image, view.mask))
+        encoded.append((image, mask, view.hole_fraction, view.measured_fraction))
+    return i, encoded
+
+
+def _png(image: np.ndarray) -> bytes:
+    ok, data = cv2.imencode(".png", image, PNG_PARAMS)
+    if not ok:
+        raise OSError("encoding a PNG failed")
+    return data.tobytes()
+
+
+def _pair_results(count: int, workers: int) -> Iterator[tuple[int, Any]]:
+    """The pair jobs in order, in ``workers`` processes (fork: they inherit _WORKER)."""
+    if workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+        yield from map(_pair_job, range(count))
+        return
+    # OpenCV's thread pool does not survive fork: one thread per worker process instead
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with multiprocessing.get_context("fork").Pool(workers) as pool:
+            yield from pool.imap(_pair_job, range(count), chunksize=2)
+    finally:
+        cv2.setNumThreads(threads)
 
 
 def _synthesize_into(
-    tmp: Path, dataset: Dataset, cfg: dict[str, Any], counts: Counts, rejected: list[str]
+    tmp: Path,
+    dataset: Dataset,
+    cfg: dict[str, Any],
+    counts: Counts,
+    rejected: list[str],
+    workers: int = 1,
 ) -> tuple[Manifest, DerivedViews]:
     """Write the new images and masks under ``tmp``; returns their rows and views."""
     rig = stereo_rig(dataset)
@@ -511,48 +557,54 @@ def _synthesize_into(
     }
     views: dict[str, list] = {c: [] for c in ("ids", "source_ids", "positions", "quaternions")}
     extra: dict[str, list[str]] = {"hole_fraction": [], "measured_fraction": [], "mask": []}
-    for i in progress(range(len(pairs)), desc="synthesize", unit="pair"):
-        ident, sequence = str(pairs.ids[i]), str(pairs.sequences[i])
-        left = _read(dataset.image_path(pairs.images[i]), rig)
-        right = _read(dataset.image_path(pairs.stereo_images[i]), rig)
-        offsets = offsets_for(ident, k, cfg)
-        result = synthesize_pair(left, right, rig, offsets, cfg)
-        counts.pairs += 1
-        if not result.views:
-            counts.pairs_rejected_textureless += 1
-            rejected.append(ident)
-            continue
-        source = Pose(pairs.positions[i], pairs.quaternions[i])
-        for j, (offset, view) in enumerate(zip(offsets, result.views, strict=True)):
-            if view is None:
-                counts.views_rejected_holes += 1
+    _WORKER.update(dataset=dataset, pairs=pairs, rig=rig, cfg=cfg)
+    try:
+        results = progress(
+            _pair_results(len(pairs), workers), total=len(pairs), desc="synthesize", unit="pair"
+        )
+        for i, encoded in results:
+            ident, sequence = str(pairs.ids[i]), str(pairs.sequences[i])
+            counts.pairs += 1
+            if encoded is None:
+                counts.pairs_rejected_textureless += 1
+                rejected.append(ident)
                 continue
-            counts.views_made += 1
-            new_id = f"{ident}_nvs{j}"
-            image_rel = f"{IMAGE_FOLDER}/{sequence}/{new_id}.png"
-            mask_rel = f"{MASK_FOLDER}/{sequence}/{new_id}.png"
-            _write_png(tmp / image_rel, view.image)
-            _write_png(tmp / mask_rel, view.mask)
-            pose = source * offset
-            for key, value in (
-                ("ids", new_id),
-                ("timestamps", pairs.timestamps[i]),
-                ("images", image_rel),
-                ("positions", pose.position),
-                ("quaternions", pose.quaternion),
-                ("sequences", sequence),
-            ):
-                rows[key].append(value)
-            for key, value in (
-                ("ids", new_id),
-                ("source_ids", ident),
-                ("positions", offset.position),
-                ("quaternions", offset.quaternion),
-            ):
-                views[key].append(value)
-            extra["hole_fraction"].append(f"{view.hole_fraction:.6f}")
-            extra["measured_fraction"].append(f"{view.measured_fraction:.6f}")
-            extra["mask"].append(mask_rel)
+            source = Pose(pairs.positions[i], pairs.quaternions[i])
+            offsets = offsets_for(ident, k, cfg)
+            for j, (offset, view) in enumerate(zip(offsets, encoded, strict=True)):
+                if view is None:
+                    counts.views_rejected_holes += 1
+                    continue
+                counts.views_made += 1
+                image_png, mask_png, hole_fraction, measured_fraction = view
+                new_id = f"{ident}_nvs{j}"
+                image_rel = f"{IMAGE_FOLDER}/{sequence}/{new_id}.png"
+                mask_rel = f"{MASK_FOLDER}/{sequence}/{new_id}.png"
+                for rel, data in ((image_rel, image_png), (mask_rel, mask_png)):
+                    (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+                    (tmp / rel).write_bytes(data)
+                pose = source * offset
+                for key, value in (
+                    ("ids", new_id),
+                    ("timestamps", pairs.timestamps[i]),
+                    ("images", image_rel),
+                    ("positions", pose.position),
+                    ("quaternions", pose.quaternion),
+                    ("sequences", sequence),
+                ):
+                    rows[key].append(value)
+                for key, value in (
+                    ("ids", new_id),
+                    ("source_ids", ident),
+                    ("positions", offset.position),
+                    ("quaternions", offset.quaternion),
+                ):
+                    views[key].append(value)
+                extra["hole_fraction"].append(f"{hole_fraction:.6f}")
+                extra["measured_fraction"].append(f"{measured_fraction:.6f}")
+                extra["mask"].append(mask_rel)
+    finally:
+        _WORKER.clear()
     n = len(rows["ids"])
     manifest = Manifest(
         ids=np.array(rows["ids"], dtype=object),
@@ -580,9 +632,11 @@ def synthesize_dataset(
     overrides: Sequence[str] = (),
     name: str | None = None,
     oracle: str | Path | None = None,
+    workers: int = 1,
 ) -> tuple[Dataset, dict[str, Any]]:
     """Copy ``source`` and add its novel training views; returns the new dataset and the
-    summary (counts, seconds; quality medians when ``oracle`` is given)."""
+    summary (counts, seconds; quality medians when ``oracle`` is given). ``workers``
+    processes synthesise the pairs (the output does not depend on their number)."""
     started = time.perf_counter()
     cfg = settings(overrides)
     check_output_target(out, "--out")
@@ -600,7 +654,7 @@ def synthesize_dataset(
     with atomic_dir(out) as tmp:
         for entry in folders:
             shutil.copytree(entry, tmp / entry.name)
-        extra, derived = _synthesize_into(tmp, dataset, cfg, counts, rejected)
+        extra, derived = _synthesize_into(tmp, dataset, cfg, counts, rejected, workers)
         if not len(extra):
             raise DatasetError(
                 f"{dataset.root}: no view synthesised ({counts.pairs} pairs: "
@@ -616,6 +670,7 @@ def synthesize_dataset(
             "counts": counts.as_dict(),
             "rejected_pairs": rejected,
             "seconds": round(seconds, 3),
+            "workers": workers,
             "views_per_second": round(counts.views_made / max(seconds, 1e-9), 3),
         }
         metadata = dict(dataset.metadata)
@@ -756,6 +811,7 @@ def register(subparsers: Any) -> None:
         metavar="KEY=VALUE",
         help="override a key of conf/synthesize/default.yaml, e.g. views_per_pair=8 (repeatable)",
     )
+    parser.add_argument("--workers", type=int, default=0, help="processes (default: all cores)")
     parser.add_argument(
         "--oracle",
         type=Path,
@@ -766,7 +822,10 @@ def register(subparsers: Any) -> None:
 
 
 def _run(args: Any) -> int:
-    dataset, summary = synthesize_dataset(args.dataset, args.out, args.set, args.name, args.oracle)
+    workers = args.workers if args.workers > 0 else len(os.sched_getaffinity(0))
+    dataset, summary = synthesize_dataset(
+        args.dataset, args.out, args.set, args.name, args.oracle, workers
+    )
     c = summary["counts"]
     logger.info(
         f"synthesized {dataset.name} -> {args.out}: {c['views_made']} views from {c['pairs']} "
