@@ -5,7 +5,8 @@
 Renders ``--pairs`` stereo pairs of the tank1 scenario's training pass (the renderer of
 `uwpose generate`, sensor noise included), then times, per pair, what the stage does:
 SGBM disparity with the left-right check once, then ``views_per_pair`` views (forward
-warp, inpainting), with and without encoding each view and mask as PNG. For reference,
+warp, inpainting), with and without encoding each view and mask as PNG, in one process,
+then in one worker process per core as the stage runs by default. For reference,
 in the same run: cv2.remap (bilinear) of as many images of that size, the cheapest
 possible per-view warp. Target on the 2-core development machine: >= 20 views/s.
 """
@@ -13,6 +14,8 @@ possible per-view warp. Target on the 2-core development machine: >= 20 views/s.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
+import os
 import platform
 import time
 from pathlib import Path
@@ -56,6 +59,36 @@ def render_pairs(size: str, count: int) -> tuple[list[tuple[np.ndarray, np.ndarr
     return pairs, StereoRig(k.K, k.width, k.height, rig.baseline)
 
 
+_JOBS: dict = {}  # pairs, offsets, rig, cfg: inherited by the forked workers
+
+
+def _job(i: int) -> int:
+    """One pair as the stage's workers do it: synthesise, PNG-encode; views kept."""
+    left, right = _JOBS["pairs"][i]
+    views = synthesize_pair(left, right, _JOBS["rig"], _JOBS["offsets"][i], _JOBS["cfg"]).views
+    for view in views:
+        if view is not None:
+            cv2.imencode(".png", view.image, PNG_PARAMS)
+            cv2.imencode(".png", view.mask, PNG_PARAMS)
+    return sum(v is not None for v in views)
+
+
+def pooled(workers: int, repeat: int) -> float:
+    """Best wall time for all pairs in ``workers`` forked processes (one OpenCV thread each)."""
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        best = np.inf
+        with multiprocessing.get_context("fork").Pool(workers) as pool:
+            for _ in range(repeat):
+                start = time.perf_counter()
+                sum(pool.imap(_job, range(len(_JOBS["pairs"])), chunksize=2))
+                best = min(best, time.perf_counter() - start)
+        return best
+    finally:
+        cv2.setNumThreads(threads)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pairs", type=int, default=16)
@@ -95,6 +128,13 @@ def main() -> int:
             f"({made} kept, {rejected} rejected for holes; {seconds / views * 1e3:.1f} ms/view; "
             f"CPU time {cpu / views * 1e3:.1f} ms/view, all threads)"
         )
+    workers = len(os.sched_getaffinity(0))
+    _JOBS.update(pairs=pairs, offsets=offsets, rig=rig, cfg=cfg)
+    seconds = pooled(workers, args.repeat)
+    print(
+        f"synthesize {args.size}, {k} views/pair, with PNG encoding, {workers} worker "
+        f"processes (the stage's default): {views / seconds:.1f} views/s"
+    )
     rng = np.random.default_rng(0)
     h, w = pairs[0][0].shape[:2]
     map_x = (np.arange(w)[None, :] + rng.uniform(-2, 2, (h, w))).astype(np.float32)
