@@ -195,7 +195,13 @@ def stereo_rig(dataset: Dataset) -> StereoRig:
             f"(+b, 0, 0), got {pose.position.tolist()}, "
             f"{pose.quaternion.tolist()}"
         )
-    return StereoRig(k_left, int(left["width"]), int(left["height"]), b)
+    width, height = int(left["width"]), int(left["height"])
+    if width * height >= 1 << SOURCE_BITS:  # the z-buffer's packed keys hold pixel indices
+        raise DatasetError(
+            f"{where}, field 'cameras.left': {width}x{height} is more than "
+            f"{(1 << SOURCE_BITS) - 1} pixels, the most synthesize handles"
+        )
+    return StereoRig(k_left, width, height, b)
 
 
 # ----------------------------------------------------------------------------- disparity
