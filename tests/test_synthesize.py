@@ -437,3 +437,19 @@ def test_tum_pose_lists_are_read_scalar_last(tmp_path):
 
     with pytest.raises(InputError, match="line 1: expected 8 numbers"):
         read_tum(path)
+
+
+def test_an_unrectified_calibration_is_refused_before_any_work(tmp_path):
+    source = write_plane_dataset(tmp_path / "src", train=1)
+    meta = json.loads((source / "metadata.json").read_text())
+    meta["T_lr"]["quaternion"] = list(canonical_quat([0.999, 0.0, 0.04, 0.0]))
+    (source / "metadata.json").write_text(json.dumps(meta))
+    out = tmp_path / "nvs"
+    with pytest.raises(DatasetError, match="field 'T_lr': expected rotation identity"):
+        synthesize_dataset(source, out)
+    meta["T_lr"]["quaternion"] = [1.0, 0.0, 0.0, 0.0]
+    meta["cameras"]["right"]["K"][0][0] = F + 5
+    (source / "metadata.json").write_text(json.dumps(meta))
+    with pytest.raises(DatasetError, match="one K for both cameras"):
+        synthesize_dataset(source, out)
+    assert not out.exists()
