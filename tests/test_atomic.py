@@ -132,6 +132,7 @@ def test_read_only_folders_are_refused(tmp_path: Path) -> None:
     [
         ("ingest", ["{src}"]),
         ("augment", ["{src}"]),
+        ("synthesize", ["{src}"]),
         ("normalise", ["{src}"]),
         ("predict", ["--checkpoint", "{src}/model.ckpt", "{src}"]),
         ("export", ["--checkpoint", "{src}/model.ckpt", "--format", "onnx"]),

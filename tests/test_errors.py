@@ -59,6 +59,7 @@ def input_error(verb: str, tmp: Path) -> tuple[list[str], str]:
         ),
         "ingest": ([missing, "--out", tmp / "ds"], f"{missing}: source not found"),
         "augment": ([missing, "--out", tmp / "aug"], f"{missing}: dataset directory not found"),
+        "synthesize": ([missing, "--out", tmp / "nvs"], f"{missing}: dataset directory not found"),
         "normalise": ([missing, "--out", tmp / "n"], f"{missing}: dataset directory not found"),
         "baselines": (
             [missing, "--out", tmp / "b"],
