@@ -8,7 +8,7 @@ rejected and counted. New rows have the pose T_wc = T_wc_recorded * T_offset and
 provenance in views.csv (uwpose.dataset, "derived views"). Validation and test are copied
 untouched; the output is written whole or not at all.
 
-With ``--oracle DIR`` (``uwpose generate SCENARIO --poses OUT/views.csv --out DIR``, the
+With ``--oracle DIR`` (``uwpose generate SCENARIO --poses OUT/nvs_poses.csv --out DIR``, the
 renderer's own images at the same poses) the output also holds quality.json: PSNR and
 SSIM of the synthesised views against those renders.
 """
@@ -821,7 +821,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--oracle",
         type=Path,
-        help="renders of the same poses (`uwpose generate SCENARIO --poses OUT/views.csv`): "
+        help="renders of the same poses (`uwpose generate SCENARIO --poses OUT/nvs_poses.csv`): "
         "adds quality.json (PSNR, SSIM against them)",
     )
     parser.set_defaults(func=_run)
