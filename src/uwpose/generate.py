@@ -77,29 +77,25 @@ def register(subparsers: Any) -> None:
     parser.set_defaults(func=_run)
 
 
+def _render_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The recording's settings both a recording and oracle renders of it take."""
+    keys = ("frames", "seed", "water", "turbidity", "water_variation", "size", "baseline",
+            "caustics")  # fmt: skip
+    # This verb's --quiet keeps the summary line; `uwpose -q generate` hides it too.
+    log = (lambda message: None) if args.quiet else logger.info
+    return {**{key: getattr(args, key) for key in keys}, "log": log}
+
+
 def _run(args: argparse.Namespace) -> int:
     if args.poses is not None:
         return _run_poses(args)
     from uwpose.synth import generate
 
     workers = args.workers if args.workers > 0 else len(os.sched_getaffinity(0))
-    # This verb's --quiet keeps the summary line; `uwpose -q generate` hides it too.
-    log = (lambda message: None) if args.quiet else logger.info
     summary = generate(
-        args.scenario,
-        args.out,
-        frames=args.frames,
-        seed=args.seed,
-        water=args.water,
-        turbidity=args.turbidity,
-        water_variation=args.water_variation,
-        size=args.size,
-        baseline=args.baseline,
-        caustics=args.caustics,
-        workers=workers,
-        preview=not args.no_preview,
-        log=log,
-    )
+        args.scenario, args.out, workers=workers, preview=not args.no_preview,
+        **_render_settings(args),
+    )  # fmt: skip
     w, h = summary.size
     logger.info(
         f"generated {summary.scenario} -> {summary.out}: {summary.frames} stereo pairs at {w}x{h}, "
@@ -112,20 +108,6 @@ def _run(args: argparse.Namespace) -> int:
 def _run_poses(args: argparse.Namespace) -> int:
     from uwpose.synth.oracle import render_poses
 
-    log = (lambda message: None) if args.quiet else logger.info
-    count = render_poses(
-        args.scenario,
-        args.poses,
-        args.out,
-        frames=args.frames,
-        seed=args.seed,
-        water=args.water,
-        turbidity=args.turbidity,
-        water_variation=args.water_variation,
-        size=args.size,
-        baseline=args.baseline,
-        caustics=args.caustics,
-        log=log,
-    )
+    count = render_poses(args.scenario, args.poses, args.out, **_render_settings(args))
     logger.info(f"rendered {count} poses of {args.poses} ({args.scenario}) -> {args.out}")
     return 0

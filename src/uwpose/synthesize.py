@@ -41,7 +41,7 @@ from uwpose.atomic import (
     tree_size,
     write_json,
 )
-from uwpose.config import config_dir
+from uwpose.config import config_dir, settings_with_overrides
 from uwpose.dataset import (
     VIEWS_NAME,
     Dataset,
@@ -87,23 +87,8 @@ SOURCE_BITS = 27  # z-buffer key, int32: (distance bin: 4 bits, source pixel ind
 
 def settings(overrides: Sequence[str] = ()) -> dict[str, Any]:
     """conf/synthesize/default.yaml with ``KEY=VALUE`` overrides; a misspelt key is an error."""
-    from omegaconf import OmegaConf
-    from omegaconf.errors import OmegaConfBaseException
-
     path = config_dir() / "synthesize" / "default.yaml"
-    cfg = OmegaConf.load(path)
-    OmegaConf.set_struct(cfg, True)
-    bad = [o for o in overrides if "=" not in o]
-    if bad:
-        raise ConfigError(f"--set: expected KEY=VALUE, got {bad}")
-    try:
-        cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
-    except OmegaConfBaseException as exc:
-        raise ConfigError(
-            f"--set: unknown or invalid setting {getattr(exc, 'full_key', '')!r}; "
-            f"see {path} for the known keys"
-        ) from None
-    out = OmegaConf.to_container(cfg, resolve=True)
+    out = settings_with_overrides(path, overrides, "synthesize")
     _check_settings(out, path)
     return out
 
