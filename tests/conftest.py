@@ -16,6 +16,23 @@ from uwpose.geometry import canonical_quat
 BASELINE_M = 0.08
 
 
+def random_pose_manifest(rows: dict[str, list], rng: np.random.Generator) -> Manifest:
+    """Left-camera rows (``ids``, ``images``, ``stereo``, ``splits``; one sequence per
+    split) at random poses drawn from ``rng``, 0.1 s apart."""
+    n = len(rows["ids"])
+    return Manifest(
+        ids=np.array(rows["ids"], dtype=object),
+        timestamps=np.arange(n) * 0.1,
+        cameras=np.full(n, "left", dtype=object),
+        images=np.array(rows["images"], dtype=object),
+        positions=rng.uniform(-0.3, 0.3, size=(n, 3)),
+        quaternions=canonical_quat(rng.normal(size=(n, 4))),
+        splits=np.array(rows["splits"], dtype=object),
+        sequences=np.array(rows["splits"], dtype=object),
+        stereo_images=np.array(rows["stereo"], dtype=object),
+    )
+
+
 def write_toy_dataset(
     root: Path,
     counts: dict[str, int] | None = None,
@@ -40,18 +57,7 @@ def write_toy_dataset(
             rows["images"].append(f"images/left/{split}/{ident}.png")
             rows["stereo"].append(f"images/right/{split}/{ident}.png" if stereo else "")
             rows["splits"].append(split)
-    n = len(rows["ids"])
-    manifest = Manifest(
-        ids=np.array(rows["ids"], dtype=object),
-        timestamps=np.arange(n) * 0.1,
-        cameras=np.full(n, "left", dtype=object),
-        images=np.array(rows["images"], dtype=object),
-        positions=rng.uniform(-0.3, 0.3, size=(n, 3)),
-        quaternions=canonical_quat(rng.normal(size=(n, 4))),
-        splits=np.array(rows["splits"], dtype=object),
-        sequences=np.array(rows["splits"], dtype=object),
-        stereo_images=np.array(rows["stereo"], dtype=object),
-    )
+    manifest = random_pose_manifest(rows, rng)
     metadata = base_metadata(
         root.name,
         world_frame="toy world, z up",

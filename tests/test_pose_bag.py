@@ -169,14 +169,20 @@ def test_predict_on_a_bayer_bag_writes_the_mcap_beside_csv_and_tum(
     np.testing.assert_allclose(tum[:, 1:4], csv_poses[:, :3], atol=1e-8)
 
 
-def test_predict_mcap_stamps_images_by_index_and_refuses_bag_options_elsewhere(
-    tmp_path: Path, monkeypatch, capsys
-) -> None:
+def three_frames(tmp_path: Path, monkeypatch) -> Path:
+    """A folder of three 8 x 8 images, and uwpose.load answering with PixelModel."""
     monkeypatch.setattr(uwpose.inference, "load", lambda path: PixelModel(path, {}))
     folder = tmp_path / "frames"
     folder.mkdir()
     for i in range(3):
         cv2.imwrite(str(folder / f"a{i}.png"), np.full((8, 8, 3), 40 * i, np.uint8))
+    return folder
+
+
+def test_predict_mcap_stamps_images_by_index_and_refuses_bag_options_elsewhere(
+    tmp_path: Path, monkeypatch, capsys
+) -> None:
+    folder = three_frames(tmp_path, monkeypatch)
     out = tmp_path / "p.mcap"
     assert cli(["predict", "--checkpoint", "m.onnx", str(folder), "--out", str(out)]) == 0
     messages, _ = read_bag(tmp_path / "p")
@@ -193,11 +199,7 @@ def test_predict_mcap_stamps_images_by_index_and_refuses_bag_options_elsewhere(
 def test_a_bad_frame_leaves_the_bag_and_puts_the_poses_before_it_in_partial_files(
     tmp_path: Path, monkeypatch, capsys
 ) -> None:
-    monkeypatch.setattr(uwpose.inference, "load", lambda path: PixelModel(path, {}))
-    folder = tmp_path / "frames"
-    folder.mkdir()
-    for i in range(3):
-        cv2.imwrite(str(folder / f"a{i}.png"), np.full((8, 8, 3), 40 * i, np.uint8))
+    folder = three_frames(tmp_path, monkeypatch)
     out = tmp_path / "p.mcap"
     argv = ["predict", "--checkpoint", "m.onnx", str(folder), "--out", str(out)]
     assert cli(argv) == 0

@@ -18,9 +18,10 @@ import numpy as np
 import pytest
 from scipy.ndimage import correlate1d
 
+from conftest import random_pose_manifest
 from uwpose import image_quality
 from uwpose.cli import main
-from uwpose.dataset import DatasetError, Manifest, base_metadata, load_dataset, write_dataset
+from uwpose.dataset import DatasetError, base_metadata, load_dataset, write_dataset
 from uwpose.geometry import Pose, canonical_quat
 from uwpose.synthesize import (
     StereoRig,
@@ -91,18 +92,7 @@ def write_plane_dataset(
             rows["images"].append(f"images/left/{split}/{ident}.png")
             rows["stereo"].append(f"images/right/{split}/{ident}.png" if stereo else "")
             rows["splits"].append(split)
-    n = len(rows["ids"])
-    manifest = Manifest(
-        ids=np.array(rows["ids"], dtype=object),
-        timestamps=np.arange(n) * 0.1,
-        cameras=np.full(n, "left", dtype=object),
-        images=np.array(rows["images"], dtype=object),
-        positions=rng.uniform(-0.3, 0.3, size=(n, 3)),
-        quaternions=canonical_quat(rng.normal(size=(n, 4))),
-        splits=np.array(rows["splits"], dtype=object),
-        sequences=np.array(rows["splits"], dtype=object),
-        stereo_images=np.array(rows["stereo"], dtype=object),
-    )
+    manifest = random_pose_manifest(rows, rng)
     camera = {"width": W, "height": H, "K": K.tolist(), "distortion": [0.0] * 5}
     metadata = base_metadata(
         root.name,
