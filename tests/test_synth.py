@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import yaml
 from rosbags.highlevel import AnyReader
+from scipy.spatial.transform import Rotation
 
 from uwpose.cli import main
 from uwpose.geometry import Pose
@@ -685,3 +686,37 @@ def test_failure_while_writing_leaves_nothing(tmp_path: Path, monkeypatch) -> No
     with pytest.raises(OSError, match="disk full"):
         generate("tank1", tmp_path / "a" / "b" / "rec", frames=20, size="32x24", preview=False)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("scenario", ["tank1", "tank2", "simulator"])
+@pytest.mark.parametrize("frames", [200, 900, None])
+def test_every_pass_stays_within_the_vehicles_limits(scenario: str, frames: int | None) -> None:
+    """Peak speed, acceleration, turn rate and angular acceleration of the true motion (plan
+    plus wobble, finely sampled) stay within the scenario's limits, at demo and full frame
+    counts and for a recording far too short for its route: the IMU of a real ROV never
+    saw the 7 m/s^2 lane changes and the cusped yaw sweeps the plans once had."""
+    settings = resolve(scenario, frames=frames, seed=1)
+    traj = settings.spec.trajectory
+    dt = 0.005
+    for name, (motion, stamps) in build.plan_passes(settings).items():
+        t = np.arange(stamps[0], stamps[-1], int(dt * 1e9))
+        position, quaternion = motion.poses_at(t)
+        velocity = np.gradient(position, dt, axis=0)
+        accel = np.gradient(velocity, dt, axis=0)
+        rotation = Rotation.from_quat(quaternion, scalar_first=True)
+        rate = np.degrees((rotation[:-1].inv() * rotation[1:]).as_rotvec()) / dt
+        angular_accel = np.diff(rate, axis=0) / dt
+        peaks = [
+            np.linalg.norm(v, axis=1)[2:-2].max() for v in (velocity, accel, rate, angular_accel)
+        ]
+        limits = [
+            traj.max_speed_mps,
+            traj.max_accel_mps2,
+            traj.max_turn_rate_dps,
+            traj.max_angular_accel_dps2,
+        ]
+        # 10 % for the wobble on top of the plan (a few mm and tenths of a degree).
+        for peak, limit, what in zip(
+            peaks, limits, ["speed", "accel", "rate", "ang accel"], strict=True
+        ):
+            assert peak <= 1.1 * limit, f"{scenario} {name}: peak {what} {peak:.3g} > {limit}"

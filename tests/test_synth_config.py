@@ -257,7 +257,7 @@ def test_values_whose_old_code_default_disagreed_resolve_to_the_files(scenario: 
     assert (spec.png.filter, spec.png.strategy, spec.png.compression) == ("sub", "huffman_only", 1)
     assert spec.sensor.exposure_target == 0.75
     assert settings.water.g == 0.85 and settings.water.name == "clear"
-    speed = {"simulator": 0.5, "tank1": 0.25, "tank2": 0.25}[scenario]
+    speed = {"simulator": 0.6, "tank1": 0.4, "tank2": 0.4}[scenario]
     assert spec.trajectory.max_speed_mps == speed
     assert spec.trajectory.wobble.band_hz == {"simulator": (0.02, 0.2)}.get(scenario, (0.03, 0.3))
     if scenario == "tank2":

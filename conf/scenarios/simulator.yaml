@@ -13,8 +13,12 @@ trajectory:
   centre: [0.0, 0.0]
   radii: [1.0, 2.0]           # x and y semi-axes: the 2 x 4 m footprint
   pitch_deg: 12
-  max_speed_mps: 0.5          # a short recording of the route is taken at a lower frame rate
+  # The vehicle's limits (peaks, not means): a pass lasts as long as its route needs to
+  # stay within them; a short recording of a long route is taken at a lower frame rate.
+  max_speed_mps: 0.6
   max_turn_rate_dps: 30
+  max_accel_mps2: 0.3
+  max_angular_accel_dps2: 30
   wobble: {position_m: 0.01, angle_deg: 0.5, band_hz: [0.02, 0.2]}
   passes:
     train: {z: [0.4, 2.4], turns: 6, phase_deg: 0, radius_scale: 1.0, clockwise: false}

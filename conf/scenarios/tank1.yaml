@@ -14,8 +14,12 @@ trajectory:
   heading_deg: 0              # camera looks along +x, at the far wall
   pitch_deg: 15               # and a little down, to see the floor
   roll_deg: 0
-  max_speed_mps: 0.25          # a short recording of the route is taken at a lower frame rate
+  # The vehicle's limits (peaks, not means): a pass lasts as long as its route needs to
+  # stay within them; a short recording of a long route is taken at a lower frame rate.
+  max_speed_mps: 0.4
   max_turn_rate_dps: 30
+  max_accel_mps2: 0.3
+  max_angular_accel_dps2: 30
   wobble: {position_m: 0.004, angle_deg: 0.4, band_hz: [0.03, 0.3]}
   passes:
     train: {lanes: 9, lane_offset: 0.0, layers: [0.0, 0.5, 1.0]}

@@ -12,8 +12,12 @@ trajectory:
   points: [[0.0, 0.0, 0.45], [0.15, 0.22, 0.38], [0.15, -0.22, 0.52], [-0.15, -0.22, 0.4], [-0.15, 0.22, 0.5]]
   heading_deg: 0
   transit_fraction: 0.12      # share of each station's time spent moving to it
-  max_speed_mps: 0.25          # a short recording of the route is taken at a lower frame rate
+  # The vehicle's limits (peaks, not means): a pass lasts as long as its route needs to
+  # stay within them; a short recording of a long route is taken at a lower frame rate.
+  max_speed_mps: 0.4
   max_turn_rate_dps: 30
+  max_accel_mps2: 0.3
+  max_angular_accel_dps2: 30
   wobble: {position_m: 0.006, angle_deg: 0.6, band_hz: [0.03, 0.3]}
   passes:                     # yaw span, pitch and roll ranges (deg), sweep cycles and phase
     train: {yaw: [-80, 80], pitch: [0, 30], roll: [-8, 8], cycles: 2.0, phase: 0.0}

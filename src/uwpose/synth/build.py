@@ -18,7 +18,14 @@ from uwpose.synth.render import Renderer, Sensor, lighting_from_config
 from uwpose.synth.scene import Scene, build_scene
 from uwpose.synth.sensors import PassSensors, simulate_pass
 from uwpose.synth.settings import PASSES, Settings, load_scene, load_water
-from uwpose.synth.trajectory import PassMotion, TrajectoryError, Wobble, make_plan, tracking_noise
+from uwpose.synth.trajectory import (
+    Limits,
+    PassMotion,
+    TrajectoryError,
+    Wobble,
+    make_plan,
+    tracking_noise,
+)
 from uwpose.synth.water import Lamp, Water, with_particle_load
 
 SEED_TEXTURES, SEED_WOBBLE, SEED_TRACKING, SEED_SENSOR, SEED_PARTICLES, SEED_WATER = range(1, 7)
@@ -154,12 +161,7 @@ def plan_passes(settings: Settings) -> dict[str, tuple[PassMotion, np.ndarray]]:
             plan = make_plan(traj, name)
         except TrajectoryError as exc:
             raise ConfigError(f"scenario {settings.scenario!r}: {exc}") from None
-        length, turning = plan.extent()
-        duration = max(
-            (n - 1) / rate,
-            length / traj.max_speed_mps,
-            turning / traj.max_turn_rate_dps,
-        )
+        duration = max((n - 1) / rate, plan.min_duration(Limits.of(traj)))
         period_ns = int(round(duration * 1e6 / (n - 1))) * 1000  # whole microseconds
         stamps = t0 + np.arange(n, dtype=np.int64) * period_ns
         duration = (n - 1) * period_ns / 1e9

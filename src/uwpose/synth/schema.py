@@ -174,6 +174,8 @@ class Spiral:
     pitch_deg: float
     max_speed_mps: float
     max_turn_rate_dps: float
+    max_accel_mps2: float
+    max_angular_accel_dps2: float
     wobble: WobbleSpec
     passes: dict[str, SpiralPass]
 
@@ -202,6 +204,8 @@ class Lawnmower:
     roll_deg: float
     max_speed_mps: float
     max_turn_rate_dps: float
+    max_accel_mps2: float
+    max_angular_accel_dps2: float
     wobble: WobbleSpec
     passes: dict[str, LawnmowerPass]
 
@@ -224,6 +228,8 @@ class Sweeps:
     transit_fraction: float
     max_speed_mps: float
     max_turn_rate_dps: float
+    max_accel_mps2: float
+    max_angular_accel_dps2: float
     wobble: WobbleSpec
     passes: dict[str, SweepPass]
 

@@ -15,10 +15,15 @@ looking down, roll positive right side down). Splits never share a pass:
 - ``spiral`` (simulator): an elliptical spiral around the pipe axis, the camera facing
   the axis; passes differ in direction, phase, number of turns and radius.
 
-A pass lasts frames / camera rate, but never less than its route allows at the
-vehicle's top speed and turn rate (``max_speed_mps``, ``max_turn_rate_dps``): a short
-recording of a long route is taken at a lower frame rate instead of at an impossible
-speed (the pose topic keeps its own rate, so it still samples the motion finely).
+A pass lasts frames / camera rate, but never less than its route needs to stay within
+the vehicle's limits, as peaks: speed, acceleration, turn rate and angular acceleration
+(``max_speed_mps``, ``max_accel_mps2``, ``max_turn_rate_dps``, ``max_angular_accel_dps2``;
+``Plan.min_duration`` reads them off the plan's derivatives). A short recording of a long
+route is taken at a lower frame rate instead of at an impossible speed (the pose topic and
+the IMU keep their own rates, so they still sample the motion finely). The limits shape the
+plans too: each waypoint leg gets the time its length and turn need under them (a 5 cm
+lane change is not flown in a tenth of a long lane's time), and every ease and envelope
+has zero slope at its ends, so the IMU sees no step in velocity or turn rate.
 
 The true pose at any time comes from the plan plus a wobble (a sum of a few sinusoids
 with random frequencies and phases per degree of freedom, seeded): the recorded
@@ -57,11 +62,23 @@ class Plan:
     position: np.ndarray  # (K, 3)
     angles: np.ndarray  # (K, 3) yaw, pitch, roll (unwrapped)
 
-    def extent(self) -> tuple[float, float]:
-        """Path length (m) and total turning (deg, largest axis per step) of the plan."""
-        length = float(np.sum(np.linalg.norm(np.diff(self.position, axis=0), axis=1)))
-        turning = float(np.sum(np.max(np.abs(np.diff(self.angles, axis=0)), axis=1)))
-        return length, turning
+    def min_duration(self, limits: Limits) -> float:
+        """Shortest duration (s) at which the plan's peak speed, acceleration, turn rate and
+        angular acceleration stay within ``limits``: with t = s D, a d-th derivative in s
+        divided by D^d is the one in time. Turn rates are read as the rates of the three
+        angles (their norm): the body rate to first order at the tanks' small pitch and roll.
+        """
+        s = np.linspace(0.0, 1.0, 4 * len(self.s))
+        peak = [
+            float(np.linalg.norm(self._spline(s, nu)[:, cols], axis=1).max())
+            for nu, cols in ((1, slice(0, 3)), (2, slice(0, 3)), (1, slice(3, 6)), (2, slice(3, 6)))
+        ]
+        return max(
+            peak[0] / limits.speed,
+            np.sqrt(peak[1] / limits.accel),
+            peak[2] / limits.turn_rate,
+            np.sqrt(peak[3] / limits.angular_accel),
+        )
 
     @cached_property
     def _spline(self) -> CubicSpline:
@@ -82,20 +99,57 @@ class Plan:
         return values[..., :3], values[..., 3:]
 
 
+@dataclass(frozen=True)
+class Limits:
+    """The vehicle's peak speed (m/s), acceleration (m/s^2), turn rate (deg/s) and angular
+    acceleration (deg/s^2), from the trajectory config."""
+
+    speed: float
+    accel: float
+    turn_rate: float
+    angular_accel: float
+
+    @classmethod
+    def of(cls, cfg: Trajectory) -> Limits:
+        return cls(
+            cfg.max_speed_mps, cfg.max_accel_mps2, cfg.max_turn_rate_dps, cfg.max_angular_accel_dps2
+        )
+
+
+# Peak speed and peak acceleration of a leg of length d flown in time T with _ease:
+# EASE_SPEED d / T and EASE_ACCEL d / T^2 (15/8 and 10 / sqrt(3) for smootherstep).
+EASE_SPEED = 1.875
+EASE_ACCEL = 5.7735
+
+
 def _ease(x: np.ndarray) -> np.ndarray:
-    """Smoothstep: the vehicle slows into and out of every waypoint."""
-    return x * x * (3.0 - 2.0 * x)
+    """Smootherstep: the vehicle slows into and out of every waypoint with zero velocity
+    and zero acceleration at both ends (C2), so the IMU sees no step in specific force."""
+    return x * x * x * (x * (6.0 * x - 15.0) + 10.0)
 
 
-def waypoint_plan(
-    points: np.ndarray, angles: np.ndarray, lin_speed: float, ang_speed: float
-) -> Plan:
-    """Plan through waypoints (M, 3) with angles (M, 3); time per leg ~ its length."""
+def leg_durations(lengths: np.ndarray, turns: np.ndarray, limits: Limits) -> np.ndarray:
+    """Time (s) each eased leg needs for its length (m) and turn (deg) within ``limits``:
+    the speed bound grows with the length, the acceleration bound with its square root."""
+    return np.maximum.reduce(
+        [
+            EASE_SPEED * lengths / limits.speed,
+            np.sqrt(EASE_ACCEL * lengths / limits.accel),
+            EASE_SPEED * turns / limits.turn_rate,
+            np.sqrt(EASE_ACCEL * turns / limits.angular_accel),
+            np.full_like(lengths, 1e-6),
+        ]
+    )
+
+
+def waypoint_plan(points: np.ndarray, angles: np.ndarray, limits: Limits) -> Plan:
+    """Plan through waypoints (M, 3) with angles (M, 3); each leg takes the time it needs
+    under the vehicle's limits (``leg_durations``)."""
     if len(points) < 2:
         raise TrajectoryError("a path needs at least two waypoints")
-    leg = np.linalg.norm(np.diff(points, axis=0), axis=1) / lin_speed
-    turn = np.max(np.abs(np.diff(angles, axis=0)), axis=1) / ang_speed
-    cost = np.maximum(np.maximum(leg, turn), 1e-6)
+    lengths = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    turns = np.max(np.abs(np.diff(angles, axis=0)), axis=1)
+    cost = leg_durations(lengths, turns, limits)
     bounds = np.concatenate([[0.0], np.cumsum(cost)]) / np.sum(cost)
     s = np.linspace(0.0, 1.0, PLAN_SAMPLES)
     seg = np.clip(np.searchsorted(bounds, s, side="right") - 1, 0, len(points) - 2)
@@ -132,7 +186,7 @@ def lawnmower_plan(cfg: Lawnmower, pass_cfg: LawnmowerPass, where: str) -> Plan:
     points = np.array(points)
     heading = [cfg.heading_deg, cfg.pitch_deg, cfg.roll_deg]
     angles = np.tile(heading, (len(points), 1))
-    return waypoint_plan(points, angles, 1.0, 1.0)
+    return waypoint_plan(points, angles, Limits.of(cfg))
 
 
 def sweeps_plan(cfg: Sweeps, pass_cfg: SweepPass, where: str) -> Plan:
@@ -156,7 +210,9 @@ def sweeps_plan(cfg: Sweeps, pass_cfg: SweepPass, where: str) -> Plan:
         move = _ease(np.clip(tau / transit, 0, 1))[:, None]
         pos_all.append(previous * (1 - move) + station * move)
         sweep = np.clip((tau - transit) / (1 - transit), 0, 1)
-        envelope = np.sin(np.pi * sweep) ** 0.5  # start and end each sweep at the rest pose
+        # Start and end each sweep at the rest pose with zero turn rate (a square root of
+        # the sine here once gave the IMU cusps of hundreds of degrees per second).
+        envelope = np.sin(np.pi * sweep) ** 2
         yaw = (
             heading
             + 0.5 * (yaw_lo + yaw_hi)
