@@ -757,3 +757,42 @@ def test_training_logs_to_a_real_mlflow_server(floor: Path, tmp_path: Path) -> N
         assert run.data.tags["model"] == "posenet_googlenet"
         assert "val/position_median_m" in run.data.metrics
         assert (tmp_path / "server-artifacts").is_dir()  # artifacts went through the server
+
+
+def test_low_resolution_warm_up_trains_its_epochs_small_then_full_size(
+    floor: Path, tmp_path: Path
+) -> None:
+    """experiment=cpu224's warm-up: the first epochs see area-downscaled crops (the same
+    field of view), the rest and every validation batch the full crop."""
+    import lightning.pytorch as pl
+
+    from conftest import tiny_cfg
+    from uwpose.data.resolution import LowResolutionWarmup, downscale
+    from uwpose.errors import ConfigError
+    from uwpose.train import fit, prepare
+
+    seen: dict[str, set] = {"train": set(), "val": set()}
+
+    class Shapes(pl.Callback):
+        def on_train_batch_end(self, trainer, module, outputs, batch, batch_idx) -> None:
+            seen["train"].add((trainer.current_epoch, batch["image"].shape[-1]))
+
+        def on_validation_batch_start(self, trainer, module, batch, batch_idx, *_) -> None:
+            seen["val"].add(batch["image"].shape[-1])
+
+    warm = "{_target_:uwpose.data.resolution.LowResolutionWarmup,crop:16,epochs:2}"
+    prep = prepare(tiny_cfg(floor, "floor", tmp_path / "run", "trainer.max_epochs=3",
+                            f"+callbacks.low_resolution={warm}"))  # fmt: skip
+    assert any(isinstance(c, LowResolutionWarmup) for c in prep.trainer.callbacks)
+    prep.trainer.callbacks.append(Shapes())
+    fit(prep)
+    assert seen["train"] == {(0, 16), (1, 16), (2, 32)}
+    assert seen["val"] == {32}
+    # Area averaging: a 2 x 2 checkerboard of 0 and 200 halves to flat 100, uint8 kept.
+    i = torch.arange(8)
+    board = ((i[:, None] + i[None, :]) % 2 * 200).to(torch.uint8).expand(1, 3, 8, 8)
+    small = downscale(board, 4)
+    assert small.dtype == torch.uint8 and small.shape == (1, 3, 4, 4)
+    assert torch.all(small == 100)
+    with pytest.raises(ConfigError, match="low_resolution.crop: expected >= 8"):
+        LowResolutionWarmup(crop=4, epochs=1)
