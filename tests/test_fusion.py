@@ -601,8 +601,8 @@ def test_conf_fuse_holds_every_setting_and_unknown_keys_are_errors(tmp_path) -> 
             "accel_bias_std": 0.1,
         },
         "pose": {"position_std": 0.05, "orientation_std_deg": 1, "gate_probability": 0.997},
-        "depth": {"gate_probability": 0.997},
-        "dvl": {"gate_probability": None},
+        "depth": {"std": 0.01, "gate_probability": 0.997},
+        "dvl": {"std": 0.002, "gate_probability": None},
         "smooth": False,
     }
     with pytest.raises(ConfigError, match=r"fusion settings: imu.rate: unknown key"):
@@ -612,7 +612,12 @@ def test_conf_fuse_holds_every_setting_and_unknown_keys_are_errors(tmp_path) -> 
     for key, value, message in [
         ("smooth", "yes", "smooth: expected true or false"),
         ("gravity", [0, -9.81], "gravity: expected 3 numbers"),
-        ("depth", {"gate_probability": 1.5}, r"depth.gate_probability: expected a probability"),
+        (
+            "depth",
+            {"std": 0.01, "gate_probability": 1.5},
+            r"depth.gate_probability: expected a probability",
+        ),
+        ("dvl", {"gate_probability": None}, r"dvl.std: missing"),
         (
             "imu",
             {**tree["imu"], "gyro_noise_density": -1},

@@ -48,6 +48,7 @@ STAGES = (
     "uwpose.report",
     "uwpose.compare",
     "uwpose.turbidity",
+    "uwpose.fuse_stage",
     "uwpose.predict",
     "uwpose.export",
 )
@@ -66,7 +67,7 @@ CONTRACTS = (
     "uwpose.errors",
     "uwpose.export_format",
     "uwpose.extras",
-    "uwpose.fusion",  # the filter library (the lead's fuse stage and predict will share it)
+    "uwpose.fusion",  # the filter library: the fuse stage and predict --fuse share it
     "uwpose.geometry",
     "uwpose.hydra_callbacks",
     "uwpose.image_quality",
@@ -107,6 +108,7 @@ RUNTIME = (
     "uwpose.export",
     "uwpose.export_format",
     "uwpose.extras",
+    "uwpose.fuse_stage",
     "uwpose.fusion",  # numpy and scipy only: the filter runs on the vehicle install
     "uwpose.fusion.ekf",
     "uwpose.fusion.filter",

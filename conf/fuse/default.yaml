@@ -20,7 +20,10 @@ pose:                          # the regressor's poses
   orientation_std_deg: 1.0     # deg, likewise (isotropic)
   gate_probability: 0.997      # chi-square gate, 6 dof; null: use every pose
 depth:
+  std: 0.01                    # m, where the readings carry none (the dataset tables do not):
+                               # the simulated pressure noise, 1 cm of water
   gate_probability: 0.997      # 1 dof; null: use every reading
 dvl:
+  std: 0.002                   # m/s per axis, likewise (the simulated per-ping noise)
   gate_probability: 0.997      # 3 dof; null: use every reading
 smooth: false                  # also run the RTS smoother over the causal pass (offline)

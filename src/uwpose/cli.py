@@ -37,6 +37,7 @@ VERBS = {
     "report": "uwpose.report",
     "compare": "uwpose.compare",
     "turbidity": "uwpose.turbidity",
+    "fuse": "uwpose.fuse_stage",
     "predict": "uwpose.predict",
     "export": "uwpose.export",
 }

@@ -4,7 +4,9 @@
   view (x-y) and x, y, z, roll, pitch, yaw over time;
 - error_cdf.png: cumulative distribution of position and orientation error, the
   model beside its baselines;
-- error_time.png: position and orientation error over time.
+- error_time.png: position and orientation error over time;
+- trajectory-<sequence>.png of `uwpose fuse`: raw, fused and true trajectory with both
+  errors over time (``fusion_trajectory_figure``).
 
 Roll, pitch, yaw are ``uwpose.geometry.euler_rpy_deg`` (extrinsic x-y-z, degrees);
 the true angles are unwrapped and each prediction drawn within 180 degrees of its
@@ -21,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from uwpose.atomic import atomic_file
-from uwpose.geometry import euler_rpy_deg
+from uwpose.geometry import euler_rpy_deg, orientation_error_deg, position_error
 from uwpose.metrics import wrap_deg
 
 TRUE_STYLE = {"color": "black", "linewidth": 1.2, "label": "true"}
@@ -185,3 +187,71 @@ def write_all(
     )
     write_cdf_csv(out_dir / "error_cdf.csv", curves)
     return [out_dir / n for n in ("trajectory.png", "error_cdf.png", "error_time.png")]
+
+
+FUSED_STYLE = {"color": "tab:blue", "linewidth": 1.1, "label": "fused"}
+RAW_MARKER = {"marker": ".", "markersize": 2.5, "linestyle": "none", "color": "tab:red",
+              "label": "raw (regressor)"}  # fmt: skip
+
+
+def fusion_trajectory_figure(
+    path: str | os.PathLike,
+    timestamps: np.ndarray,
+    true_poses: np.ndarray,
+    raw_poses: np.ndarray,
+    fused_poses: np.ndarray,
+    title: str = "",
+    dpi: int = 120,
+) -> None:
+    """Raw, fused and true trajectory of one sequence (N, 7 each; NaN rows of the fused
+    poses are frames without a fused pose): the top view, x, y, z, roll, pitch, yaw and
+    both errors over time. The raw poses are dots (each frame on its own), the fused a
+    line (one estimate carried through time)."""
+    plt = pyplot()
+    t, order = relative_time(timestamps)
+    t, true_poses = t[order], true_poses[order]
+    raw_poses, fused_poses = raw_poses[order], fused_poses[order]
+    done = np.all(np.isfinite(fused_poses), axis=1)
+    rpy_true, rpy_raw = rpy_for_plot(true_poses[:, 3:7], raw_poses[:, 3:7])
+    rpy_fused = np.full_like(rpy_true, np.nan)
+    if done.any():
+        rpy_fused[done] = rpy_for_plot(true_poses[done, 3:7], fused_poses[done, 3:7])[1]
+    fig = plt.figure(figsize=(14, 9), layout="constrained")
+    grid = fig.add_gridspec(4, 3, width_ratios=[1.4, 1, 1])
+    top = fig.add_subplot(grid[:, 0])
+    top.plot(true_poses[:, 0], true_poses[:, 1], **TRUE_STYLE)
+    top.plot(raw_poses[:, 0], raw_poses[:, 1], **RAW_MARKER)
+    top.plot(fused_poses[:, 0], fused_poses[:, 1], **FUSED_STYLE)
+    top.set(xlabel="x (m)", ylabel="y (m)", title="top view", aspect="equal")
+    top.legend(loc="best", fontsize="small")
+    series = [
+        ("x (m)", true_poses[:, 0], raw_poses[:, 0], fused_poses[:, 0]),
+        ("roll (deg)", rpy_true[:, 0], rpy_raw[:, 0], rpy_fused[:, 0]),
+        ("y (m)", true_poses[:, 1], raw_poses[:, 1], fused_poses[:, 1]),
+        ("pitch (deg)", rpy_true[:, 1], rpy_raw[:, 1], rpy_fused[:, 1]),
+        ("z (m)", true_poses[:, 2], raw_poses[:, 2], fused_poses[:, 2]),
+        ("yaw (deg)", rpy_true[:, 2], rpy_raw[:, 2], rpy_fused[:, 2]),
+    ]
+    for i, (label, true, raw, fused) in enumerate(series):
+        ax = fig.add_subplot(grid[i // 2, 1 + i % 2])
+        ax.plot(t, true, **TRUE_STYLE)
+        ax.plot(t, raw, **RAW_MARKER)
+        ax.plot(t, fused, **FUSED_STYLE)
+        ax.set(ylabel=label)
+    errors = [
+        ("position error (m)", position_error, slice(0, 3)),
+        ("orientation error (deg)", orientation_error_deg, slice(3, 7)),
+    ]
+    for j, (label, error, part) in enumerate(errors):
+        ax = fig.add_subplot(grid[3, 1 + j])
+        raw_error = error(true_poses[:, part], raw_poses[:, part])
+        fused_error = np.full(len(t), np.nan)
+        if done.any():
+            fused_error[done] = error(true_poses[done, part], fused_poses[done, part])
+        ax.plot(t, raw_error, **RAW_MARKER)
+        ax.plot(t, fused_error, **FUSED_STYLE)
+        ax.set(ylabel=label, xlabel="time (s)", ylim=(0, None))
+        ax.grid(alpha=0.3)
+    fig.suptitle(title or "raw, fused and true trajectory")
+    save_figure(fig, path, dpi)
+    plt.close(fig)

@@ -53,6 +53,7 @@ class PoseUpdate:
 
 @dataclass(frozen=True)
 class Gate:
+    std: float  # the reading's standard deviation where the stream gives none (m, m/s)
     gate_probability: float | None  # chi-square gate; None: every reading is used
 
 
