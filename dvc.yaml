@@ -192,10 +192,11 @@ stages:
     outs:
       - models/${item.model}-${item.dataset}-seed${item.seed}
 
-  # Each model on both held-out passes, in one process (a Hydra multirun: the imports and
-  # start-up once): the test pass (inside the training envelope) into reports/eval, the
-  # unexplored pass (outside it) into reports/eval-unexplored; a dataset without an
-  # unexplored pass (your own recording) gets a metrics.json there that says so.
+  # Each model on the validation pass and both held-out passes, in one process (a Hydra
+  # multirun: the imports and start-up once): the test pass (inside the training envelope)
+  # into reports/eval, the unexplored pass (outside it) into reports/eval-unexplored; a
+  # dataset without an unexplored pass (your own recording) gets a metrics.json there that
+  # says so. The validation pass (reports/eval-val) is the fuse stage's covariance source.
   evaluate:
     matrix:
       model: ${models}
@@ -203,7 +204,7 @@ stages:
     cmd: >-
       uwpose evaluate -m checkpoint=models/${item.model}-${item.dataset}/best.ckpt
       data.name=${item.dataset} data.root=data/normalised/${item.dataset}
-      data.batch_size=${evaluate.batch_size} split=test,unexplored
+      data.batch_size=${evaluate.batch_size} split=val,test,unexplored
       skip_missing_split=[unexplored] baselines.dir=data/baselines/${item.dataset}
     deps:
       - models/${item.model}-${item.dataset}
@@ -240,6 +241,7 @@ stages:
       - reports/eval/${item.model}-${item.dataset}/true.tum
       - reports/eval/${item.model}-${item.dataset}/pred.tum
       - reports/eval-unexplored/${item.model}-${item.dataset}
+      - reports/eval-val/${item.model}-${item.dataset}
     plots:
       - reports/eval/${item.model}-${item.dataset}/error_cdf.csv:
           template: error_cdf    # .dvc/plots/error_cdf.json: one line per predictor
@@ -250,6 +252,46 @@ stages:
       - reports/eval/${item.model}-${item.dataset}/trajectory.png
       - reports/eval/${item.model}-${item.dataset}/error_cdf.png
       - reports/eval/${item.model}-${item.dataset}/error_time.png
+
+  # Each model's poses fused with the vehicle's IMU, depth and DVL (docs/fusion.md), causally
+  # as on the vehicle: the test pass into reports/fuse, the unexplored pass into
+  # reports/fuse-unexplored; each pose under its predicted covariance, or the one of the
+  # validation pass's residuals. A dataset without sensor tables, or a pass evaluate
+  # skipped, gets a metrics.json that says fusion was skipped and why.
+  fuse:
+    matrix:
+      model: ${models}
+      dataset: ${datasets}
+    cmd: >-
+      uwpose fuse data/datasets/${item.dataset}
+      --predictions reports/eval/${item.model}-${item.dataset}/predictions.csv
+      --val-predictions reports/eval-val/${item.model}-${item.dataset}/predictions.csv
+      --out reports/fuse/${item.model}-${item.dataset}
+      && uwpose fuse data/datasets/${item.dataset}
+      --predictions reports/eval-unexplored/${item.model}-${item.dataset}/predictions.csv
+      --val-predictions reports/eval-val/${item.model}-${item.dataset}/predictions.csv
+      --out reports/fuse-unexplored/${item.model}-${item.dataset}
+    deps:
+      - data/datasets/${item.dataset}
+      - reports/eval/${item.model}-${item.dataset}/predictions.csv
+      - reports/eval/${item.model}-${item.dataset}/metrics.json
+      - reports/eval-unexplored/${item.model}-${item.dataset}
+      - reports/eval-val/${item.model}-${item.dataset}
+      - src/uwpose/fuse_stage.py
+      - src/uwpose/fusion
+      - src/uwpose/__init__.py
+      - src/uwpose/atomic.py
+      - src/uwpose/config.py
+      - src/uwpose/dataset.py
+      - src/uwpose/errors.py
+      - src/uwpose/geometry.py
+      - src/uwpose/metrics.py
+      - src/uwpose/plots.py
+      - src/uwpose/trajectory_io.py
+      - conf/fuse/default.yaml
+    outs:
+      - reports/fuse/${item.model}-${item.dataset}
+      - reports/fuse-unexplored/${item.model}-${item.dataset}
 
   # The further seeds' models on the test pass: metrics for the report's seed spread.
   evaluate_seed:
@@ -296,11 +338,14 @@ stages:
   report:
     cmd: >-
       uwpose report --eval-dir reports/eval --unexplored-dir reports/eval-unexplored
+      --fuse-dir reports/fuse --fuse-unexplored-dir reports/fuse-unexplored
       --normalised-dir data/normalised --params params.yaml --out reports/results.md
       --metrics-out reports/metrics.json
     deps:
       - reports/eval
       - reports/eval-unexplored
+      - reports/fuse
+      - reports/fuse-unexplored
       - src/uwpose/report.py
       - src/uwpose/__init__.py
       - src/uwpose/atomic.py

@@ -319,3 +319,32 @@ def test_the_verb_runs_from_the_command_line(helix, tmp_path: Path, capsys) -> N
     assert metrics["smooth"] is True and metrics["gate_probability"]["dvl"] is None
     assert cli.main([*args, "--set", "pose.nope=1"]) == 2
     assert "--set pose.nope: unknown key" in capsys.readouterr().err
+
+
+def test_the_report_shows_fused_beside_raw(runs, tmp_path: Path) -> None:
+    from uwpose.report import write_report
+
+    fuse_dir, extra_dir = tmp_path / "fuse", tmp_path / "fuse-unexplored"
+    (fuse_dir / "posenet_googlenet-tank1").mkdir(parents=True)
+    write_json(fuse_dir / "posenet_googlenet-tank1" / "metrics.json", runs["causal"])
+    skipped = {"n": 0, "skipped": "data/datasets/tank1/metadata.json has no sensor tables"}
+    write_json(extra_dir / "posenet_googlenet-tank1" / "metrics.json", skipped)
+    out = tmp_path / "results.md"
+    write_report(tmp_path / "eval", out, datasets=["tank1", "tank2"],
+                 models=["posenet_googlenet"], fuse_dirs=(fuse_dir, extra_dir))  # fmt: skip
+    text = out.read_text()
+    section = text.split("## Fusion with the vehicle's sensors")[1].split("\n## ")[0]
+    row = next(line for line in section.splitlines() if line.startswith("| Tank 1 |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    raw, fused = runs["causal"]["raw"], runs["causal"]["fused"]
+    assert cells[2] == f"{raw['position_error_m']['median']:.3g} m, " + (
+        f"{raw['orientation_error_deg']['median']:.3g}°"
+    )
+    assert cells[3].startswith(f"{fused['position_error_m']['median']:.3g} m")
+    change = runs["causal"]["change_percent"]
+    p90 = (change["position_error_m"]["p90"], change["orientation_error_deg"]["p90"])
+    assert cells[4] == f"{p90[0]:+.0f} % / {p90[1]:+.0f} %" and p90[0] < 0
+    assert cells[5].startswith("no sensors") and "Tank 2" not in section
+    # Without fusion folders the section is left out.
+    write_report(tmp_path / "eval", out, datasets=["tank1"], models=["posenet_googlenet"])
+    assert "## Fusion" not in out.read_text()

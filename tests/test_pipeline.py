@@ -359,10 +359,11 @@ def test_remote_push_then_fresh_clone_pulls_and_reproduces_nothing(project, tmp_
 
 
 @pytest.mark.slow
-def test_exp_run_with_new_beta_reruns_only_train_evaluate_report(project):
+def test_exp_run_with_new_beta_reruns_only_train_evaluate_fuse_report(project):
     work, env = project
     out = run([DVC, "exp", "run", "--temp", "-n", "beta10", "-S", "train.beta=10"], work, env)
-    expected = {f"train@{c}" for c in CELLS} | {f"evaluate@{c}" for c in CELLS} | {"report"}
+    expected = {f"{stage}@{c}" for stage in ("train", "evaluate", "fuse") for c in CELLS}
+    expected |= {"report"}
     assert ran_stages(out.stdout) == expected
     rows = json.loads(run([DVC, "exp", "show", "--json"], work, env).stdout)
     exps = [e for row in rows for e in row.get("experiments") or []]

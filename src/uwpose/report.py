@@ -480,7 +480,86 @@ def _tracking_lines(results: Results) -> list[str]:
     ]
 
 
-def render(results: Results, out: Path, normalised_dir: Path | None, commit: str) -> str:
+# --- fusion with the vehicle's sensors (uwpose fuse: reports/fuse, reports/fuse-unexplored)
+
+FUSION_INTRO = (
+    "Each model's poses fused with the vehicle's IMU, depth sensor and DVL by `uwpose fuse` "
+    "(docs/fusion.md): causal, as on the vehicle, each pose under its predicted covariance or "
+    "that of the validation residuals, outliers gated by chi-square. Median position and "
+    "orientation error of the raw and the fused poses over the same frames, and the change "
+    "of the 90th percentile (position / orientation; negative: fusion lowered it)."
+)
+
+
+def read_fusion(folder: Path | None, name: str) -> dict[str, Any] | str | None:
+    """One fusion's metrics.json; the reason where fusion was skipped; None if absent or
+    unreadable."""
+    if folder is None:
+        return None
+    path = Path(folder) / name / "metrics.json"
+    try:
+        data = read_json(path)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict):
+        return None
+    if data.get("skipped"):
+        return "skipped"
+    try:
+        for block in ("raw", "fused"):
+            for key in ("position_error_m", "orientation_error_deg"):
+                float(data[block][key]["median"])
+        return data
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _medians(block: dict[str, Any]) -> str:
+    pos, ori = block["position_error_m"]["median"], block["orientation_error_deg"]["median"]
+    return f"{fmt(pos, 'm')}, {fmt(ori, 'deg')}"
+
+
+def _p90_change(data: dict[str, Any]) -> str:
+    change = data.get("change_percent") or {}
+    try:
+        pos, ori = (change[k]["p90"] for k in ("position_error_m", "orientation_error_deg"))
+        return f"{pos:+.0f} % / {ori:+.0f} %"
+    except (KeyError, TypeError):
+        return "?"
+
+
+def fusion_cells(data: dict[str, Any] | str | None) -> list[str]:
+    """Raw median, fused median, p90 change of one fusion (or why there is none)."""
+    if data is None:
+        return [NOT_RUN] * 3
+    if isinstance(data, str):
+        return ["no sensors or no such pass (fusion skipped)", "", ""]
+    return [_medians(data["raw"]), _medians(data["fused"]), _p90_change(data)]
+
+
+def fusion_lines(results: Results, fuse_dir: Path | None, unexplored_dir: Path | None) -> list[str]:
+    """The fusion table: per dataset and model, test and unexplored pass side by side."""
+    header = ["Dataset", "Model", "test raw", "test fused", "test p90 change"]
+    header += ["unexplored raw", "unexplored fused", "unexplored p90 change"]
+    rows = []
+    for dataset in results.datasets:
+        for model in results.models:
+            name = f"{model}-{dataset}"
+            test, extra = read_fusion(fuse_dir, name), read_fusion(unexplored_dir, name)
+            if test is None and extra is None:
+                continue
+            row = [results.label(dataset), _label(model, MODELS)]
+            rows.append(row + fusion_cells(test) + fusion_cells(extra))
+    return table(header, rows) if rows else ["_No fusion found._"]
+
+
+def render(
+    results: Results,
+    out: Path,
+    normalised_dir: Path | None,
+    commit: str,
+    fusion: list[str] | None = None,
+) -> str:
     lines = [
         "# uwpose results",
         "",
@@ -501,6 +580,11 @@ def render(results: Results, out: Path, normalised_dir: Path | None, commit: str
         "",
         *unexplored_lines(results),
         "",
+        *(
+            ["## Fusion with the vehicle's sensors", "", FUSION_INTRO, "", *fusion, ""]
+            if fusion
+            else []
+        ),
         "## Learning check (test pass)",
         "",
         "A model has learned its position when its median position error is below a "
@@ -598,12 +682,15 @@ def write_report(
     unexplored_dir: Path | None = None,
     seed: int | None = None,
     extra_seeds: Sequence[int] = (),
+    fuse_dirs: tuple[Path | None, Path | None] = (None, None),
 ) -> Results:
-    """Write results.md (and, if asked, the headline numbers as JSON for `dvc metrics`)."""
+    """Write results.md (and, if asked, the headline numbers as JSON for `dvc metrics`);
+    ``fuse_dirs``: the fusions of the test and the unexplored pass (uwpose fuse)."""
     results = load_results(
         eval_dir, datasets, models, labels, unexplored_dir, seed=seed, extra_seeds=extra_seeds
     )
-    text = render(results, out, normalised_dir, git_commit(project_root()))
+    fusion = fusion_lines(results, *fuse_dirs) if any(fuse_dirs) else None
+    text = render(results, out, normalised_dir, git_commit(project_root()), fusion)
     if metrics_out is not None:
         write_json(metrics_out, summary_metrics(results))
     with atomic_file(out) as handle:
@@ -667,6 +754,18 @@ def register(subparsers: Any) -> None:
         default=None,
         help="evaluations of the unexplored pass (dvc.yaml: reports/eval-unexplored)",
     )
+    parser.add_argument(
+        "--fuse-dir",
+        type=Path,
+        default=None,
+        help="fusions of the test pass (uwpose fuse; dvc.yaml: reports/fuse)",
+    )
+    parser.add_argument(
+        "--fuse-unexplored-dir",
+        type=Path,
+        default=None,
+        help="fusions of the unexplored pass (dvc.yaml: reports/fuse-unexplored)",
+    )
     parser.add_argument("--normalised-dir", type=Path, default=root / "data" / "normalised")
     parser.add_argument("--out", type=Path, default=root / "reports" / "results.md")
     parser.add_argument("--datasets", nargs="+", default=list(DATASETS), metavar="DATASET")
@@ -705,6 +804,7 @@ def _run(args: Any) -> int:
         args.unexplored_dir,
         seed,
         extra_seeds,
+        (args.fuse_dir, args.fuse_unexplored_dir),
     )
     cells = len(results.datasets) * len(results.models)
     logger.info(f"wrote {args.out}: {len(results.metrics)} of {cells} cells")
