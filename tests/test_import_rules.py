@@ -82,6 +82,7 @@ CONTRACTS = (
     "uwpose.pose_bag",
     "uwpose.rosbag_io",
     "uwpose.rundir",
+    "uwpose.sensor_bag",  # a bag's IMU, pressure, DVL and /tf_static for predict --fuse
     "uwpose.synth",
     "uwpose.tracking",
     "uwpose.trajectory_io",
@@ -130,6 +131,7 @@ RUNTIME = (
     "uwpose.predict",
     "uwpose.report",
     "uwpose.rosbag_io",
+    "uwpose.sensor_bag",
     "uwpose.synthesize",
     "uwpose.tracking",
     "uwpose.trajectory_io",
@@ -138,7 +140,7 @@ RUNTIME = (
 # What predict runs beside its own module (imported inside its functions).
 PREDICT_PATH = (
     "uwpose.predict", "uwpose.inference", "uwpose.pose_bag", "uwpose.rosbag_io",
-    "uwpose.trajectory_io",
+    "uwpose.trajectory_io", "uwpose.sensor_bag", "uwpose.fusion",
 )  # fmt: skip
 # pyproject.toml's base dependencies -> the module each installs.
 BASE_IMPORTS = {

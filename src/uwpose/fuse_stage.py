@@ -56,6 +56,7 @@ class Predictions:
     path: Path
     ids: list[str]
     timestamps: np.ndarray  # (N,) s
+    stamps_ns: np.ndarray  # (N,) the same, exact where the CSV has decimal seconds
     sequences: np.ndarray  # (N,) object
     truth: np.ndarray  # (N, 7) px py pz qw qx qy qz
     pred: np.ndarray  # (N, 7)
@@ -75,6 +76,15 @@ def _number(text: str, path: Path, line: int, column: str) -> float:
         raise DatasetError(f"{path}: line {line}, field '{column}': expected a finite number, "
                            f"got {text!r} (a missing frame is a missing row)")  # fmt: skip
     return value
+
+
+def _stamp_ns(text: str, seconds: float) -> int:
+    """Decimal seconds as integer nanoseconds, exactly (a float of 1.7e9 s keeps only
+    0.2 us: a frame at the first IMU stamp could fall before it); else from the float."""
+    whole, dot, frac = text.strip().partition(".")
+    if whole.isdigit() and (not dot or (frac.isdigit() and len(frac) <= 9)):
+        return int(whole) * 1_000_000_000 + int((frac + "000000000")[:9])
+    return round(seconds * 1e9)
 
 
 def read_predictions(path: Path) -> Predictions:
@@ -105,11 +115,14 @@ def read_predictions(path: Path) -> Predictions:
         row, col = (int(v[0]) for v in np.nonzero(std <= 0))
         raise DatasetError(f"{path}: line {row + 2}, field '{stds[col]}': expected a "
                            "standard deviation > 0")  # fmt: skip
+    seconds = [_number(row["timestamp"], path, i + 2, "timestamp") for i, row in enumerate(rows)]
     return Predictions(
         path=path,
         ids=[row["id"] for row in rows],
-        timestamps=np.array(
-            [_number(row["timestamp"], path, i + 2, "timestamp") for i, row in enumerate(rows)]
+        timestamps=np.array(seconds),
+        stamps_ns=np.array(
+            [_stamp_ns(row["timestamp"], t) for row, t in zip(rows, seconds, strict=True)],
+            dtype=np.int64,
         ),
         sequences=np.array([row["sequence"] for row in rows], dtype=object),
         truth=values[:, :7],
@@ -264,7 +277,7 @@ class Fused:
 
 
 def _check_increasing(preds: Predictions, rows: np.ndarray, sequence: str) -> None:
-    step = np.diff(preds.timestamps[rows])
+    step = np.diff(preds.stamps_ns[rows])
     if np.any(step <= 0):
         k = int(np.argmax(step <= 0)) + 1
         raise DatasetError(
@@ -296,7 +309,7 @@ def fuse_split(
         _check_increasing(preds, rows, sequence)
         streams = sequence_streams(dataset, sequence, settings)
         cov = covariance[rows] if covariance is not None and covariance.ndim == 3 else covariance
-        t = preds.timestamps[rows] - streams.t0_ns * 1e-9
+        t = (preds.stamps_ns[rows] - streams.t0_ns) * 1e-9
         try:
             pose_stream = fusion.PoseStream(t, preds.pred[rows, :3], preds.pred[rows, 3:], cov)
             result = fusion.fuse(streams.imu, pose_stream, settings, extrinsics,

@@ -50,6 +50,7 @@ class Frame:
 class FrameSource:
     frames: Iterator[Frame]
     total: int | None  # for the progress bar; None when unknown
+    topic: str | None = None  # a bag's image topic
 
 
 # --- frame sources ---------------------------------------------------------------------
@@ -140,7 +141,7 @@ def _bag(path: Path, topic: str | None) -> FrameSource:
                 image = _bag_image(msg, where)
                 yield Frame(f"{path.stem}_{index:06d}", stamp / 1e9, image, stamp)
 
-    return FrameSource(frames(), total)
+    return FrameSource(frames(), total, name)
 
 
 def open_frames(source: Path, topic: str | None = None) -> FrameSource:
@@ -243,6 +244,90 @@ def write_poses(
     return [paths["csv"], paths["tum"], *written]
 
 
+# --- fusion with the bag's IMU, depth and DVL (--fuse) ---------------------------------
+
+
+FUSED_HEADER = (*CSV_HEADER, "std_x_m", "std_y_m", "std_z_m", "std_rx_deg", "std_ry_deg",
+                "std_rz_deg", "gate")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class FuseOptions:
+    """--fuse: the filter's settings (conf/fuse/default.yaml) and where the bag's sensors
+    are (conf/fuse/bag.yaml), each with its KEY=VALUE overrides."""
+
+    filter_set: tuple[str, ...] = ()
+    sensor_set: tuple[str, ...] = ()
+
+
+def fused_paths(out: Path) -> dict[str, Path]:
+    """Where --fuse writes: ``poses.csv`` (or ``poses.mcap``) -> ``poses.fused.csv``, ``.tum``."""
+    stem = out.with_suffix("").name
+    return {k: out.with_name(f"{stem}.fused.{k}") for k in ("csv", "tum")}
+
+
+def _prepare_fusion(source: Path, options: FuseOptions):
+    """The settings, checked with the bag's topics before the model runs."""
+    from uwpose import fusion, sensor_bag
+    from uwpose.rosbag_io import BAG_FILES
+
+    if not (source.suffix in BAG_FILES or (source / "metadata.yaml").is_file()):
+        raise ConfigError(f"--fuse: {source} is not a bag; fusion needs the bag's IMU topic")
+    settings = fusion.load(list(options.filter_set))
+    if settings.smooth:
+        raise ConfigError("--fuse-set smooth=true: predict fuses causally, as on the vehicle; "
+                          "`uwpose fuse --smooth` smooths a dataset offline")  # fmt: skip
+    bag_settings = sensor_bag.load_settings(options.sensor_set)
+    sensor_bag.check_bag(source, bag_settings)
+    return settings, bag_settings
+
+
+def fuse_poses(source: Path, topic: str, poses: list, stamps: list[int], prepared) -> dict:
+    """The causal pass over the bag's sensors and the predicted poses: per frame the fused
+    pose (NaN before the filter starts), its standard deviations and the gate outcome."""
+    from uwpose import fusion, sensor_bag
+
+    settings, bag_settings = prepared
+    sensors = sensor_bag.read_sensors(source, topic, bag_settings, settings)
+    vectors = np.array([p.as_vector() for p in poses]).reshape(-1, 7)
+    t = (np.asarray(stamps, dtype=np.int64) - sensors.t0_ns) * 1e-9
+    try:
+        stream = fusion.PoseStream(t, vectors[:, :3], vectors[:, 3:])
+        result = fusion.fuse(sensors.imu, stream, settings, sensors.extrinsics,
+                             depth=sensors.depth, dvl=sensors.dvl)  # fmt: skip
+    except RecordingError as exc:
+        raise RecordingError(f"--fuse: {source}: {exc}") from None
+    n = len(poses)
+    fused, std = np.full((n, 7), np.nan), np.full((n, 6), np.nan)
+    gate = ["unfused"] * n
+    index, best = result.frame_index, result.filtered
+    fused[index] = np.concatenate([best.position, best.quaternion], axis=1)
+    diag = np.sqrt(np.diagonal(best.covariance, axis1=1, axis2=2))
+    std[index] = np.concatenate([diag[:, :3], np.degrees(diag[:, 3:])], axis=1)
+    for row, accepted in zip(index.tolist(), result.accepted.tolist(), strict=True):
+        gate[row] = "accepted" if accepted else "rejected"
+    logger.info(f"fused {len(index)} of {n} poses with {', '.join(sensors.topics.values())}; "
+                f"{gate.count('rejected')} gated out")  # fmt: skip
+    return {"poses": fused, "std": std, "gate": gate}
+
+
+def write_fused(out: Path, ids: list[str], poses: list, fused: dict) -> list[Path]:
+    from uwpose.trajectory_io import write_tum
+
+    paths = fused_paths(out)
+    done = np.array([g != "unfused" for g in fused["gate"]], dtype=bool)
+    with atomic_file(paths["csv"]) as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(FUSED_HEADER)
+        for i, (ident, pose) in enumerate(zip(ids, poses, strict=True)):
+            values = [*fused["poses"][i], *fused["std"][i]] if done[i] else [""] * 13
+            cells = [f"{v:.9g}" if done[i] else v for v in values]
+            writer.writerow([ident, f"{pose.timestamp:.9f}", *cells, fused["gate"][i]])
+        stamps = np.array([p.timestamp for p in poses], dtype=np.float64)
+        write_tum(paths["tum"], stamps[done], fused["poses"][done])
+    return list(paths.values())
+
+
 def partial_path(out: Path) -> Path:
     """Where an interrupted run's poses go: ``poses.csv`` -> ``poses.partial.csv``."""
     return out.with_name(f"{out.stem}.partial{out.suffix}")
@@ -268,9 +353,11 @@ def run_predict(
     topic: str | None = None,
     batch_size: int = 8,
     bag: dict[str, str] | None = None,
+    fuse: FuseOptions | None = None,
 ) -> int:
     """Predict and write; raises ValueError, ``out`` untouched, when a frame was bad.
-    ``bag``: the ``.mcap`` output's frame_id, pose_topic, path_topic (uwpose.pose_bag)."""
+    ``bag``: the ``.mcap`` output's frame_id, pose_topic, path_topic (uwpose.pose_bag).
+    ``fuse``: also fuse the poses with the bag's IMU, depth and DVL (``fused_paths``)."""
     from uwpose.inference import load
     from uwpose.pose_bag import check_topics
 
@@ -284,12 +371,20 @@ def run_predict(
         check_topics(**(bag or {}))  # before the model runs
     for key, path in paths.items():
         check_output_target(path, "--out", directory=key == "bag")
+    prepared = None
+    if fuse is not None:
+        prepared = _prepare_fusion(source, fuse)  # before the model runs
+        for path in fused_paths(out).values():
+            check_output_target(path, "--out", directory=False)
     predictor = load(model)
     frames = open_frames(source, topic)
     ids, stamps, poses, error = predict_frames(predictor, frames, batch_size)
     partial = partial_path(out)
     if error is None:
+        fused = fuse_poses(source, frames.topic, poses, stamps, prepared) if prepared else None
         written = write_poses(out, ids, poses, stamps, bag)
+        if fused is not None:
+            written += write_fused(out, ids, poses, fused)
         for stale in output_paths(partial).values():  # an earlier failed run's
             _remove(stale)
         logger.info(f"wrote {len(poses)} poses to {_listing(written)}")
@@ -335,6 +430,27 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--path-topic", help="the .mcap output's nav_msgs/Path topic (default: /uwpose/path)"
     )
+    parser.add_argument(
+        "--fuse",
+        action="store_true",
+        help="a bag with an IMU topic (and pressure, DVL): also fuse the poses with them "
+        "causally, as on the vehicle (docs/fusion.md) into OUT.fused.csv and OUT.fused.tum",
+    )
+    parser.add_argument(
+        "--fuse-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="with --fuse: override a key of conf/fuse/default.yaml (the filter), repeatable",
+    )
+    parser.add_argument(
+        "--sensor-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="with --fuse: override a key of conf/fuse/bag.yaml (topics, pressure conversion, "
+        "extrinsics), e.g. pressure.surface_z=0.92; repeatable",
+    )
     parser.set_defaults(func=_run)
 
 
@@ -342,5 +458,8 @@ def _run(args: Any) -> int:
     out = args.out or Path(f"{args.input.stem or args.input.name}_poses.csv")
     options = {k: getattr(args, k) for k in ("frame_id", "pose_topic", "path_topic")}
     bag = {k: v for k, v in options.items() if v is not None}
-    run_predict(args.checkpoint, args.input, out, args.topic, args.batch_size, bag)
+    if (args.fuse_set or args.sensor_set) and not args.fuse:
+        raise ConfigError("--fuse-set and --sensor-set: only with --fuse")
+    fuse = FuseOptions(tuple(args.fuse_set), tuple(args.sensor_set)) if args.fuse else None
+    run_predict(args.checkpoint, args.input, out, args.topic, args.batch_size, bag, fuse)
     return 0
