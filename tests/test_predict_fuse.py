@@ -55,7 +55,7 @@ class NoisyTruth:
     def predict_batch(self, images, timestamps):
         poses = []
         for t in timestamps:
-            true = self.truth[round(t * 1e9 / 1000) * 1000]  # the bag's stamps are whole us
+            true = self.truth[round(t * 1e9 / 1000) * 1000]  # ground_truth: whole us
             eps = math.radians(1.0) * self.rng.standard_normal(3)
             r = Rotation.from_rotvec(eps) * Rotation.from_quat(true[3:], scalar_first=True)
             p = true[:3] + 0.03 * self.rng.standard_normal(3)

@@ -303,7 +303,8 @@ def fuse_split(
     poses, filtered, std = np.full((n, 7), np.nan), np.full((n, 7), np.nan), np.full((n, 6), np.nan)
     gate: list[bool | None] = [None] * n
     counts: dict[str, dict[str, dict[str, int]]] = {}
-    kinds = {k for s in dataset.sensor_sequences() for k in dataset.sensors(s)}
+    tables = (dataset.metadata.get("sensors") or {}).get("tables") or {}
+    kinds = {kind for by_kind in tables.values() for kind in by_kind}
     extrinsics = extrinsics_of(dataset, kinds)
     for sequence, rows in _sequences(preds).items():
         _check_increasing(preds, rows, sequence)
@@ -521,7 +522,8 @@ def run_fuse(
         "depth": settings.depth.gate_probability,
         "dvl": settings.dvl.gate_probability,
     }
-    title = f"{base['model'] or 'predictions'} on {base['dataset']} ({base['split'] or '?'})"
+    title = f"{base['model'] or 'predictions'} on {base['dataset']}"
+    title += f" ({base['split']} pass)" if base["split"] else ""
     with atomic_dir(out) as tmp:
         _write_outputs(tmp, preds, fused, title, dpi if figures else None)
         write_json(tmp / "metrics.json", result)
