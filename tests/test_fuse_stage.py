@@ -348,3 +348,24 @@ def test_the_report_shows_fused_beside_raw(runs, tmp_path: Path) -> None:
     # Without fusion folders the section is left out.
     write_report(tmp_path / "eval", out, datasets=["tank1"], models=["posenet_googlenet"])
     assert "## Fusion" not in out.read_text()
+
+
+def test_a_gross_first_pose_is_not_a_start(helix, tmp_path: Path) -> None:
+    """The filter starts from a pose: one 0.5 m and 26 deg off would start it wrong, and
+    the gate would then reject the good poses after it. pose.start_check skips it."""
+    t = helix["t_test"]
+    truth = _truth(t)
+    pred, _ = _noisy(truth, seed=8)
+    pred[0] = _noisy(truth[:1], seed=1, outliers=1.0)[0][0]
+    path = write_predictions(tmp_path / "p.csv", t, truth, pred)
+    checked = run_fuse(helix["root"], path, tmp_path / "a", figures=False)
+    unchecked = run_fuse(helix["root"], path, tmp_path / "b", overrides=["pose.start_check=0"],
+                         figures=False)  # fmt: skip
+    assert checked["n_fused"] == len(t) - 1 and checked["counts"]["pose"]["skipped"] == 1
+    assert unchecked["n_fused"] == len(t)
+    assert checked["gated"]["pose"] <= 2 < 20 < unchecked["gated"]["pose"]
+    gate = [row["gate"] for row in csv.DictReader((tmp_path / "a" / "fused.csv").open())]
+    assert gate[0] == "unfused" and gate[1] == "accepted"
+    for key in ("position_error_m", "orientation_error_deg"):
+        assert checked["fused"][key]["p90"] < 0.3 * checked["raw"][key]["p90"]
+        assert checked["fused"][key]["p90"] < 0.5 * unchecked["fused"][key]["p90"]

@@ -600,7 +600,12 @@ def test_conf_fuse_holds_every_setting_and_unknown_keys_are_errors(tmp_path) -> 
             "gyro_bias_std": 0.01,
             "accel_bias_std": 0.1,
         },
-        "pose": {"position_std": 0.05, "orientation_std_deg": 1, "gate_probability": 0.997},
+        "pose": {
+            "position_std": 0.05,
+            "orientation_std_deg": 1,
+            "gate_probability": 0.997,
+            "start_check": 3,
+        },
         "depth": {"std": 0.01, "gate_probability": 0.997},
         "dvl": {"std": 0.002, "gate_probability": None},
         "smooth": False,

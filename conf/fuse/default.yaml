@@ -19,6 +19,9 @@ pose:                          # the regressor's poses
   position_std: 0.05           # m, when the pose stream carries no covariance
   orientation_std_deg: 1.0     # deg, likewise (isotropic)
   gate_probability: 0.997      # chi-square gate, 6 dof; null: use every pose
+  start_check: 3               # start at the first pose whose next 3 poses mostly (2 of 3)
+                               # pass the gate when the filter starts there (a gross error in
+                               # the first pose would start it wrong); 0: the first pose
 depth:
   std: 0.01                    # m, where the readings carry none (the dataset tables do not):
                                # the simulated pressure noise, 1 cm of water

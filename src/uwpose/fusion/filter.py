@@ -160,6 +160,7 @@ class _Run:
         self.accepted: list[bool] = []
         self.frame_epochs: list[int] = []
         self.outputs: list[tuple[NominalState, np.ndarray]] = []
+        self.first_pose = 0  # the pose to start from (``confirmed_start``)
 
     # -- start ---------------------------------------------------------------------------
 
@@ -297,7 +298,7 @@ class _Run:
                     raise ConfigError(f"initial state at {t!r} s: before the first IMU sample")
                 self.start_from_state(initial)
             elif self.ekf is None:
-                if kind == POSE and self.last_imu >= 0 and initial is None:
+                if kind == POSE and self.last_imu >= 0 and initial is None and i >= self.first_pose:
                     self.start_from_pose(i)
                 else:
                     self.counts[STREAMS[kind]]["skipped"] += 1
@@ -367,6 +368,49 @@ def _events(
     )
 
 
+def _until(stream, t: float):
+    """The rows of a stream stamped at or before ``t`` (None where none or no stream)."""
+    if stream is None:
+        return None
+    n = int(np.searchsorted(stream.t, t, side="right"))
+    if n == 0:
+        return None
+    fields = {f: getattr(stream, f) for f in stream.__dataclass_fields__}
+    return type(stream)(**{f: (v[:n] if np.ndim(v) and len(v) == len(stream.t) else v)
+                           for f, v in fields.items()})  # fmt: skip
+
+
+def confirmed_start(
+    imu: ImuStream,
+    poses: PoseStream,
+    settings: FusionSettings,
+    extrinsics: Extrinsics,
+    depth: DepthStream | None = None,
+    dvl: DvlStream | None = None,
+) -> int:
+    """The first pose (row) to start from whose next ``pose.start_check`` poses mostly pass
+    the gate when the filter starts there: a gross error in the first pose would start the
+    filter wrong and the gate would then reject the good poses after it. 0 where the check
+    or the pose gate is off, or no start is confirmed."""
+    k = settings.pose.start_check
+    if k == 0 or settings.pose.gate_probability is None:
+        return 0
+    candidates = np.flatnonzero(poses.t >= imu.t[0])
+    for i in candidates[: max(len(candidates) - k, 0)].tolist():
+        end = float(poses.t[i + k])
+        window = _until(poses, end)
+        run = _Run(settings, extrinsics, _until(imu, end), window, _until(depth, end),
+                   _until(dvl, end), keep_history=False)  # fmt: skip
+        run.first_pose = i
+        run.run(None)
+        if 2 * int(np.sum(run.accepted[1:])) > k:
+            return i
+        logger.info(
+            "the pose at %.3f s is not confirmed by the next %d: not a start", poses.t[i], k
+        )
+    return 0
+
+
 def fuse(
     imu: ImuStream,
     poses: PoseStream,
@@ -378,16 +422,21 @@ def fuse(
     initial: InitialState | None = None,
     smooth: bool | None = None,
 ) -> FusionResult:
-    """Fuse the streams causally; smooth too if ``smooth`` (default: ``settings.smooth``)."""
+    """Fuse the streams causally; smooth too if ``smooth`` (default: ``settings.smooth``).
+    Without ``initial``, the filter starts at ``confirmed_start``'s pose; the poses before
+    it are skipped (counted) and have no fused pose."""
+    extrinsics = extrinsics or Extrinsics()
     run = _Run(
         settings,
-        extrinsics or Extrinsics(),
+        extrinsics,
         imu,
         poses,
         depth,
         dvl,
         settings.smooth if smooth is None else smooth,
     )
+    if initial is None:
+        run.first_pose = confirmed_start(imu, poses, settings, extrinsics, depth, dvl)
     run.run(initial)
     result = run.result()
     logger.info(

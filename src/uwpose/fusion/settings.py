@@ -49,6 +49,7 @@ class PoseUpdate:
     position_std: float  # m, for a pose stream without covariance
     orientation_std_deg: float  # deg, likewise (isotropic)
     gate_probability: float | None  # chi-square gate (6 dof); None: every pose is used
+    start_check: int  # poses after a candidate start that must mostly pass the gate; 0: off
 
 
 @dataclass(frozen=True)
@@ -113,6 +114,10 @@ def _build(cls: type, values: Mapping[str, Any], where: str) -> Any:
         elif hint is bool:
             if not isinstance(value, bool):
                 raise ConfigError(f"{WHAT}: {key}: expected true or false, got {value!r}")
+            out[f.name] = value
+        elif hint is int:
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ConfigError(f"{WHAT}: {key}: expected a whole number >= 0, got {value!r}")
             out[f.name] = value
         elif f.name == "gate_probability":
             out[f.name] = _number(value, key, optional=True)
