@@ -12,7 +12,10 @@ files beside it (``poses.csv``, ``poses.tum``). All files are written whole or n
 all. A bad frame or a video that ends early stops the run: FILE is left
 as it was (a complete result from an earlier run stays), the poses of the frames
 before the problem go to FILE with ``.partial`` before its suffix (and its TUM
-file), the problem is reported, and the exit status is non-zero.
+file), the problem is reported, and the exit status is non-zero. ``--fuse`` (a bag
+input): the poses fused causally with the bag's IMU, pressure and DVL topics
+(uwpose.sensor_bag, uwpose.fusion) into ``poses.fused.csv`` and ``poses.fused.tum``
+beside FILE; the topics and settings are checked before the model runs.
 """
 
 from __future__ import annotations
