@@ -369,3 +369,27 @@ def test_a_gross_first_pose_is_not_a_start(helix, tmp_path: Path) -> None:
     for key in ("position_error_m", "orientation_error_deg"):
         assert checked["fused"][key]["p90"] < 0.3 * checked["raw"][key]["p90"]
         assert checked["fused"][key]["p90"] < 0.5 * unchecked["fused"][key]["p90"]
+
+
+def test_a_run_of_rejections_does_not_lock_the_filter_out(helix, tmp_path: Path) -> None:
+    """Started sure the vehicle stands still (velocity std 1 cm/s) while it moves at
+    0.6 m/s, the filter rejects the DVL, drifts, then rejects the poses and the depth too:
+    it never recovers. max_rejected_run forces a reading past the gate after a run of
+    rejections, and the filter comes back."""
+    t = helix["t_test"]
+    truth = _truth(t)
+    path = write_predictions(tmp_path / "p.csv", t, truth, _noisy(truth, seed=8)[0])
+    wrong = ["initial.velocity_std=0.01", "pose.position_std=0.03"]
+    never = [f"{s}.max_rejected_run=0" for s in ("pose", "depth", "dvl")]
+    locked = run_fuse(helix["root"], path, tmp_path / "a", overrides=[*wrong, *never],
+                      figures=False)  # fmt: skip
+    assert locked["gated"]["pose"] > 150 and locked["forced"] == {"pose": 0, "depth": 0, "dvl": 0}
+    assert locked["fused"]["position_error_m"]["median"] > 1.0  # metres: lost
+    back = run_fuse(helix["root"], path, tmp_path / "b", overrides=wrong, figures=False)
+    assert back["forced"]["dvl"] >= 1 and back["gated"]["pose"] < 40
+    assert (
+        back["fused"]["position_error_m"]["median"]
+        < 0.3 * back["raw"]["position_error_m"]["median"]
+    )
+    gate = [row["gate"] for row in csv.DictReader((tmp_path / "b" / "fused.csv").open())]
+    assert gate.count("forced") == back["forced"]["pose"] and gate[-1] == "accepted"

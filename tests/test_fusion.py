@@ -604,10 +604,11 @@ def test_conf_fuse_holds_every_setting_and_unknown_keys_are_errors(tmp_path) -> 
             "position_std": 0.05,
             "orientation_std_deg": 1,
             "gate_probability": 0.997,
+            "max_rejected_run": 5,
             "start_check": 3,
         },
-        "depth": {"std": 0.01, "gate_probability": 0.997},
-        "dvl": {"std": 0.002, "gate_probability": None},
+        "depth": {"std": 0.01, "gate_probability": 0.997, "max_rejected_run": 10},
+        "dvl": {"std": 0.002, "gate_probability": None, "max_rejected_run": 10},
         "smooth": False,
     }
     with pytest.raises(ConfigError, match=r"fusion settings: imu.rate: unknown key"):
@@ -619,10 +620,10 @@ def test_conf_fuse_holds_every_setting_and_unknown_keys_are_errors(tmp_path) -> 
         ("gravity", [0, -9.81], "gravity: expected 3 numbers"),
         (
             "depth",
-            {"std": 0.01, "gate_probability": 1.5},
+            {"std": 0.01, "gate_probability": 1.5, "max_rejected_run": 10},
             r"depth.gate_probability: expected a probability",
         ),
-        ("dvl", {"gate_probability": None}, r"dvl.std: missing"),
+        ("dvl", {"gate_probability": None, "max_rejected_run": 10}, r"dvl.std: missing"),
         (
             "imu",
             {**tree["imu"], "gyro_noise_density": -1},

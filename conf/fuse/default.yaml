@@ -19,6 +19,8 @@ pose:                          # the regressor's poses
   position_std: 0.05           # m, when the pose stream carries no covariance
   orientation_std_deg: 1.0     # deg, likewise (isotropic)
   gate_probability: 0.997      # chi-square gate, 6 dof; null: use every pose
+  max_rejected_run: 5          # after 5 poses in a row fail the gate the next is used without
+                               # it (a run of rejections: the filter is off, not the poses); 0: never
   start_check: 3               # start at the first pose whose next 3 poses mostly (2 of 3)
                                # pass the gate when the filter starts there (a gross error in
                                # the first pose would start it wrong); 0: the first pose
@@ -26,7 +28,9 @@ depth:
   std: 0.01                    # m, where the readings carry none (the dataset tables do not):
                                # the simulated pressure noise, 1 cm of water
   gate_probability: 0.997      # 1 dof; null: use every reading
+  max_rejected_run: 10         # likewise, 1 s of readings at 10 Hz
 dvl:
   std: 0.002                   # m/s per axis, likewise (the simulated per-ping noise)
   gate_probability: 0.997      # 3 dof; null: use every reading
+  max_rejected_run: 10         # likewise
 smooth: false                  # also run the RTS smoother over the causal pass (offline)

@@ -46,7 +46,7 @@ STD_COLUMNS = (
     "pred_std_rx_deg", "pred_std_ry_deg", "pred_std_rz_deg",
 )  # fmt: skip
 MIN_RESIDUALS = 12  # validation rows for a 6 x 6 residual covariance (21 unknowns, 6 each)
-GATE_NAMES = {True: "accepted", False: "rejected", None: "unfused"}
+UNFUSED = "unfused"  # the gate column of a frame before the filter started
 
 
 @dataclass(frozen=True)
@@ -271,7 +271,8 @@ class Fused:
 
     poses: np.ndarray  # (N, 7)
     std: np.ndarray  # (N, 6) m, deg: sqrt of the fused covariance's diagonal
-    gate: list[bool | None]  # per row: pose accepted, rejected, or not fused (before start)
+    gate: list[str]  # per row: accepted, rejected, forced (past the gate after a run of
+    # rejections, max_rejected_run) or unfused (before the filter started)
     filtered: np.ndarray  # (N, 7) the causal estimate (== poses unless smoothing)
     counts: dict[str, dict[str, dict[str, int]]]  # sequence -> stream -> used/rejected/skipped
 
@@ -301,7 +302,7 @@ def fuse_split(
 ) -> Fused:
     n = len(preds)
     poses, filtered, std = np.full((n, 7), np.nan), np.full((n, 7), np.nan), np.full((n, 6), np.nan)
-    gate: list[bool | None] = [None] * n
+    gate = [UNFUSED] * n
     counts: dict[str, dict[str, dict[str, int]]] = {}
     tables = (dataset.metadata.get("sensors") or {}).get("tables") or {}
     kinds = {kind for by_kind in tables.values() for kind in by_kind}
@@ -326,8 +327,11 @@ def fuse_split(
         )
         diag = np.sqrt(np.diagonal(best.covariance, axis1=1, axis2=2))
         std[index] = np.concatenate([diag[:, :3], np.degrees(diag[:, 3:])], axis=1)
-        for row, accepted in zip(index, result.accepted, strict=True):
-            gate[int(row)] = bool(accepted)
+        outcomes = zip(
+            index.tolist(), result.accepted.tolist(), result.forced.tolist(), strict=True
+        )
+        for row, accepted, forced in outcomes:
+            gate[row] = "forced" if forced else "accepted" if accepted else "rejected"
         counts[sequence] = {k: vars(v) for k, v in result.counts.items()}
         logger.info(f"{sequence}: {len(index)} of {len(rows)} poses fused, "
                     f"{int((~result.accepted).sum())} gated out")  # fmt: skip
@@ -366,7 +370,7 @@ def _change(raw: dict[str, Any], fused: dict[str, Any]) -> dict[str, dict[str, f
 def split_metrics(preds: Predictions, fused: Fused, smooth: bool) -> dict[str, Any]:
     """Raw and fused statistics over the frames that have a fused pose (the same frames
     for both), the change in %, and the gate counts."""
-    done = np.flatnonzero([g is not None for g in fused.gate])
+    done = np.flatnonzero([g != UNFUSED for g in fused.gate])
     truth = preds.truth[done]
     raw = _stats(_errors(truth, preds.pred[done]))
     out = _stats(_errors(truth, fused.poses[done]))
@@ -380,12 +384,14 @@ def split_metrics(preds: Predictions, fused: Fused, smooth: bool) -> dict[str, A
     }
     if smooth:
         result["filtered"] = _stats(_errors(truth, fused.filtered[done]))
-    total = {k: {"used": 0, "rejected": 0, "skipped": 0} for k in ("imu", "depth", "dvl", "pose")}
+    keys = ("used", "rejected", "skipped", "forced")
+    total = {k: dict.fromkeys(keys, 0) for k in ("imu", "depth", "dvl", "pose")}
     for by_stream in fused.counts.values():
         for stream, counts in by_stream.items():
             for key, value in counts.items():
                 total[stream][key] += value
     result["gated"] = {stream: total[stream]["rejected"] for stream in ("pose", "depth", "dvl")}
+    result["forced"] = {stream: total[stream]["forced"] for stream in ("pose", "depth", "dvl")}
     result["counts"] = total
     result["sequences"] = fused.counts
     return result
@@ -396,7 +402,7 @@ def _fmt(value: float) -> str:
 
 
 def write_fused_csv(path: Path, preds: Predictions, fused: Fused) -> None:
-    done = np.array([g is not None for g in fused.gate])
+    done = np.array([g != UNFUSED for g in fused.gate])
     fused_errors = np.full((len(preds), 2), np.nan)
     if done.any():
         errors = _errors(preds.truth[done], fused.poses[done])
@@ -416,7 +422,7 @@ def write_fused_csv(path: Path, preds: Predictions, fused: Fused) -> None:
             row += [
                 _fmt(raw.position_m[i]),
                 _fmt(raw.orientation_deg[i]),
-                GATE_NAMES[fused.gate[i]],
+                fused.gate[i],
             ]
             writer.writerow(row)
 
@@ -437,7 +443,7 @@ def _write_outputs(
     write_fused_csv(tmp / "fused.csv", preds, fused)
     groups = _sequences(preds)
     safe = _safe_names(list(groups))
-    done = np.array([g is not None for g in fused.gate])
+    done = np.array([g != UNFUSED for g in fused.gate])
     write_tum(tmp / "fused.tum", preds.timestamps[done], fused.poses[done])
     write_tum(tmp / "true.tum", preds.timestamps, preds.truth)
     for name, rows in groups.items():

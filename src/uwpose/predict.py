@@ -307,8 +307,9 @@ def fuse_poses(source: Path, topic: str, poses: list, stamps: list[int], prepare
     fused[index] = np.concatenate([best.position, best.quaternion], axis=1)
     diag = np.sqrt(np.diagonal(best.covariance, axis1=1, axis2=2))
     std[index] = np.concatenate([diag[:, :3], np.degrees(diag[:, 3:])], axis=1)
-    for row, accepted in zip(index.tolist(), result.accepted.tolist(), strict=True):
-        gate[row] = "accepted" if accepted else "rejected"
+    outcomes = zip(index.tolist(), result.accepted.tolist(), result.forced.tolist(), strict=True)
+    for row, accepted, forced in outcomes:
+        gate[row] = "forced" if forced else "accepted" if accepted else "rejected"
     logger.info(f"fused {len(index)} of {n} poses with {', '.join(sensors.topics.values())}; "
                 f"{gate.count('rejected')} gated out")  # fmt: skip
     return {"poses": fused, "std": std, "gate": gate}

@@ -93,9 +93,10 @@ class Trajectory:
 
 @dataclass(frozen=True)
 class StreamCounts:
-    used: int = 0
+    used: int = 0  # forced ones included
     rejected: int = 0  # failed the chi-square gate
     skipped: int = 0  # before the filter started
+    forced: int = 0  # used without the gate after a run of rejections (max_rejected_run)
 
 
 @dataclass(frozen=True)
@@ -105,6 +106,7 @@ class FusionResult:
     filtered: Trajectory  # the causal estimate
     smoothed: Trajectory | None  # the RTS estimate (settings.smooth or fuse(smooth=True))
     counts: dict[str, StreamCounts]  # per stream: imu, depth, dvl, pose
+    forced: np.ndarray | None = None  # (M,) bool: that frame's pose was forced past the gate
 
 
 def gate_threshold(probability: float | None, dof: int) -> float | None:
@@ -155,7 +157,19 @@ class _Run:
         self.ekf: ErrorStateEkf | None = None
         self.t = -math.inf
         self.last_imu = -1
-        self.counts = {name: {"used": 0, "rejected": 0, "skipped": 0} for name in STREAMS.values()}
+        self.counts = {
+            name: {"used": 0, "rejected": 0, "skipped": 0, "forced": 0} for name in STREAMS.values()
+        }
+        # A run of rejections means the filter, not the sensor, is off (a DVL that lost its
+        # lock would drop out, not lie): after max_rejected_run in a row, the next reading
+        # is used without the gate, so the filter cannot lock itself out for good.
+        self.max_run = {
+            POSE: settings.pose.max_rejected_run,
+            DEPTH: settings.depth.max_rejected_run,
+            DVL: settings.dvl.max_rejected_run,
+        }
+        self.rejected_run = {POSE: 0, DEPTH: 0, DVL: 0}
+        self.forced_frames: list[bool] = []
         self.frames: list[int] = []
         self.accepted: list[bool] = []
         self.frame_epochs: list[int] = []
@@ -244,8 +258,10 @@ class _Run:
             imu.accel[k] + w * (imu.accel[k + 1] - imu.accel[k]),
         )
 
-    def measure(self, kind: int, i: int) -> bool:
-        ekf, gate = self.ekf, self.gates[kind]
+    def measure(self, kind: int, i: int) -> tuple[bool, bool]:
+        """(accepted, forced): forced when the gate was lifted after a run of rejections."""
+        forced = 0 < self.max_run[kind] <= self.rejected_run[kind]
+        ekf, gate = self.ekf, None if forced else self.gates[kind]
         if kind == POSE:
             outcome = ekf.update_pose(
                 self.poses.position[i],
@@ -267,22 +283,28 @@ class _Run:
                 gate,
             )
         self.counts[STREAMS[kind]]["used" if outcome.accepted else "rejected"] += 1
-        return outcome.accepted
+        self.counts[STREAMS[kind]]["forced"] += int(forced)
+        self.rejected_run[kind] = 0 if outcome.accepted else self.rejected_run[kind] + 1
+        if forced:
+            logger.info("%s: %d readings in a row failed the gate; the next one is used without "
+                        "it", STREAMS[kind], self.max_run[kind])  # fmt: skip
+        return outcome.accepted, forced
 
     def event(self, kind: int, i: int, t: float) -> None:
         prior = self.ekf.state.copy() if self.keep_history else None
         prior_cov = self.ekf.covariance.copy() if self.keep_history else None
-        accepted = self.measure(kind, i)
+        accepted, forced = self.measure(kind, i)
         if self.keep_history and (accepted or kind == POSE):
             self.history.add(
                 t, prior, prior_cov, self.ekf.take_transition(), self.ekf.state, self.ekf.covariance
             )
         if kind == POSE:
-            self.record_frame(i, accepted)
+            self.record_frame(i, accepted, forced)
 
-    def record_frame(self, i: int, accepted: bool) -> None:
+    def record_frame(self, i: int, accepted: bool, forced: bool = False) -> None:
         self.frames.append(i)
         self.accepted.append(accepted)
+        self.forced_frames.append(forced)
         self.outputs.append((self.ekf.state.copy(), self.ekf.covariance.copy()))
         self.frame_epochs.append(len(self.history) - 1)
 
@@ -343,7 +365,12 @@ class _Run:
             )
         counts = {name: StreamCounts(**c) for name, c in self.counts.items()}
         return FusionResult(
-            np.array(self.frames, dtype=int), np.array(self.accepted), filtered, smoothed, counts
+            np.array(self.frames, dtype=int),
+            np.array(self.accepted),
+            filtered,
+            smoothed,
+            counts,
+            np.array(self.forced_frames, dtype=bool),
         )
 
 

@@ -49,6 +49,7 @@ class PoseUpdate:
     position_std: float  # m, for a pose stream without covariance
     orientation_std_deg: float  # deg, likewise (isotropic)
     gate_probability: float | None  # chi-square gate (6 dof); None: every pose is used
+    max_rejected_run: int  # after this many rejected in a row, the next is used ungated; 0: never
     start_check: int  # poses after a candidate start that must mostly pass the gate; 0: off
 
 
@@ -56,6 +57,7 @@ class PoseUpdate:
 class Gate:
     std: float  # the reading's standard deviation where the stream gives none (m, m/s)
     gate_probability: float | None  # chi-square gate; None: every reading is used
+    max_rejected_run: int  # after this many rejected in a row, the next is used ungated; 0: never
 
 
 @dataclass(frozen=True)
