@@ -48,6 +48,7 @@ STAGES = (
     "uwpose.report",
     "uwpose.compare",
     "uwpose.turbidity",
+    "uwpose.fuse_stage",
     "uwpose.predict",
     "uwpose.export",
 )
@@ -66,7 +67,7 @@ CONTRACTS = (
     "uwpose.errors",
     "uwpose.export_format",
     "uwpose.extras",
-    "uwpose.fusion",  # the filter library (the lead's fuse stage and predict will share it)
+    "uwpose.fusion",  # the filter library: the fuse stage and predict --fuse share it
     "uwpose.geometry",
     "uwpose.hydra_callbacks",
     "uwpose.image_quality",
@@ -81,6 +82,7 @@ CONTRACTS = (
     "uwpose.pose_bag",
     "uwpose.rosbag_io",
     "uwpose.rundir",
+    "uwpose.sensor_bag",  # a bag's IMU, pressure, DVL and /tf_static for predict --fuse
     "uwpose.synth",
     "uwpose.tracking",
     "uwpose.trajectory_io",
@@ -107,6 +109,7 @@ RUNTIME = (
     "uwpose.export",
     "uwpose.export_format",
     "uwpose.extras",
+    "uwpose.fuse_stage",
     "uwpose.fusion",  # numpy and scipy only: the filter runs on the vehicle install
     "uwpose.fusion.ekf",
     "uwpose.fusion.filter",
@@ -128,6 +131,7 @@ RUNTIME = (
     "uwpose.predict",
     "uwpose.report",
     "uwpose.rosbag_io",
+    "uwpose.sensor_bag",
     "uwpose.synthesize",
     "uwpose.tracking",
     "uwpose.trajectory_io",
@@ -136,7 +140,7 @@ RUNTIME = (
 # What predict runs beside its own module (imported inside its functions).
 PREDICT_PATH = (
     "uwpose.predict", "uwpose.inference", "uwpose.pose_bag", "uwpose.rosbag_io",
-    "uwpose.trajectory_io",
+    "uwpose.trajectory_io", "uwpose.sensor_bag", "uwpose.fusion",
 )  # fmt: skip
 # pyproject.toml's base dependencies -> the module each installs.
 BASE_IMPORTS = {
