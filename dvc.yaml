@@ -215,6 +215,7 @@ stages:
       - src/uwpose/metrics.py
       - src/uwpose/baselines.py
       - src/uwpose/plots.py
+      - src/uwpose/calibration.py
       - src/uwpose/models
       - src/uwpose/data
       - src/uwpose/__init__.py
@@ -239,6 +240,9 @@ stages:
       - reports/eval/${item.model}-${item.dataset}/predictions.csv
       - reports/eval/${item.model}-${item.dataset}/true.tum
       - reports/eval/${item.model}-${item.dataset}/pred.tum
+      # The predicted uncertainty against the errors (every preset predicts it).
+      - reports/eval/${item.model}-${item.dataset}/calibration.csv
+      - reports/eval/${item.model}-${item.dataset}/calibration.png
       - reports/eval-unexplored/${item.model}-${item.dataset}
     plots:
       - reports/eval/${item.model}-${item.dataset}/error_cdf.csv:
@@ -271,6 +275,7 @@ stages:
       - src/uwpose/metrics.py
       - src/uwpose/baselines.py
       - src/uwpose/plots.py
+      - src/uwpose/calibration.py
       - src/uwpose/models
       - src/uwpose/data
       - src/uwpose/__init__.py
@@ -302,6 +307,7 @@ stages:
       - reports/eval
       - reports/eval-unexplored
       - src/uwpose/report.py
+      - src/uwpose/calibration.py
       - src/uwpose/__init__.py
       - src/uwpose/atomic.py
       - src/uwpose/config.py

@@ -58,6 +58,7 @@ CONTRACTS = (
     "uwpose.atomic",
     "uwpose.baseline_format",
     "uwpose.baselines",
+    "uwpose.calibration",  # predicted uncertainty: columns and metrics
     "uwpose.checkpoint",
     "uwpose.config",
     "uwpose.data",
@@ -97,6 +98,7 @@ RUNTIME = (
     "uwpose.baseline_format",
     "uwpose.baselines",
     "uwpose.baselines_stage",
+    "uwpose.calibration",
     "uwpose.checkpoint",
     "uwpose.cli",
     "uwpose.compare",

@@ -104,7 +104,7 @@ def test_checkpoint_predictions_equal_evaluation(tank: dict[str, Path]) -> None:
     poses = _vectors(predictor.predict_batch(images))
     cfg = OmegaConf.create({"data": {"batch_size": 4, "num_workers": 0},
                             "timing": {"warmup_batches": 0}})  # fmt: skip
-    expected, _ = predict_split(
+    expected, _, _ = predict_split(
         predictor.model, tank["normalised"], "test", 6, cfg, torch.device("cpu")
     )
     np.testing.assert_allclose(poses[:, :3], expected[:, :3], rtol=0, atol=1e-6)

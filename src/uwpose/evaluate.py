@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from uwpose import baselines, log, metrics, plots, rundir
+from uwpose import baselines, calibration, log, metrics, plots, rundir
 from uwpose.atomic import atomic_dir, atomic_file, check_output_target, read_json, write_json
 from uwpose.baseline_format import read_baselines
 from uwpose.checkpoint import CROP, DATASET, SOURCE_FINGERPRINT, check_normalisation, load_model
@@ -61,8 +61,9 @@ def _numpy(value: Any) -> np.ndarray:
 
 def predict_split(
     model, root: Path, split: str, n: int, cfg: DictConfig, device
-) -> tuple[np.ndarray, float]:
-    """(N, 7) metric predictions in split row order, and inference ms per image."""
+) -> tuple[np.ndarray, float, np.ndarray | None]:
+    """(N, 7) metric predictions in split row order, inference ms per image, and the
+    (N, 6) calibrated standard deviations (m, rad; None: the model predicts none)."""
     import torch
 
     from uwpose.data import PoseDataModule
@@ -72,6 +73,7 @@ def predict_split(
         str(root), crop=crop, batch_size=cfg.data.batch_size, num_workers=cfg.data.num_workers
     )
     predictions = np.full((n, 7), np.nan)
+    stds = np.full((n, 6), np.nan) if model.has_uncertainty else None
     seen = np.zeros(n, dtype=bool)
     timed_s, timed_images, total_s = 0.0, 0, 0.0
     model.eval()
@@ -82,7 +84,7 @@ def predict_split(
         for batch_index, batch in enumerate(batches):
             images = batch["image"].to(device)
             start = time.perf_counter()
-            position, quaternion = model.predict_metric(images)
+            position, quaternion, std = model.predict_metric_std(images)
             if device.type == "cuda":
                 torch.cuda.synchronize(device)
             elapsed = time.perf_counter() - start
@@ -91,12 +93,14 @@ def predict_split(
                 timed_s, timed_images = timed_s + elapsed, timed_images + len(images)
             index = _numpy(batch["index"]).astype(np.int64)
             predictions[index] = np.concatenate([_numpy(position), _numpy(quaternion)], axis=1)
+            if stds is not None:
+                stds[index] = _numpy(std)
             seen[index] = True
     if not seen.all():
         raise RuntimeError(f"data loader for split {split!r} left {int((~seen).sum())} rows out")
     if timed_images == 0:  # no batch after the warm-up: time them all rather than none
         timed_s, timed_images = total_s, n
-    return predictions, 1000.0 * timed_s / timed_images
+    return predictions, 1000.0 * timed_s / timed_images, stds
 
 
 def run_baselines(
@@ -124,11 +128,16 @@ def write_predictions(
     pred: np.ndarray,
     errors: metrics.PoseErrors,
     nn_ids: list[str] | None,
+    std: np.ndarray | None = None,
 ) -> None:
+    """``std``: (N, 6) calibrated standard deviations (m, rad), written as
+    calibration.STD_COLUMNS (m, deg) when the model predicts them."""
     header = ["id", "timestamp", "sequence"]
     header += [f"true_{c}" for c in POSE_COLUMNS] + [f"pred_{c}" for c in POSE_COLUMNS]
     header += ["position_error_m", "orientation_error_deg"]
+    header += list(calibration.STD_COLUMNS) if std is not None else []
     header += ["nn_train_id"] if nn_ids is not None else []
+    std_columns = calibration.std_to_columns(std) if std is not None else None
     with atomic_file(path) as handle:
         writer = csv.writer(handle, lineterminator="\n")
         writer.writerow(header)
@@ -136,6 +145,7 @@ def write_predictions(
             row = [frame["id"], frame["timestamp"], frame.get("sequence", "")]
             row += [f"{v:.9g}" for v in (*truth[i], *pred[i])]
             row += [f"{errors.position_m[i]:.9g}", f"{errors.orientation_deg[i]:.9g}"]
+            row += [f"{v:.9g}" for v in std_columns[i]] if std_columns is not None else []
             row += [nn_ids[i]] if nn_ids is not None else []
             writer.writerow(row)
 
@@ -292,14 +302,31 @@ def _load_checked(cfg: DictConfig) -> tuple[Path, NormalisedData, Any, Any]:
     return checkpoint, data, model, device
 
 
+def calibration_result(model, truth: np.ndarray, pred: np.ndarray, std: np.ndarray) -> dict:
+    """metrics.json's ``calibration`` block: the predicted uncertainty against the errors."""
+    residual = calibration.residuals(truth[:, :3], truth[:, 3:7], pred[:, :3], pred[:, 3:7])
+    record = model.calibration or {}
+    if not record:
+        logger.warning("the checkpoint holds no validation variance scales: raw variances")
+    return calibration.calibration_report(residual, std, record.get("variance_scale"))
+
+
 def _write_outputs(
     out_dir: Path, cfg: DictConfig, result: dict, split: NormalisedSplit, pred: np.ndarray,
     errors: metrics.PoseErrors, curves: dict, nn_ids: list[str] | None, summary: dict | None,
+    std: np.ndarray | None = None,
 ) -> None:  # fmt: skip
     title = f"{result['model']} on {result['dataset']} ({result['split']})"
     with atomic_dir(out_dir) as tmp:
         write_json(tmp / "metrics.json", _json_safe(result))
-        write_predictions(tmp / "predictions.csv", split.frames, split.poses, pred, errors, nn_ids)
+        write_predictions(
+            tmp / "predictions.csv", split.frames, split.poses, pred, errors, nn_ids, std
+        )
+        if "calibration" in result:
+            plots.write_calibration_csv(tmp / "calibration.csv", result["calibration"])
+            plots.calibration_figure(
+                tmp / "calibration.png", result["calibration"], title, cfg.plots.dpi
+            )
         write_tum(tmp / "true.tum", split.timestamps, split.poses)
         write_tum(tmp / "pred.tum", split.timestamps, pred)
         for name, rows in sequence_rows(split.frames).items():
@@ -359,7 +386,7 @@ def run_evaluate(cfg: DictConfig) -> dict[str, Any]:
         return _skip_missing(cfg, data, _out_dir(cfg, name))
     split = data.split(cfg.split)
     ids = [f["id"] for f in split.frames]
-    pred, ms_per_image = predict_split(model, data.root, cfg.split, len(split), cfg, device)
+    pred, ms_per_image, std = predict_split(model, data.root, cfg.split, len(split), cfg, device)
     errors = _errors(split.poses, pred, ids)  # raises on a NaN or zero prediction
     pred[:, 3:7] = canonical_quat(pred[:, 3:7])
     thresholds = OmegaConf.to_container(cfg.metrics.thresholds)
@@ -377,11 +404,15 @@ def run_evaluate(cfg: DictConfig) -> dict[str, Any]:
         "inference_ms_per_image": ms_per_image,
         "inference": _inference_info(device, cfg),
     }
+    if std is not None:
+        result["calibration"] = calibration_result(model, split.poses, pred, std)
     curves = {name: (errors.position_m, errors.orientation_deg)}
     nn_ids = None
     if cfg.baselines.enabled:
         result["baselines"], nn_ids = _baseline_results(data, split, cfg, thresholds, curves)
-    _write_outputs(_out_dir(cfg, name), cfg, result, split, pred, errors, curves, nn_ids, summary)
+    _write_outputs(
+        _out_dir(cfg, name), cfg, result, split, pred, errors, curves, nn_ids, summary, std
+    )
     if cfg.mlflow.enabled and not _run_id(summary):
         logger.warning(f"no MLflow run in a train_summary.json beside {checkpoint}; "
                        "metrics not logged to MLflow")  # fmt: skip

@@ -51,9 +51,16 @@ ONNX_ADVICE = "; or use an ONNX export of it (`uwpose export --format onnx` wher
 
 @dataclass(frozen=True)
 class Pose(geometry.Pose):
-    """A predicted camera-to-world pose T_wc: position (m), quaternion w-first, w >= 0."""
+    """A predicted camera-to-world pose T_wc: position (m), quaternion w-first, w >= 0.
+
+    ``std``: (6,) calibrated standard deviations of its error, position x y z in the
+    world frame (m) and rotation vector x y z in the world frame, R_pred = Exp(eps)
+    R_true (rad), a diagonal covariance (uwpose.calibration); None where the model
+    predicts none (a model without ``model.uncertainty``, or an export).
+    """
 
     timestamp: float | None = None
+    std: np.ndarray | None = None
 
 
 def check_image(image: Any, where: str = "image") -> np.ndarray:
@@ -128,19 +135,21 @@ class Predictor:
         checked = [check_image(im, f"image {i}") for i, im in enumerate(images)]
         if not checked:
             return []
-        positions, quaternions = self._infer(checked)
+        positions, quaternions, stds = self._infer(checked)
         stamps = list(timestamps) if timestamps is not None else [None] * len(checked)
+        stds = [None] * len(checked) if stds is None else list(stds)
         poses = []
-        for i, (p, q, t) in enumerate(zip(positions, quaternions, stamps, strict=True)):
+        for i, (p, q, t, s) in enumerate(zip(positions, quaternions, stamps, stds, strict=True)):
             try:
-                poses.append(Pose(p, q, None if t is None else float(t)))
+                poses.append(Pose(p, q, None if t is None else float(t), s))
             except ValueError as exc:  # a NaN or zero output is an error, never a pose
                 raise CheckpointError(
                     f"image {i}: the model predicted no valid pose ({exc})"
                 ) from None
         return poses
 
-    def _infer(self, images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    def _infer(self, images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, Any]:
+        """(N, 3) positions, (N, 4) quaternions, (N, 6) standard deviations or None."""
         raise NotImplementedError
 
     def _graph_input(self, image: np.ndarray) -> np.ndarray:
@@ -177,15 +186,16 @@ class CheckpointPredictor(Predictor):
         }
         super().__init__(path, metadata)
 
-    def _infer(self, images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    def _infer(self, images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, Any]:
         import torch
 
         size, crop = int(self.normalisation[IMAGE_SIZE]), int(self.normalisation[CROP])
         crops = np.stack([model_crop(im, size, crop) for im in images]).transpose(0, 3, 1, 2)
         batch = torch.from_numpy(np.ascontiguousarray(crops)).to(self.model.device)
         with torch.inference_mode():
-            position, quaternion = self.model.predict_metric(batch)
-        return position.cpu().double().numpy(), quaternion.cpu().double().numpy()
+            position, quaternion, std = self.model.predict_metric_std(batch)
+        std = None if std is None else std.cpu().double().numpy()
+        return position.cpu().double().numpy(), quaternion.cpu().double().numpy(), std
 
 
 def check_export_metadata(raw: str | bytes | None, path: Path) -> dict[str, Any]:
@@ -224,9 +234,10 @@ class OnnxPredictor(Predictor):
         raw = self.session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
         super().__init__(path, check_export_metadata(raw, path))
 
-    def _infer(self, images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    def _infer(self, images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, Any]:
         outputs = [self.session.run(None, {INPUT_NAME: self._graph_input(im)}) for im in images]
-        return np.stack([o[0] for o in outputs]), np.stack([o[1] for o in outputs])
+        # Exports carry the pose only (docs/uncertainty.md): no standard deviations.
+        return np.stack([o[0] for o in outputs]), np.stack([o[1] for o in outputs]), None
 
 
 class TorchScriptPredictor(Predictor):
@@ -246,7 +257,7 @@ class TorchScriptPredictor(Predictor):
             raise CheckpointError(f"{path}: cannot load the TorchScript model ({reason})") from None
         super().__init__(path, check_export_metadata(extra[EXTRA_FILE], path))
 
-    def _infer(self, images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    def _infer(self, images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, Any]:
         import torch
 
         with torch.inference_mode():
@@ -254,6 +265,7 @@ class TorchScriptPredictor(Predictor):
         return (
             np.stack([p.double().numpy() for p, _ in outputs]),
             np.stack([q.double().numpy() for _, q in outputs]),
+            None,
         )
 
 

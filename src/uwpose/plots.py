@@ -4,7 +4,9 @@
   view (x-y) and x, y, z, roll, pitch, yaw over time;
 - error_cdf.png: cumulative distribution of position and orientation error, the
   model beside its baselines;
-- error_time.png: position and orientation error over time.
+- error_time.png: position and orientation error over time;
+- calibration.png / calibration.csv (models that predict uncertainty): observed against
+  nominal coverage of the predicted uncertainty (uwpose.calibration).
 
 Roll, pitch, yaw are ``uwpose.geometry.euler_rpy_deg`` (extrinsic x-y-z, degrees);
 the true angles are unwrapped and each prediction drawn within 180 degrees of its
@@ -17,10 +19,13 @@ import csv
 import os
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from uwpose.atomic import atomic_file
+from uwpose.calibration import CSV_HEADER as CALIBRATION_CSV_HEADER
+from uwpose.calibration import GROUPS, reliability_rows
 from uwpose.geometry import euler_rpy_deg
 from uwpose.metrics import wrap_deg
 
@@ -185,3 +190,35 @@ def write_all(
     )
     write_cdf_csv(out_dir / "error_cdf.csv", curves)
     return [out_dir / n for n in ("trajectory.png", "error_cdf.png", "error_time.png")]
+
+
+def calibration_figure(
+    path: str | os.PathLike, report: Mapping[str, Any], title: str = "", dpi: int = 120
+) -> None:
+    """Reliability plot: observed against nominal coverage of the predicted uncertainty,
+    position and rotation (``uwpose.calibration.calibration_report``); the diagonal is a
+    calibrated model, below it over-confident, above it under-confident."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(5, 5), layout="constrained")
+    levels = report["reliability_levels"]
+    ax.plot([0, 1], [0, 1], color="grey", linestyle="--", linewidth=0.8, label="calibrated")
+    for group in GROUPS:
+        block = report[group]
+        label = f"{group} (2 sigma {100 * block['coverage']['2sigma']:.1f} %)"
+        ax.plot(levels, block["reliability"], marker="o", label=label)
+    ax.set(xlabel="nominal coverage", ylabel="observed fraction of frames", xlim=(0, 1))
+    ax.set_ylim(0, 1.01)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize="small")
+    fig.suptitle(title or "calibration")
+    save_figure(fig, path, dpi)
+    plt.close(fig)
+
+
+def write_calibration_csv(path: str | os.PathLike, report: Mapping[str, Any]) -> None:
+    """calibration.csv: nominal level, observed coverage of position and of rotation."""
+    with atomic_file(path) as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(CALIBRATION_CSV_HEADER)
+        for row in reliability_rows(report):
+            writer.writerow([f"{v:.6g}" for v in row])

@@ -2,7 +2,9 @@
 
 ``uwpose predict --checkpoint MODEL INPUT [--out FILE]`` runs a checkpoint or an
 export (uwpose.load) on every frame of INPUT and writes FILE (CSV:
-``id,timestamp,px,py,pz,qw,qx,qy,qz``; metres, w-first quaternion with w >= 0, T_wc)
+``id,timestamp,px,py,pz,qw,qx,qy,qz``; metres, w-first quaternion with w >= 0, T_wc;
+then, for a checkpoint that predicts uncertainty, the calibrated standard deviations
+``uwpose.calibration.STD_COLUMNS``)
 and FILE with the suffix ``.tum`` (``timestamp tx ty tz qx qy qz qw``). Timestamps:
 the video position, or the header stamp of a bag message; image files have none
 (empty in the CSV, the frame index in the TUM file). A FILE ending in ``.mcap`` is a
@@ -221,6 +223,7 @@ def write_poses(
     """The files of ``output_paths(out)``, each replaced only once all are complete;
     returns the paths written (the bag's MCAP file for the bag). ``bag``: pose_bag's
     frame_id, pose_topic, path_topic where not its defaults."""
+    from uwpose.calibration import STD_COLUMNS, std_to_columns
     from uwpose.pose_bag import pose_bag
     from uwpose.trajectory_io import write_tum
 
@@ -233,12 +236,18 @@ def write_poses(
         if "bag" in paths:
             bag_file = pose_bag(paths["bag"], _stamps_ns(stamps, poses), vectors, **(bag or {}))
             written.append(stack.enter_context(bag_file))
+        # The calibrated standard deviations, where the model predicts them (checkpoints
+        # with model.uncertainty): the columns of evaluate's predictions.csv.
+        with_std = bool(poses) and all(getattr(p, "std", None) is not None for p in poses)
         with atomic_file(paths["csv"]) as handle:
             writer = csv.writer(handle, lineterminator="\n")
-            writer.writerow(CSV_HEADER)
+            writer.writerow(CSV_HEADER + (STD_COLUMNS if with_std else ()))
             for ident, pose in zip(ids, poses, strict=True):
                 stamp = "" if pose.timestamp is None else f"{pose.timestamp:.9f}"
-                writer.writerow([ident, stamp, *(f"{v:.9g}" for v in pose.as_vector())])
+                row = [ident, stamp, *(f"{v:.9g}" for v in pose.as_vector())]
+                if with_std:
+                    row += [f"{v:.9g}" for v in std_to_columns(pose.std[None])[0]]
+                writer.writerow(row)
             write_tum(paths["tum"], tum_stamps, vectors)
     return [paths["csv"], paths["tum"], *written]
 

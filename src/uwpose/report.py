@@ -29,6 +29,8 @@ from statistics import median
 from typing import Any
 
 from uwpose.atomic import atomic_file, read_json, read_yaml, write_json
+from uwpose.calibration import CALIBRATED_2SIGMA, is_calibrated
+from uwpose.calibration import GROUPS as CALIBRATION_GROUPS
 from uwpose.config import project_root
 from uwpose.errors import ConfigError
 from uwpose.geometry import metre_equivalent_deg
@@ -533,6 +535,8 @@ def render(results: Results, out: Path, normalised_dir: Path | None, commit: str
         "",
         *(beta_lines(results) or ["_No evaluation found._"]),
         "",
+        *calibration_lines(results),
+        "",
         "## Seed paper, Table 1 (reference)",
         "",
         "Mean errors as published by Peng et al. 2024, measured on the paper's own data "
@@ -711,3 +715,59 @@ def _run(args: Any) -> int:
     for problem in results.problems:
         logger.warning(problem)
     return 0
+
+
+def _calibration_cell(block: dict[str, Any]) -> list[str]:
+    """2-sigma coverage (%) and mean NLL of one group of metrics.json's calibration."""
+    return [f"{100 * block['coverage']['2sigma']:.1f} %", f"{block['nll_mean']:.2f}"]
+
+
+def _calibration_verdict(report: dict[str, Any]) -> str:
+    low, high = CALIBRATED_2SIGMA
+    bad = [g for g in CALIBRATION_GROUPS if not is_calibrated(report[g]["coverage"]["2sigma"])]
+    if not bad:
+        return "calibrated"
+    return (
+        f"not calibrated ({' and '.join(bad)}: 2-sigma coverage outside "
+        f"{100 * low:g}-{100 * high:g} %)"
+    )
+
+
+def calibration_rows(results: Results, pass_name: str) -> list[list[str]]:
+    """One row per dataset x model whose evaluation reports predicted uncertainty."""
+    rows = []
+    for dataset in results.datasets:
+        for model in results.models:
+            report = (results.get(model, dataset) or {}).get("calibration")
+            if not report:
+                continue
+            cells = [results.label(dataset), model, pass_name]
+            for group in CALIBRATION_GROUPS:
+                cells += _calibration_cell(report[group])
+            rows.append([*cells, _calibration_verdict(report)])
+    return rows
+
+
+def calibration_lines(results: Results) -> list[str]:
+    """The "Predicted uncertainty" section: 2-sigma coverage and NLL per dataset x model,
+    test and unexplored passes, with the verdict of uwpose.calibration.CALIBRATED_2SIGMA."""
+    low, high = CALIBRATED_2SIGMA
+    lines = [
+        "## Predicted uncertainty",
+        "",
+        "Each model's predicted standard deviations (scaled on the validation split) "
+        "against its errors: the fraction of frames inside the predicted 2-sigma region "
+        "(Mahalanobis^2 below the chi-square(3) quantile of 0.9545; nominal 95.45 %) and the "
+        "mean Gaussian negative log-likelihood per frame (3 dof, metres and radians), for "
+        f"position and rotation. Outside {100 * low:g}-{100 * high:g} % the uncertainty is "
+        "not calibrated there (docs/uncertainty.md).",
+        "",
+    ]
+    rows = calibration_rows(results, "test")
+    if results.unexplored is not None:
+        rows += calibration_rows(results.unexplored, "unexplored")
+    if not rows:
+        return [*lines, "_No evaluation reports predicted uncertainty._"]
+    header = ["dataset", "model", "pass", "position 2σ", "position NLL", "rotation 2σ"]
+    header += ["rotation NLL", "verdict"]
+    return [*lines, *table(header, rows)]

@@ -375,6 +375,62 @@ def _no_checkpoint_dir_warning() -> Iterator[None]:
         yield
 
 
+def _validation_residuals(model: Any, datamodule: Any) -> tuple[Any, Any]:
+    """(N, 6) residuals (m, rad) and raw variances of ``model`` on the validation split."""
+    import numpy as np
+    import torch
+
+    from uwpose.models.uncertainty import pose_residuals
+
+    residuals, variances = [], []
+    with torch.inference_mode():
+        for batch in datamodule.split_dataloader("val"):
+            p, q, log_variance = model.predict_log_variance(batch["image"].to(model.device))
+            true_p, true_q = (batch[k].to(model.device) for k in ("position", "quaternion"))
+            residual = pose_residuals(p, q, true_p, true_q, model.position_scale)
+            residuals.append(residual.double().cpu().numpy())
+            variances.append(torch.exp(log_variance.double()).cpu().numpy())
+    return np.concatenate(residuals), np.concatenate(variances)
+
+
+def calibrate_uncertainty(prep: Prepared) -> dict[str, Any] | None:
+    """Fit the variance scales of best.ckpt on the validation split and store them in
+    its hyper-parameters (``calibration``), which evaluate, predict and uwpose.load read.
+
+    Training residuals are smaller than held-out ones, so the raw variances are
+    over-confident; one factor per group (position, rotation) corrects their level
+    (uwpose.models.uncertainty.fit_variance_scales). Only validation is read.
+    None for a model without the variance layer or without best.ckpt."""
+    best = prep.run_dir / BEST_NAME
+    if not prep.model.has_uncertainty or not best.is_file():
+        return None
+    import torch
+
+    from uwpose.atomic import atomic_file
+    from uwpose.checkpoint import load_model
+    from uwpose.models.uncertainty import CALIBRATION_METHOD, fit_variance_scales
+
+    model = load_model(best, prep.model.device)
+    residual, variance = _validation_residuals(model, prep.datamodule)
+    record = {
+        "method": CALIBRATION_METHOD,
+        "split": "val",
+        "n": int(len(residual)),
+        "variance_scale": fit_variance_scales(residual, variance),
+    }
+    # The file this run has just written (not a foreign one): plain torch.load is safe.
+    checkpoint = torch.load(best, map_location="cpu", weights_only=False)
+    checkpoint["hyper_parameters"] = {**checkpoint["hyper_parameters"], "calibration": record}
+    with atomic_file(best, "wb") as handle:
+        torch.save(checkpoint, handle)
+    scales = record["variance_scale"]
+    logger.info(
+        f"uncertainty: validation variance scales position {scales['position']:.3g}, "
+        f"rotation {scales['rotation']:.3g} ({record['n']} frames) stored in {best}"
+    )
+    return record
+
+
 def fit(prep: Prepared) -> dict[str, Any]:
     import time
 
@@ -383,7 +439,9 @@ def fit(prep: Prepared) -> dict[str, Any]:
     start = time.perf_counter()
     with _no_checkpoint_dir_warning():
         prep.trainer.fit(prep.model, datamodule=prep.datamodule, ckpt_path=prep.ckpt_path)
+    calibration = calibrate_uncertainty(prep) if prep.trainer.is_global_zero else None
     summary = summarise(prep)
+    summary["uncertainty_calibration"] = calibration
     summary["train_seconds"] = round(time.perf_counter() - start, 2)
     summary["failure"] = failure(prep, summary)
     if prep.trainer.is_global_zero:

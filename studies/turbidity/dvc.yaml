@@ -175,6 +175,7 @@ stages:
       - src/uwpose/metrics.py
       - src/uwpose/baselines.py
       - src/uwpose/plots.py
+      - src/uwpose/calibration.py
       - src/uwpose/models
       - src/uwpose/data
       - src/uwpose/__init__.py
@@ -220,6 +221,7 @@ stages:
       - src/uwpose/markdown.py
       - src/uwpose/metrics.py
       - src/uwpose/plots.py
+      - src/uwpose/calibration.py
       - src/uwpose/tracking.py
       # conf/water for the attenuation column; scenarios and scenes because the report
       # imports uwpose.synth (for the presets), whose modules read them.

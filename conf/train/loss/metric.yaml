@@ -11,3 +11,7 @@
 kind: fixed
 position_units: metric
 beta: 0.5
+# The variance head (model.uncertainty, docs/uncertainty.md): its NLL on the DETACHED
+# pose residuals, added with this weight; it trains the variance layer only.
+uncertainty_weight: 1.0
+uncertainty_nll: gaussian  # gaussian | laplace

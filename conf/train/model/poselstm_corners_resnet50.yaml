@@ -15,3 +15,4 @@ lstm_grid: [32, 64]        # lstm head: FC output reshaped to rows x columns
 corner_channels: 256       # lstm_corners head: 1x1 conv of the feature map to this many channels (null: none)
 channels_last: true
 zero_init_residual: false  # ResNets: each residual branch starts at zero (ignored otherwise)
+uncertainty: true          # a per-frame diagonal pose covariance too (docs/uncertainty.md)

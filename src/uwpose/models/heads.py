@@ -18,7 +18,9 @@ head whose ``spatial`` is true takes the feature map (B, C, h, w); the others ta
 pooled feature (B, C).
 - ``AuxRegressor``: PoseNet's auxiliary regressor on a GoogLeNet inception map.
 
-Quaternions are returned raw; ``PoseRegressor`` unit-normalises them.
+Quaternions are returned raw; ``PoseRegressor`` unit-normalises them. Each head's
+``embed`` is the vector (``embed_dim`` wide) that its FC 3 / FC 4 read; the optional
+variance layer (``uwpose.models.uncertainty``) reads the same vector.
 """
 
 from __future__ import annotations
@@ -54,10 +56,15 @@ class AffineHead(nn.Module):
         super().__init__()
         self.fc = nn.Linear(in_dim, hidden)
         self.dropout = nn.Dropout(dropout)
+        self.embed_dim = hidden
         self.out = _PoseOutput(hidden)
 
+    def embed(self, feature: torch.Tensor) -> torch.Tensor:
+        """The vector FC 3 / FC 4 read (B, hidden)."""
+        return self.dropout(F.relu(self.fc(feature)))
+
     def forward(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.out(self.dropout(F.relu(self.fc(feature))))
+        return self.out(self.embed(feature))
 
 
 class LSTMHead(nn.Module):
@@ -77,9 +84,11 @@ class LSTMHead(nn.Module):
         self.rows = nn.LSTM(cols, lstm_hidden, batch_first=True, bidirectional=True)
         self.cols = nn.LSTM(rows, lstm_hidden, batch_first=True, bidirectional=True)
         self.dropout = nn.Dropout(dropout)
-        self.out = _PoseOutput(4 * lstm_hidden)
+        self.embed_dim = 4 * lstm_hidden
+        self.out = _PoseOutput(self.embed_dim)
 
-    def forward(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def embed(self, feature: torch.Tensor) -> torch.Tensor:
+        """The vector FC 3 / FC 4 read (B, 4 x lstm_hidden)."""
         grid = F.relu(self.fc(feature)).reshape(-1, *self.grid)
         # No initial state given: nn.LSTM starts from zeros (random states make
         # predictions non-deterministic, a defect of public PoseLSTM code). Under CPU
@@ -89,7 +98,10 @@ class LSTMHead(nn.Module):
         _, (h_cols, _) = self.cols(grid.transpose(1, 2))
         # h_* is (2 directions, B, hidden); keep the batch axis even for B = 1.
         h = torch.cat([h_rows[0], h_rows[1], h_cols[0], h_cols[1]], dim=1)
-        return self.out(self.dropout(h))
+        return self.dropout(h)
+
+    def forward(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.out(self.embed(feature))
 
 
 @lru_cache(maxsize=64)
@@ -151,7 +163,8 @@ class CornerLSTMHead(nn.Module):
         width = in_channels if channels is None else channels
         self.scans = nn.ModuleList(nn.LSTM(width, lstm_hidden, batch_first=True) for _ in CORNERS)
         self.dropout = nn.Dropout(dropout)
-        self.out = _PoseOutput(len(CORNERS) * lstm_hidden)
+        self.embed_dim = len(CORNERS) * lstm_hidden
+        self.out = _PoseOutput(self.embed_dim)
 
     def sequences(self, feature_map: torch.Tensor) -> list[torch.Tensor]:
         """(B, C, h, w) -> the four scans' input sequences, each (B, h * w, C')."""
@@ -162,13 +175,17 @@ class CornerLSTMHead(nn.Module):
         orders = corner_scan_orders(height, width)
         return [cells[:, torch.tensor(order, device=x.device)] for order in orders]
 
-    def forward(self, feature_map: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def embed(self, feature_map: torch.Tensor) -> torch.Tensor:
+        """The vector FC 3 / FC 4 read (B, 4 x lstm_hidden)."""
         # No initial state given: nn.LSTM starts from zeros (deterministic predictions).
         finals = [
             lstm(seq)[1][0][0]
             for lstm, seq in zip(self.scans, self.sequences(feature_map), strict=True)
         ]
-        return self.out(self.dropout(torch.cat(finals, dim=1)))
+        return self.dropout(torch.cat(finals, dim=1))
+
+    def forward(self, feature_map: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.out(self.embed(feature_map))
 
 
 class AuxRegressor(nn.Module):

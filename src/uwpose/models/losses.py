@@ -91,10 +91,14 @@ def position_units(config: dict) -> str:
 
 def build_loss(config: dict) -> nn.Module:
     """From the ``loss`` config: {kind: fixed, beta} or {kind: learned, s_x, s_q}
-    (plus ``position_units``, read by ``position_units``)."""
+    (plus ``position_units``, read by ``position_units``, and ``uncertainty_weight`` /
+    ``uncertainty_nll``, read by ``uwpose.models.uncertainty.uncertainty_settings``)."""
     config = dict(config)
     position_units(config)
     config.pop("position_units", None)
+    # The variance head's loss settings (uwpose.models.uncertainty.uncertainty_settings).
+    config.pop("uncertainty_weight", None)
+    config.pop("uncertainty_nll", None)
     kind = config.pop("kind", "fixed")
     try:
         if kind == "fixed":

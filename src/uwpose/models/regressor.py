@@ -28,6 +28,13 @@ from uwpose.models.backbones import build_backbone
 from uwpose.models.heads import HEADS, AuxRegressor, build_head
 from uwpose.models.losses import build_loss, pose_terms, position_units
 from uwpose.models.positions import denormalise_positions, position_scaling
+from uwpose.models.uncertainty import (
+    VarianceHead,
+    pose_residuals,
+    scale_vector,
+    uncertainty_settings,
+    variance_nll,
+)
 
 # A model's derived name is <family>_<backbone> (ModelConfig.display_name).
 FAMILIES = {"affine": "posenet", "lstm": "poselstm", "lstm_corners": "poselstm_corners"}
@@ -94,6 +101,10 @@ class ModelConfig:
     corner_channels: int | None = 256  # lstm_corners: 1x1 conv to this many (None: none)
     channels_last: bool = True
     zero_init_residual: bool = False  # ResNets: residual branches start at zero
+    # Predict a per-frame diagonal pose covariance (uwpose.models.uncertainty). The presets
+    # (conf/train/model) set it; False here only so that checkpoints written before the
+    # key existed load as what they are, models without the variance layer.
+    uncertainty: bool = False
 
     @classmethod
     def from_dict(cls, config: dict[str, Any]) -> ModelConfig:
@@ -198,6 +209,7 @@ class PoseRegressor(pl.LightningModule):
         scheduler: dict[str, Any] | None = None,
         load_pretrained: bool = True,
         selection: dict[str, Any] | None = None,
+        calibration: dict[str, Any] | None = None,
     ):
         super().__init__()
         # logger=False: train.py logs the whole resolved config itself.
@@ -208,6 +220,9 @@ class PoseRegressor(pl.LightningModule):
         loss = loss or {"kind": "fixed", "beta": 30.0, "position_units": "metric"}
         self.criterion = build_loss(loss)
         self.metric_loss = position_units(loss) == "metric"
+        self.uncertainty_weight, self.uncertainty_nll = uncertainty_settings(loss)
+        # The validation variance scales (train.calibrate_uncertainty); None: uncalibrated.
+        self.calibration = dict(calibration) if calibration else None
         self.selection = SelectionConfig.from_dict(selection)
         self._register_normalisation(normalisation)
         self.best_val: dict[str, float] = {}
@@ -243,6 +258,8 @@ class PoseRegressor(pl.LightningModule):
         # Auxiliary regressors exist only where the backbone has taps (GoogLeNet).
         taps = self.backbone.tap_channels if cfg.aux_heads else ()
         self.aux = nn.ModuleList(AuxRegressor(c) for c in taps)
+        # Built last, so the pose layers draw the same initial weights with or without it.
+        self.variance = VarianceHead(self.head.embed_dim) if cfg.uncertainty else None
 
     def _register_normalisation(self, norm: dict[str, Any]) -> None:
         mean = torch.tensor(norm[IMAGE_MEAN], dtype=torch.float32).view(1, 3, 1, 1)
@@ -264,23 +281,37 @@ class PoseRegressor(pl.LightningModule):
         x = (images.float() / 255.0 - self.image_mean) / self.image_std
         return x.contiguous(memory_format=torch.channels_last) if self.config.channels_last else x
 
-    def _outputs(
+    def _forward_all(
         self, images: torch.Tensor, with_aux: bool
-    ) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """(position, unit quaternion) of the final head, then of the auxiliary heads."""
+    ) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor | None]:
+        """(position, unit quaternion) of the final head, then of the auxiliary heads;
+        and the final head's (B, 6) log-variances (None without the variance layer)."""
         use_aux = with_aux and len(self.aux) > 0
         # The corner-scanning head reads the map before global pooling (head.spatial).
         feature, taps = self.backbone(
             self._prepare(images), with_taps=use_aux, spatial=self.head.spatial
         )
-        raw = [self.head(feature)] + (
+        embedding = self.head.embed(feature)
+        raw = [self.head.out(embedding)] + (
             [aux(t) for aux, t in zip(self.aux, taps, strict=True)] if use_aux else []
         )
-        return [(p.float(), F.normalize(q.float(), dim=1, eps=1e-12)) for p, q in raw]
+        poses = [(p.float(), F.normalize(q.float(), dim=1, eps=1e-12)) for p, q in raw]
+        log_variance = self.variance(embedding) if self.variance is not None else None
+        return poses, log_variance
+
+    def _outputs(
+        self, images: torch.Tensor, with_aux: bool
+    ) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """(position, unit quaternion) of the final head, then of the auxiliary heads."""
+        return self._forward_all(images, with_aux)[0]
 
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """uint8 (B, 3, H, W) RGB -> normalised position (B, 3), unit quaternion (B, 4)."""
         return self._outputs(images, with_aux=False)[0]
+
+    @property
+    def has_uncertainty(self) -> bool:
+        return self.variance is not None
 
     def denormalise(self, position: torch.Tensor) -> torch.Tensor:
         """Normalised -> metric positions (float64), as PositionScaler.inverse."""
@@ -290,6 +321,28 @@ class PoseRegressor(pl.LightningModule):
     def predict_metric(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         position, quaternion = self(images)
         return self.denormalise(position), quaternion
+
+    @torch.no_grad()
+    def predict_log_variance(
+        self, images: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Normalised position, unit quaternion and the raw (uncalibrated) log-variances."""
+        outputs, log_variance = self._forward_all(images, with_aux=False)
+        return outputs[0][0], outputs[0][1], log_variance
+
+    @torch.no_grad()
+    def predict_metric_std(
+        self, images: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Metric position, unit quaternion and (B, 6) float64 standard deviations: position
+        x y z (m), rotation vector x y z in W (rad), scaled by the validation calibration
+        (raw where the checkpoint has none); None without the variance layer."""
+        position, quaternion, log_variance = self.predict_log_variance(images)
+        if log_variance is None:
+            return self.denormalise(position), quaternion, None
+        scale = torch.from_numpy(scale_vector(self.calibration)).to(log_variance.device)
+        std = torch.sqrt(torch.exp(log_variance.double()) * scale)
+        return self.denormalise(position), quaternion, std
 
     # -- training -------------------------------------------------------------------
     def _loss(self, outputs: list, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -304,18 +357,38 @@ class PoseRegressor(pl.LightningModule):
                 final_lp, final_lq = lp, lq
         return {"loss": total, "position": final_lp, "orientation": final_lq}
 
+    def _variance_loss(
+        self, pose: tuple[torch.Tensor, torch.Tensor], log_variance: torch.Tensor,
+        batch: dict[str, torch.Tensor],
+    ) -> torch.Tensor:  # fmt: skip
+        """NLL of the final head's DETACHED residuals (m, rad) under its log-variances."""
+        residual = pose_residuals(
+            pose[0], pose[1], batch["position"], batch["quaternion"], self.position_scale
+        )
+        return variance_nll(residual, log_variance, self.uncertainty_nll)
+
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        terms = self._loss(self._outputs(batch["image"], with_aux=True), batch)
+        outputs, log_variance = self._forward_all(batch["image"], with_aux=True)
+        terms = self._loss(outputs, batch)
         n = len(batch["image"])
-        self.log("train/loss", terms["loss"], on_step=True, on_epoch=True, batch_size=n)
+        loss = terms["loss"]
+        if log_variance is not None:
+            nll = self._variance_loss(outputs[0], log_variance, batch)
+            self.log("train/uncertainty_nll", nll, on_epoch=True, batch_size=n)
+            loss = loss + self.uncertainty_weight * nll
+        self.log("train/loss", loss, on_step=True, on_epoch=True, batch_size=n)
         self.log("train/position_loss", terms["position"], on_epoch=True, batch_size=n)
         self.log("train/orientation_loss", terms["orientation"], on_epoch=True, batch_size=n)
-        return terms["loss"]
+        return loss
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
-        p, q = self(batch["image"])
+        outputs, log_variance = self._forward_all(batch["image"], with_aux=False)
+        p, q = outputs[0]
         terms = self._loss([(p, q)], batch)
         self.log("val/loss", terms["loss"], on_epoch=True, batch_size=len(p), sync_dist=True)
+        if log_variance is not None:
+            nll = self._variance_loss((p, q), log_variance, batch)
+            self.log("val/uncertainty_nll", nll, on_epoch=True, batch_size=len(p), sync_dist=True)
         self._val_outputs.append((p, q, batch["position"], batch["quaternion"]))
 
     def on_validation_epoch_start(self) -> None:

@@ -1,0 +1,142 @@
+"""Calibration of predicted pose uncertainty (a runtime contract module: numpy, scipy).
+
+A model with ``model.uncertainty`` predicts per frame the standard deviations of a
+diagonal 6 x 6 covariance: position error in the world frame W (m) and rotation error as
+a rotation vector in W, a LEFT perturbation ``R_pred = Exp(eps) R_true`` (rad), the
+convention of ``uwpose.fusion.streams.PoseStream.covariance``. evaluate and predict write
+them as ``STD_COLUMNS`` (rotation in degrees), the columns ``uwpose fuse`` reads.
+
+What evaluation reports, per group (position, rotation; 3 dof each):
+
+- ``nll``: the mean per-frame Gaussian negative log-likelihood of the residual,
+  0.5 (m^2 + sum log(2 pi var_k)) with m^2 = sum_k r_k^2 / var_k (metres and radians);
+- coverage at 1 / 2 / 3 sigma: the fraction of frames whose Mahalanobis^2 is below the
+  chi-square(3) quantile of 0.6827 / 0.9545 / 0.9973 (3.53, 8.02, 14.16);
+- a reliability curve: observed against nominal coverage at ``RELIABILITY_LEVELS``.
+
+A group is "calibrated" when its 2-sigma coverage lies within ``CALIBRATED_2SIGMA``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+# The columns of predictions.csv and of `uwpose predict`'s CSV; `uwpose fuse` reads them.
+STD_COLUMNS = (
+    "pred_std_x_m",
+    "pred_std_y_m",
+    "pred_std_z_m",
+    "pred_std_rx_deg",
+    "pred_std_ry_deg",
+    "pred_std_rz_deg",
+)
+GROUPS = ("position", "rotation")
+DOF = 3
+# Nominal coverage of the 1, 2 and 3 sigma regions of a 1-D Gaussian, applied to the
+# 3-dof Mahalanobis distance through the chi-square(3) quantiles.
+SIGMA_LEVELS = {"1sigma": 0.6827, "2sigma": 0.9545, "3sigma": 0.9973}
+# The reliability curve's nominal levels (ten).
+RELIABILITY_LEVELS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.99)
+# The acceptance rule: a group whose 2-sigma coverage is outside this range is reported
+# as not calibrated (nominal 95.45 %).
+CALIBRATED_2SIGMA = (0.80, 0.99)
+
+
+def std_to_columns(std: np.ndarray) -> np.ndarray:
+    """(N, 6) standard deviations in metres and radians -> the columns' m and degrees."""
+    std = np.asarray(std, dtype=np.float64)
+    return np.concatenate([std[:, :3], np.degrees(std[:, 3:])], axis=1)
+
+
+def columns_to_std(values: np.ndarray) -> np.ndarray:
+    """The inverse of ``std_to_columns``: (N, 6) m and degrees -> metres and radians."""
+    values = np.asarray(values, dtype=np.float64)
+    return np.concatenate([values[:, :3], np.radians(values[:, 3:])], axis=1)
+
+
+def residuals(
+    p_true: np.ndarray, q_true: np.ndarray, p_pred: np.ndarray, q_pred: np.ndarray
+) -> np.ndarray:
+    """(N, 6): position error p_pred - p_true in W (m), rotation vector eps with
+    R_pred = Exp(eps) R_true in W (rad); quaternions w-first."""
+    from scipy.spatial.transform import Rotation  # scipy on use: `uwpose --help` stays quick
+
+    r_true = Rotation.from_quat(np.asarray(q_true, float), scalar_first=True)
+    r_pred = Rotation.from_quat(np.asarray(q_pred, float), scalar_first=True)
+    eps = (r_pred * r_true.inv()).as_rotvec()
+    return np.concatenate([np.asarray(p_pred, float) - np.asarray(p_true, float), eps], axis=1)
+
+
+def mahalanobis_sq(residual: np.ndarray, std: np.ndarray) -> dict[str, np.ndarray]:
+    """Per group, (N,) sum over its 3 axes of (r / std)^2."""
+    z2 = (np.asarray(residual, float) / np.asarray(std, float)) ** 2
+    return {g: z2[:, DOF * i : DOF * (i + 1)].sum(axis=1) for i, g in enumerate(GROUPS)}
+
+
+def gaussian_nll(residual: np.ndarray, std: np.ndarray) -> dict[str, np.ndarray]:
+    """Per group, (N,) negative log-likelihood of the residual under N(0, diag(std^2))."""
+    m2 = mahalanobis_sq(residual, std)
+    log_det = np.log(2 * np.pi * np.asarray(std, float) ** 2)
+    return {
+        g: 0.5 * (m2[g] + log_det[:, DOF * i : DOF * (i + 1)].sum(axis=1))
+        for i, g in enumerate(GROUPS)
+    }
+
+
+def coverage(m2: np.ndarray, levels: Sequence[float]) -> list[float]:
+    """Fraction of ``m2`` (3-dof Mahalanobis^2) inside the chi-square(3) region of each level."""
+    from scipy.stats import chi2
+
+    m2 = np.asarray(m2, float)
+    return [float(np.mean(m2 <= chi2.ppf(level, DOF))) for level in levels]
+
+
+def is_calibrated(coverage_2sigma: float) -> bool:
+    low, high = CALIBRATED_2SIGMA
+    return bool(low <= coverage_2sigma <= high)
+
+
+def calibration_report(
+    residual: np.ndarray, std: np.ndarray, variance_scale: dict[str, float] | None
+) -> dict[str, Any]:
+    """metrics.json's ``calibration`` block: per group NLL, sigma coverages, verdict and
+    the reliability curve; ``variance_scale``: the validation scales the std include."""
+    m2 = mahalanobis_sq(residual, std)
+    nll = gaussian_nll(residual, std)
+    report: dict[str, Any] = {
+        "convention": "diagonal; position error in W (m); rotation vector in W, "
+        "R_pred = Exp(eps) R_true (rad)",
+        "variance_scale": dict(variance_scale) if variance_scale else None,
+        "nominal": dict(SIGMA_LEVELS),
+        "calibrated_2sigma_range": list(CALIBRATED_2SIGMA),
+        "reliability_levels": list(RELIABILITY_LEVELS),
+    }
+    for g in GROUPS:
+        sigma = dict(zip(SIGMA_LEVELS, coverage(m2[g], SIGMA_LEVELS.values()), strict=True))
+        report[g] = {
+            "nll_mean": float(np.mean(nll[g])),
+            "nll_median": float(np.median(nll[g])),
+            "mahalanobis_sq_per_dof_mean": float(np.mean(m2[g]) / DOF),
+            "coverage": sigma,
+            "calibrated": is_calibrated(sigma["2sigma"]),
+            "reliability": coverage(m2[g], RELIABILITY_LEVELS),
+        }
+    std = np.asarray(std, float)
+    report["position"]["std_median_m"] = float(np.median(std[:, :DOF]))
+    report["rotation"]["std_median_deg"] = float(np.degrees(np.median(std[:, DOF:])))
+    return report
+
+
+def reliability_rows(report: dict[str, Any]) -> list[list[Any]]:
+    """calibration.csv rows (after its header ``CSV_HEADER``): one per nominal level."""
+    levels = report["reliability_levels"]
+    rows = []
+    for i, level in enumerate(levels):
+        rows.append([level] + [report[g]["reliability"][i] for g in GROUPS])
+    return rows
+
+
+CSV_HEADER = ("nominal", "position_observed", "rotation_observed")

@@ -1,0 +1,155 @@
+"""Predicted pose uncertainty: the variance layer, its loss, and the validation scaling.
+
+The regressor may predict, per frame, a diagonal 6 x 6 covariance of its pose error in
+the convention of ``uwpose.fusion.streams.PoseStream.covariance``: three variances of
+the position error in the world frame W (m^2) and three of the rotation error as a
+rotation vector in W, a LEFT perturbation ``R_pred = Exp(eps) R_true`` (rad^2).
+
+- ``VarianceHead``: one linear layer from the vector the pose's FC 3 / FC 4 read
+  (``head.embed``), DETACHED, to 6 log-variances, clamped to ``LOG_VARIANCE_RANGE``.
+  Detached input and detached residuals: the variance loss trains this layer only, so
+  the pose network trains exactly as without it.
+- ``variance_nll``: Gaussian (or Laplace) negative log-likelihood of the residuals.
+- ``fit_variance_scales``: one factor per group (position, rotation) on the validation
+  split such that mean Mahalanobis^2 / 3 = 1, which is also the factor that minimises
+  the validation Gaussian NLL of the scaled variances (d NLL / d log s = 0 there).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from uwpose.errors import ConfigError
+
+# Log-variance clamp, a numerical guard rather than a setting: exp(-20) = (4.5e-5)^2 and
+# exp(10) = 148^2, in m^2 and rad^2, are far outside any pose error a regressor makes,
+# and keep exp() and 1 / variance finite in bf16 and fp32.
+LOG_VARIANCE_RANGE = (-20.0, 10.0)
+GROUPS = ("position", "rotation")  # the two 3-dof blocks, in the order of the 6 outputs
+NLL_KINDS = ("gaussian", "laplace")
+# The calibration record stored in the checkpoint's hyper-parameters (``calibration``).
+CALIBRATION_METHOD = "mean_mahalanobis_sq_per_dof"
+
+
+class VarianceHead(nn.Module):
+    """(B, embed_dim) -> (B, 6) clamped log-variances: position x y z (m^2), rotation
+    vector x y z in W (rad^2)."""
+
+    def __init__(self, in_dim: int):
+        super().__init__()
+        self.linear = nn.Linear(in_dim, 6)
+
+    def forward(self, embedding: torch.Tensor) -> torch.Tensor:
+        # Detached: the variance loss must not move the pose network (docs/uncertainty.md).
+        return torch.clamp(self.linear(embedding.detach()).float(), *LOG_VARIANCE_RANGE)
+
+
+def hamilton_product(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """(..., 4) w-first Hamilton product a * b."""
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack(
+        (
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ),
+        dim=-1,
+    )
+
+
+def rotation_residual(q_pred: torch.Tensor, q_true: torch.Tensor) -> torch.Tensor:
+    """(B, 4) unit quaternions -> (B, 3) eps with R_pred = Exp(eps) R_true (rad, in W).
+
+    Hand-written (no torch rotation library in the training stack): q_err = q_pred *
+    conj(q_true) on w >= 0, eps = 2 atan2(|v|, w) v / |v|; tested against scipy's
+    ``Rotation.as_rotvec``. Near zero angle 2 atan2(n, w) / n -> 2 / w.
+    """
+    conj = q_true * q_true.new_tensor([1.0, -1.0, -1.0, -1.0])
+    err = hamilton_product(q_pred, conj)
+    err = torch.where(err[..., :1] < 0, -err, err)
+    w, v = err[..., 0], err[..., 1:]
+    n = torch.linalg.vector_norm(v, dim=-1)
+    small = n < 1e-9
+    factor = torch.where(
+        small, 2.0 / w.clamp_min(1e-12), 2.0 * torch.atan2(n, w) / n.clamp_min(1e-12)
+    )
+    return v * factor.unsqueeze(-1)
+
+
+def pose_residuals(
+    p_pred_n: torch.Tensor,
+    q_pred: torch.Tensor,
+    p_true_n: torch.Tensor,
+    q_true: torch.Tensor,
+    position_scale: torch.Tensor,
+) -> torch.Tensor:
+    """(B, 6) residuals of a DETACHED prediction: position in metres (normalised
+    difference times the half range of each axis), rotation vector in W (rad)."""
+    dp = (p_pred_n.detach().double() - p_true_n.double()) * position_scale.double()
+    dr = rotation_residual(q_pred.detach().double(), q_true.double())
+    return torch.cat([dp, dr], dim=1).float()
+
+
+def variance_nll(residual: torch.Tensor, log_variance: torch.Tensor, kind: str) -> torch.Tensor:
+    """Mean over the batch of the per-frame NLL summed over the 6 components.
+
+    gaussian: 0.5 (r^2 / var + log var + log 2 pi); laplace (scale b with var = 2 b^2):
+    |r| / b + log 2b. Both read the same log-variances, so the calibration and the
+    outputs do not depend on the choice.
+    """
+    if kind == "gaussian":
+        terms = 0.5 * (
+            residual**2 * torch.exp(-log_variance) + log_variance + math.log(2 * math.pi)
+        )
+    elif kind == "laplace":
+        log_b = 0.5 * (log_variance - math.log(2.0))
+        terms = residual.abs() * torch.exp(-log_b) + log_b + math.log(2.0)
+    else:
+        raise ConfigError(
+            f"loss.uncertainty_nll: expected one of {', '.join(NLL_KINDS)}, got {kind!r}"
+        )
+    return terms.sum(dim=1).mean()
+
+
+def uncertainty_settings(loss: dict[str, Any]) -> tuple[float, str]:
+    """(weight, nll kind) of the loss config's ``uncertainty_weight`` / ``uncertainty_nll``."""
+    weight = float(loss.get("uncertainty_weight", 1.0))
+    kind = str(loss.get("uncertainty_nll", "gaussian"))
+    if not weight >= 0:
+        raise ConfigError(f"loss.uncertainty_weight: expected a weight >= 0, got {weight!r}")
+    if kind not in NLL_KINDS:
+        raise ConfigError(
+            f"loss.uncertainty_nll: expected one of {', '.join(NLL_KINDS)}, got {kind!r}"
+        )
+    return weight, kind
+
+
+def fit_variance_scales(residual: np.ndarray, variance: np.ndarray) -> dict[str, float]:
+    """Per group, s = mean over frames of (sum_k r_k^2 / var_k) / 3.
+
+    Scaling the variances by s makes the mean Mahalanobis^2 per dof 1 and minimises the
+    group's mean Gaussian NLL over all single factors. ``residual`` and ``variance``:
+    (N, 6), metres and radians.
+    """
+    residual, variance = np.asarray(residual, float), np.asarray(variance, float)
+    if residual.shape != variance.shape or residual.ndim != 2 or residual.shape[1] != 6:
+        raise ValueError(f"expected two (N, 6) arrays, got {residual.shape}, {variance.shape}")
+    if len(residual) == 0:
+        raise ValueError("no frames to fit the variance scales on")
+    m2 = residual**2 / variance
+    return {
+        g: float(np.mean(m2[:, 3 * i : 3 * i + 3].sum(axis=1)) / 3.0) for i, g in enumerate(GROUPS)
+    }
+
+
+def scale_vector(calibration: dict[str, Any] | None) -> np.ndarray:
+    """(6,) factors on the six variances: the fitted scales, or ones when uncalibrated."""
+    scales = (calibration or {}).get("variance_scale") or {}
+    return np.repeat([float(scales.get(g, 1.0)) for g in GROUPS], 3)
