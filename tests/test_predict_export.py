@@ -21,6 +21,7 @@ import torch
 from omegaconf import OmegaConf
 
 import uwpose
+from uwpose.calibration import STD_COLUMNS, std_to_columns
 from uwpose.cli import main as cli
 from uwpose.dataset import load_dataset
 from uwpose.evaluate import predict_split
@@ -104,10 +105,14 @@ def test_checkpoint_predictions_equal_evaluation(tank: dict[str, Path]) -> None:
     poses = _vectors(predictor.predict_batch(images))
     cfg = OmegaConf.create({"data": {"batch_size": 4, "num_workers": 0},
                             "timing": {"warmup_batches": 0}})  # fmt: skip
-    expected, _, _ = predict_split(
+    expected, _, std = predict_split(
         predictor.model, tank["normalised"], "test", 6, cfg, torch.device("cpu")
     )
     np.testing.assert_allclose(poses[:, :3], expected[:, :3], rtol=0, atol=1e-6)
+    # The presets predict uncertainty: the same calibrated std through both paths.
+    assert predictor.model.calibration["split"] == "val"
+    got = np.stack([p.std for p in predictor.predict_batch(images)])
+    np.testing.assert_allclose(got, std, rtol=1e-5, atol=1e-9)
     assert np.all(orientation_error_deg(expected[:, 3:], poses[:, 3:]) < 1e-3)
     assert np.all(poses[:, 3] >= 0) and np.allclose(np.linalg.norm(poses[:, 3:], axis=1), 1)
 
@@ -118,7 +123,9 @@ def test_exports_match_the_checkpoint_on_the_test_split(tank, exports) -> None:
     for fmt, path in exports.items():
         predictor = uwpose.load(path)
         assert predictor.metadata["model_format"] == fmt
-        poses = _vectors([predictor.predict(image) for image in images])
+        predicted = [predictor.predict(image) for image in images]
+        assert all(p.std is None for p in predicted), fmt  # exports carry the pose only
+        poses = _vectors(predicted)
         position_m = np.linalg.norm(poses[:, :3] - reference[:, :3], axis=1)
         orientation = orientation_error_deg(reference[:, 3:], poses[:, 3:])
         assert position_m.max() < 1e-4, fmt
@@ -249,6 +256,10 @@ def test_predict_folder_and_image_write_csv_and_tum(tank, tmp_path: Path) -> Non
     assert [r["id"] for r in rows] == [p.stem for p in paths]
     assert all(r["timestamp"] == "" for r in rows)
     np.testing.assert_allclose(_csv_poses(out), expected, rtol=0, atol=1e-6)
+    # The calibrated standard deviations, in evaluate's columns (m, deg).
+    stds = np.stack([p.std for p in uwpose.load(tank["checkpoint"]).predict_batch(images)])
+    table = np.array([[float(r[c]) for c in STD_COLUMNS] for r in rows])
+    np.testing.assert_allclose(table, std_to_columns(stds), rtol=1e-6)
     tum = np.loadtxt(out.with_suffix(".tum"))  # t tx ty tz qx qy qz qw
     np.testing.assert_allclose(tum[:, 0], np.arange(6))
     np.testing.assert_allclose(tum[:, 1:4], expected[:, :3], atol=1e-6)

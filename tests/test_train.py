@@ -410,6 +410,35 @@ def test_training_writes_the_contract_outputs(trained: Trained) -> None:
     )
 
 
+def test_best_checkpoint_holds_the_validation_variance_scales(trained: Trained) -> None:
+    """The presets predict uncertainty; after training, best.ckpt carries the scales fitted
+    on validation (test_training_never_opens_the_test_split covers that pass too)."""
+    from uwpose.checkpoint import load_model
+    from uwpose.models.uncertainty import fit_variance_scales, pose_residuals
+
+    prep, summary = trained.prep, trained.summary
+    assert prep.cfg.model.uncertainty is True
+    record = summary["uncertainty_calibration"]
+    assert record["split"] == "val" and record["n"] == len(
+        load_normalised(prep.datamodule.root).split("val")
+    )
+    model = load_model(prep.run_dir / "best.ckpt", torch.device("cpu"))
+    assert model.calibration == record
+    # The scales are those of the stored model's own validation residuals.
+    residuals, variances = [], []
+    for batch in prep.datamodule.split_dataloader("val"):
+        p, q, log_variance = model.predict_log_variance(batch["image"])
+        residuals.append(pose_residuals(p, q, batch["position"], batch["quaternion"],
+                                        model.position_scale).double().numpy())  # fmt: skip
+        variances.append(torch.exp(log_variance.double()).numpy())
+    expected = fit_variance_scales(np.concatenate(residuals), np.concatenate(variances))
+    for group, scale in expected.items():
+        assert record["variance_scale"][group] == pytest.approx(scale, rel=1e-5)
+        assert record["variance_scale"][group] > 0
+    std = model.predict_metric_std(batch["image"])[2]
+    assert std is not None and std.shape == (len(batch["image"]), 6)
+
+
 def test_mlflow_run_has_tags_params_metrics_and_artifacts(trained: Trained) -> None:
     from mlflow import MlflowClient
 

@@ -108,7 +108,10 @@ def test_the_nll_gradient_reaches_the_variance_layer_only(head: str) -> None:
 
 
 def test_the_pose_layers_start_the_same_with_or_without_the_variance_layer() -> None:
-    with_it, without = _model("affine", True, seed=3), _model("affine", False, seed=3)
+    with_it = _model("affine", True, seed=3)
+    after_with = torch.rand(4)  # what dropout would draw next
+    without = _model("affine", False, seed=3)
+    torch.testing.assert_close(torch.rand(4), after_with, rtol=0, atol=0)
     plain = without.state_dict()
     for key, value in with_it.state_dict().items():
         if not key.startswith("variance."):

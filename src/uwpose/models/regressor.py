@@ -258,8 +258,12 @@ class PoseRegressor(pl.LightningModule):
         # Auxiliary regressors exist only where the backbone has taps (GoogLeNet).
         taps = self.backbone.tap_channels if cfg.aux_heads else ()
         self.aux = nn.ModuleList(AuxRegressor(c) for c in taps)
-        # Built last, so the pose layers draw the same initial weights with or without it.
-        self.variance = VarianceHead(self.head.embed_dim) if cfg.uncertainty else None
+        # Built last and on a forked RNG: the pose layers draw the same initial weights and
+        # training the same dropout masks with or without it (docs/uncertainty.md).
+        self.variance = None
+        if cfg.uncertainty:
+            with torch.random.fork_rng(devices=[]):
+                self.variance = VarianceHead(self.head.embed_dim)
 
     def _register_normalisation(self, norm: dict[str, Any]) -> None:
         mean = torch.tensor(norm[IMAGE_MEAN], dtype=torch.float32).view(1, 3, 1, 1)
