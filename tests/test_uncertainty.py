@@ -21,7 +21,7 @@ from uwpose.atomic import read_json, write_json
 from uwpose.config import app_config_dir, register_resolvers
 from uwpose.data import PoseDataModule
 from uwpose.errors import ConfigError
-from uwpose.evaluate import run_evaluate
+from uwpose.evaluate import mlflow_metrics, run_evaluate
 from uwpose.models import PoseRegressor
 from uwpose.models.heads import HEADS
 from uwpose.models.uncertainty import (
@@ -332,6 +332,11 @@ def test_evaluate_writes_calibrated_std_columns_and_calibration_files(setup, tmp
     with open(out / "calibration.csv", newline="") as handle:
         curve = list(csv.reader(handle))
     assert tuple(curve[0]) == calibration.CSV_HEADER and len(curve) == 11
+    flat = mlflow_metrics(result, "test_")  # what evaluate logs into the training run
+    assert (
+        flat["test_calibration_rotation_coverage_2sigma"] == block["rotation"]["coverage"]["2sigma"]
+    )
+    assert flat["test_calibration_position_nll_mean"] == block["position"]["nll_mean"]
 
 
 def test_report_says_where_the_uncertainty_is_not_calibrated(setup, tmp_path) -> None:

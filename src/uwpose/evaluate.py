@@ -224,6 +224,13 @@ def mlflow_metrics(result: dict[str, Any], prefix: str) -> dict[str, float]:
     for name, block in result.get("baselines", {}).items():
         for key in ("position_error_m", "orientation_error_deg"):
             flat.update(metrics.flatten(block[key], f"{prefix}baseline_{name}_{key}_"))
+    for group in calibration.GROUPS if "calibration" in result else ():
+        block = result["calibration"][group]
+        flat[f"{prefix}calibration_{group}_nll_mean"] = block["nll_mean"]
+        for level, value in block[
+            "coverage"
+        ].items():  # e.g. test_calibration_position_coverage_2sigma
+            flat[f"{prefix}calibration_{group}_coverage_{level}"] = value
     return flat
 
 

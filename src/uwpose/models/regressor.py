@@ -286,10 +286,11 @@ class PoseRegressor(pl.LightningModule):
         return x.contiguous(memory_format=torch.channels_last) if self.config.channels_last else x
 
     def _forward_all(
-        self, images: torch.Tensor, with_aux: bool
+        self, images: torch.Tensor, with_aux: bool, with_variance: bool = True
     ) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor | None]:
         """(position, unit quaternion) of the final head, then of the auxiliary heads;
-        and the final head's (B, 6) log-variances (None without the variance layer)."""
+        and the final head's (B, 6) log-variances (None without the variance layer or
+        when not asked for: the pose-only forward, which exports trace, skips it)."""
         use_aux = with_aux and len(self.aux) > 0
         # The corner-scanning head reads the map before global pooling (head.spatial).
         feature, taps = self.backbone(
@@ -300,14 +301,14 @@ class PoseRegressor(pl.LightningModule):
             [aux(t) for aux, t in zip(self.aux, taps, strict=True)] if use_aux else []
         )
         poses = [(p.float(), F.normalize(q.float(), dim=1, eps=1e-12)) for p, q in raw]
-        log_variance = self.variance(embedding) if self.variance is not None else None
-        return poses, log_variance
+        wanted = with_variance and self.variance is not None
+        return poses, (self.variance(embedding) if wanted else None)
 
     def _outputs(
         self, images: torch.Tensor, with_aux: bool
     ) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """(position, unit quaternion) of the final head, then of the auxiliary heads."""
-        return self._forward_all(images, with_aux)[0]
+        return self._forward_all(images, with_aux, with_variance=False)[0]
 
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """uint8 (B, 3, H, W) RGB -> normalised position (B, 3), unit quaternion (B, 4)."""
