@@ -7,6 +7,8 @@ export and returns a ``Predictor``::
     model = uwpose.load("models/posenet_googlenet-tank1/best.ckpt")
     pose = model.predict(rgb)          # rgb: uint8 (H, W, 3) RGB, any size
     pose.position, pose.quaternion     # metres; w, x, y, z with w >= 0 (T_wc)
+    pose.std                           # checkpoints with model.uncertainty: (6,) calibrated
+                                       # std, m and rad (uwpose.calibration); exports: None
 
 For a checkpoint the image goes through evaluation's path exactly: cv2.resize with
 INTER_AREA to the normalised size S x S (uwpose.normalised), centre crop (the data
