@@ -227,9 +227,8 @@ def mlflow_metrics(result: dict[str, Any], prefix: str) -> dict[str, float]:
     for group in calibration.GROUPS if "calibration" in result else ():
         block = result["calibration"][group]
         flat[f"{prefix}calibration_{group}_nll_mean"] = block["nll_mean"]
-        for level, value in block[
-            "coverage"
-        ].items():  # e.g. test_calibration_position_coverage_2sigma
+        # e.g. test_calibration_position_coverage_2sigma
+        for level, value in block["coverage"].items():
             flat[f"{prefix}calibration_{group}_coverage_{level}"] = value
     return flat
 
