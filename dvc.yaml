@@ -216,6 +216,7 @@ stages:
       - src/uwpose/metrics.py
       - src/uwpose/baselines.py
       - src/uwpose/plots.py
+      - src/uwpose/calibration.py
       - src/uwpose/models
       - src/uwpose/data
       - src/uwpose/__init__.py
@@ -240,6 +241,9 @@ stages:
       - reports/eval/${item.model}-${item.dataset}/predictions.csv
       - reports/eval/${item.model}-${item.dataset}/true.tum
       - reports/eval/${item.model}-${item.dataset}/pred.tum
+      # The predicted uncertainty against the errors (every preset predicts it).
+      - reports/eval/${item.model}-${item.dataset}/calibration.csv
+      - reports/eval/${item.model}-${item.dataset}/calibration.png
       - reports/eval-unexplored/${item.model}-${item.dataset}
       - reports/eval-val/${item.model}-${item.dataset}
     plots:
@@ -313,6 +317,7 @@ stages:
       - src/uwpose/metrics.py
       - src/uwpose/baselines.py
       - src/uwpose/plots.py
+      - src/uwpose/calibration.py
       - src/uwpose/models
       - src/uwpose/data
       - src/uwpose/__init__.py
@@ -347,6 +352,7 @@ stages:
       - reports/fuse
       - reports/fuse-unexplored
       - src/uwpose/report.py
+      - src/uwpose/calibration.py
       - src/uwpose/__init__.py
       - src/uwpose/atomic.py
       - src/uwpose/config.py

@@ -6,7 +6,9 @@
   model beside its baselines;
 - error_time.png: position and orientation error over time;
 - trajectory-<sequence>.png of `uwpose fuse`: raw, fused and true trajectory with both
-  errors over time (``fusion_trajectory_figure``).
+  errors over time (``fusion_trajectory_figure``);
+- calibration.png / calibration.csv (models that predict uncertainty): observed against
+  nominal coverage of the predicted uncertainty (uwpose.calibration).
 
 Roll, pitch, yaw are ``uwpose.geometry.euler_rpy_deg`` (extrinsic x-y-z, degrees);
 the true angles are unwrapped and each prediction drawn within 180 degrees of its
@@ -19,10 +21,13 @@ import csv
 import os
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from uwpose.atomic import atomic_file
+from uwpose.calibration import CSV_HEADER as CALIBRATION_CSV_HEADER
+from uwpose.calibration import GROUPS, reliability_rows
 from uwpose.geometry import euler_rpy_deg, orientation_error_deg, position_error
 from uwpose.metrics import wrap_deg
 
@@ -255,3 +260,35 @@ def fusion_trajectory_figure(
     fig.suptitle(title or "raw, fused and true trajectory")
     save_figure(fig, path, dpi)
     plt.close(fig)
+
+
+def calibration_figure(
+    path: str | os.PathLike, report: Mapping[str, Any], title: str = "", dpi: int = 120
+) -> None:
+    """Reliability plot: observed against nominal coverage of the predicted uncertainty,
+    position and rotation (``uwpose.calibration.calibration_report``); the diagonal is a
+    calibrated model, below it over-confident, above it under-confident."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(5, 5), layout="constrained")
+    levels = report["reliability_levels"]
+    ax.plot([0, 1], [0, 1], color="grey", linestyle="--", linewidth=0.8, label="calibrated")
+    for group in GROUPS:
+        block = report[group]
+        label = f"{group} (2 sigma {100 * block['coverage']['2sigma']:.1f} %)"
+        ax.plot(levels, block["reliability"], marker="o", label=label)
+    ax.set(xlabel="nominal coverage", ylabel="observed fraction of frames", xlim=(0, 1))
+    ax.set_ylim(0, 1.01)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize="small")
+    fig.suptitle(title or "calibration")
+    save_figure(fig, path, dpi)
+    plt.close(fig)
+
+
+def write_calibration_csv(path: str | os.PathLike, report: Mapping[str, Any]) -> None:
+    """calibration.csv: nominal level, observed coverage of position and of rotation."""
+    with atomic_file(path) as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(CALIBRATION_CSV_HEADER)
+        for row in reliability_rows(report):
+            writer.writerow([f"{v:.6g}" for v in row])
