@@ -285,6 +285,7 @@ stages:
       - src/uwpose/fusion
       - src/uwpose/__init__.py
       - src/uwpose/atomic.py
+      - src/uwpose/calibration.py
       - src/uwpose/config.py
       - src/uwpose/dataset.py
       - src/uwpose/errors.py

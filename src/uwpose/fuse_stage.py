@@ -26,10 +26,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from uwpose import fusion
+from uwpose import calibration, fusion
 from uwpose.atomic import atomic_dir, atomic_file, check_output_target, read_json, write_json
+from uwpose.calibration import STD_COLUMNS
 from uwpose.dataset import METADATA_NAME, Dataset, load_dataset
 from uwpose.errors import ConfigError, DatasetError, InputNotFoundError, RecordingError
 from uwpose.trajectory_io import write_tum
@@ -41,10 +41,6 @@ FORMAT_VERSION = 1
 POSE_COLUMNS = ("px", "py", "pz", "qw", "qx", "qy", "qz")
 # A model that predicts its uncertainty writes these: standard deviations of a diagonal
 # covariance over (dp in W, eps rotation vector in W, left perturbation), PoseStream's.
-STD_COLUMNS = (
-    "pred_std_x_m", "pred_std_y_m", "pred_std_z_m",
-    "pred_std_rx_deg", "pred_std_ry_deg", "pred_std_rz_deg",
-)  # fmt: skip
 MIN_RESIDUALS = 12  # validation rows for a 6 x 6 residual covariance (21 unknowns, 6 each)
 UNFUSED = "unfused"  # the gate column of a frame before the filter started
 
@@ -131,15 +127,10 @@ def read_predictions(path: Path) -> Predictions:
     )
 
 
-def _rotation(q_wxyz: np.ndarray) -> Rotation:
-    return Rotation.from_quat(q_wxyz, scalar_first=True)
-
-
 def pose_residuals(truth: np.ndarray, pred: np.ndarray) -> np.ndarray:
-    """(N, 6) errors in PoseStream's convention: dp = p_pred - p_true in W and eps with
-    R_pred = Exp(eps) R_true, a rotation vector in W (a left perturbation)."""
-    eps = (_rotation(pred[:, 3:7]) * _rotation(truth[:, 3:7]).inv()).as_rotvec()
-    return np.concatenate([pred[:, :3] - truth[:, :3], eps], axis=1)
+    """(N, 6) errors in PoseStream's convention (``uwpose.calibration.residuals``): dp in W
+    and eps with R_pred = Exp(eps) R_true, a rotation vector in W (a left perturbation)."""
+    return calibration.residuals(truth[:, :3], truth[:, 3:7], pred[:, :3], pred[:, 3:7])
 
 
 def residual_covariance(val: Predictions) -> np.ndarray:
