@@ -109,6 +109,10 @@ def test_predict_fuse_agrees_with_the_fuse_stage(tank, fake_model, tmp_path) -> 
     argv = ["predict", "--checkpoint", "m.onnx", str(bag), "--topic", LEFT, "--out", str(out)]
     assert cli.main([*argv, "--fuse", *sets]) == 0
     raw = _rows(out)
+    # The stamps are the bag's, to the nanosecond (a float of the seconds is not: it once
+    # put the first frame 152 ns before the IMU sample at its stamp, and the stage's
+    # filter then started a frame later than predict's).
+    assert all(int(r["timestamp"].replace(".", "")) in fake_model.truth for r in raw)
     truth = np.array([fake_model.truth[round(float(r["timestamp"]) * 1e6) * 1000] for r in raw])
     predictions = tmp_path / "predictions.csv"
     with predictions.open("w", newline="") as handle:

@@ -199,6 +199,15 @@ def predict_frames(predictor, source: FrameSource, batch_size: int = 8, progress
     return ids, stamps, poses, None
 
 
+def stamp_text(exact_ns: int | None, pose) -> str:
+    """A frame's stamp in seconds with 9 decimals: exact from the source's nanoseconds
+    where it has them (a float of 1.7e9 s holds only about 0.2 us, which put a bag's first
+    frame before the IMU sample at the same stamp), else the pose's float seconds."""
+    if exact_ns is not None:
+        return f"{exact_ns // 1_000_000_000}.{exact_ns % 1_000_000_000:09d}"
+    return "" if pose.timestamp is None else f"{pose.timestamp:.9f}"
+
+
 def _stamps_ns(stamps: list[int | None], poses: list) -> list[int]:
     """The bag's stamps: the exact ones, else the seconds the TUM file has, in ns."""
     return [
@@ -246,9 +255,8 @@ def write_poses(
         with atomic_file(paths["csv"]) as handle:
             writer = csv.writer(handle, lineterminator="\n")
             writer.writerow(CSV_HEADER + (STD_COLUMNS if with_std else ()))
-            for ident, pose in zip(ids, poses, strict=True):
-                stamp = "" if pose.timestamp is None else f"{pose.timestamp:.9f}"
-                row = [ident, stamp, *(f"{v:.9g}" for v in pose.as_vector())]
+            for ident, pose, exact in zip(ids, poses, stamps, strict=True):
+                row = [ident, stamp_text(exact, pose), *(f"{v:.9g}" for v in pose.as_vector())]
                 if with_std:
                     row += [f"{v:.9g}" for v in std_to_columns(pose.std[None])[0]]
                 writer.writerow(row)
@@ -324,7 +332,9 @@ def fuse_poses(source: Path, topic: str, poses: list, stamps: list[int], prepare
     return {"poses": fused, "std": std, "gate": gate}
 
 
-def write_fused(out: Path, ids: list[str], poses: list, fused: dict) -> list[Path]:
+def write_fused(
+    out: Path, ids: list[str], poses: list, stamps: list[int | None], fused: dict
+) -> list[Path]:
     from uwpose.trajectory_io import write_tum
 
     paths = fused_paths(out)
@@ -332,10 +342,10 @@ def write_fused(out: Path, ids: list[str], poses: list, fused: dict) -> list[Pat
     with atomic_file(paths["csv"]) as handle:
         writer = csv.writer(handle, lineterminator="\n")
         writer.writerow(FUSED_HEADER)
-        for i, (ident, pose) in enumerate(zip(ids, poses, strict=True)):
+        for i, (ident, pose, exact) in enumerate(zip(ids, poses, stamps, strict=True)):
             values = [*fused["poses"][i], *fused["std"][i]] if done[i] else [""] * 13
             cells = [f"{v:.9g}" if done[i] else v for v in values]
-            writer.writerow([ident, f"{pose.timestamp:.9f}", *cells, fused["gate"][i]])
+            writer.writerow([ident, stamp_text(exact, pose), *cells, fused["gate"][i]])
         stamps = np.array([p.timestamp for p in poses], dtype=np.float64)
         write_tum(paths["tum"], stamps[done], fused["poses"][done])
     return list(paths.values())
@@ -397,7 +407,7 @@ def run_predict(
         fused = fuse_poses(source, frames.topic, poses, stamps, prepared) if prepared else None
         written = write_poses(out, ids, poses, stamps, bag)
         if fused is not None:
-            written += write_fused(out, ids, poses, fused)
+            written += write_fused(out, ids, poses, stamps, fused)
         for stale in output_paths(partial).values():  # an earlier failed run's
             _remove(stale)
         logger.info(f"wrote {len(poses)} poses to {_listing(written)}")
