@@ -28,9 +28,11 @@ from uwpose.synthesize import (
     disparity,
     measure_quality,
     offsets_for,
+    oracle_views_dataset,
     settings,
     synthesize_dataset,
     synthesize_pair,
+    true_view_poses,
 )
 
 W, H, F, Z, B = 128, 96, 80.0, 0.8, 0.08  # disparity F * B / Z = 8 px
@@ -310,6 +312,125 @@ def test_quality_against_an_oracle_folder(tmp_path):
     assert summary["quality"] == quality["median"]
     again = measure_quality(data, oracle)
     assert again["median"] == quality["median"]
+
+
+def write_recording(root: Path, data, shift: np.ndarray | None) -> Path:
+    """A generator's recording of ``data``'s training frames: scenario.json and, with
+    ``shift``, ground_truth/train.csv whose exact poses are the labels moved by ``shift``
+    (the labels then carry a known tracking error); without it the labels are exact."""
+    root.mkdir(parents=True)
+    poses = {"ingested": "exact: the labels"}
+    if shift is not None:
+        poses = {"ingested": "measured", "ground_truth": "exact: ground_truth/<pass>.csv"}
+        train = data.split("train")
+        (root / "ground_truth").mkdir()
+        with open(root / "ground_truth" / "train.csv", "w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(["timestamp", "px", "py", "pz", "qw", "qx", "qy", "qz"])
+            for i in range(len(train)):
+                if "_nvs" in train.ids[i]:
+                    continue
+                writer.writerow(
+                    [
+                        f"{train.timestamps[i]:.9f}",
+                        *(train.positions[i] + shift),
+                        *train.quaternions[i],
+                    ]
+                )
+    (root / "scenario.json").write_text(json.dumps({"poses": poses}))
+    return root
+
+
+def test_true_view_poses_compose_the_ground_truth_not_the_noisy_label(tmp_path):
+    source = write_plane_dataset(tmp_path / "src", train=2)
+    shift = np.array([0.004, -0.002, 0.003])
+    raw = write_recording(tmp_path / "raw", load_dataset(source), shift)
+    data, summary = synthesize_dataset(
+        source, tmp_path / "nvs", ["stereo.min_depth_m=0.4"], recording=raw
+    )
+    index = {ident: i for i, ident in enumerate(data.manifest.ids)}
+    ids, stamps, poses = true_view_poses(data, raw)
+    assert ids == list(data.views.ids) and summary["true_poses"]["recording"] == str(raw)
+    for k, (ident, pose) in enumerate(zip(ids, poses, strict=True)):
+        src = index[data.views.source_ids[k]]
+        truth = Pose(data.manifest.positions[src] + shift, data.manifest.quaternions[src])
+        expected = truth * Pose(data.views.positions[k], data.views.quaternions[k])
+        np.testing.assert_allclose(pose.as_vector(), expected.as_vector(), atol=1e-9)
+        # the label is the ingested pose composed: off by the rotated shift, here |shift|
+        label = data.manifest.positions[index[ident]]
+        assert np.linalg.norm(pose.position - label) == pytest.approx(np.linalg.norm(shift))
+        assert stamps[k] == pytest.approx(data.manifest.timestamps[src])
+    from uwpose.synth.oracle import read_pose_list
+
+    listed, _, table = read_pose_list(tmp_path / "nvs" / "nvs_true_poses.csv")
+    assert listed == ids
+    np.testing.assert_allclose(table[:, :3], [p.position for p in poses], atol=1e-12)
+    # a recording whose ingested poses are exact: the labels themselves
+    exact = write_recording(tmp_path / "raw_exact", data, None)
+    _, _, same = true_view_poses(data, exact)
+    np.testing.assert_allclose(
+        [p.position for p in same], data.manifest.positions[[index[i] for i in ids]], atol=1e-12
+    )
+    # a frame the ground truth lacks is named, as is a folder that is no recording
+    gt = raw / "ground_truth" / "train.csv"
+    gt.write_text("\n".join(gt.read_text().splitlines()[:2]) + "\n")
+    with pytest.raises(DatasetError, match="train.csv: no row at the stamp"):
+        true_view_poses(data, raw)
+    with pytest.raises(DatasetError, match="no scenario.json"):
+        synthesize_dataset(source, tmp_path / "nvs2", recording=tmp_path / "src")
+    assert not (tmp_path / "nvs2").exists()
+
+
+def test_oracle_views_replace_the_view_images_and_keep_rows_labels_and_views(tmp_path):
+    source = write_plane_dataset(tmp_path / "src", train=2)
+    nvs, _ = synthesize_dataset(source, tmp_path / "nvs", ["stereo.min_depth_m=0.4"])
+    oracle = tmp_path / "oracle"
+    (oracle / "images").mkdir(parents=True)
+    renders = {}
+    with open(oracle / "poses.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["id", "image"])
+        for ident, src, p, q in zip(
+            nvs.views.ids,
+            nvs.views.source_ids,
+            nvs.views.positions,
+            nvs.views.quaternions,
+            strict=True,
+        ):
+            renders[ident] = render_plane(texture(seed=int(src.split("_")[1])), Pose(p, q))
+            cv2.imwrite(str(oracle / "images" / f"{ident}.png"), renders[ident])
+            writer.writerow([ident, f"images/{ident}.png"])
+    out = tmp_path / "oracle_views"
+    assert (
+        main(
+            ["synthesize", str(tmp_path / "nvs"), "--out", str(out), "--oracle-images", str(oracle)]
+        )
+        == 0
+    )
+    data = load_dataset(out)
+    assert data.name == "src_nvs_oracle"  # the synthesised name + _oracle
+    assert "oracle_images" in data.metadata["provenance"]
+    assert list(data.manifest.ids) == list(nvs.manifest.ids)
+    np.testing.assert_array_equal(data.manifest.positions, nvs.manifest.positions)
+    np.testing.assert_array_equal(data.manifest.quaternions, nvs.manifest.quaternions)
+    assert list(data.manifest.splits) == list(nvs.manifest.splits)
+    np.testing.assert_array_equal(data.views.positions, nvs.views.positions)
+    views = set(nvs.views.ids)
+    for ident, rel in zip(data.manifest.ids, data.manifest.images, strict=True):
+        image = cv2.imread(str(out / rel))
+        if ident in views:  # the exact render, and not the warped view it replaced
+            np.testing.assert_array_equal(image, renders[ident])
+            assert not np.array_equal(image, cv2.imread(str(tmp_path / "nvs" / rel)))
+        else:  # recorded rows: untouched
+            assert (out / rel).read_bytes() == (tmp_path / "nvs" / rel).read_bytes()
+    # every view needs its render; a source without views.csv is refused; nothing written
+    lines = (oracle / "poses.csv").read_text().splitlines()
+    (oracle / "poses.csv").write_text("\n".join(lines[:-1]) + "\n")
+    with pytest.raises(DatasetError, match="no render of 1 of the"):
+        oracle_views_dataset(tmp_path / "nvs", tmp_path / "again", oracle)
+    with pytest.raises(DatasetError, match="no views.csv"):
+        oracle_views_dataset(source, tmp_path / "again", oracle)
+    assert not (tmp_path / "again").exists()
 
 
 # ----------------------------------------------------------------------------- PSNR, SSIM

@@ -10,7 +10,14 @@ untouched; the output is written whole or not at all.
 
 With ``--oracle DIR`` (``uwpose generate SCENARIO --poses OUT/nvs_poses.csv --out DIR``, the
 renderer's own images at the same poses) the output also holds quality.json: PSNR and
-SSIM of the synthesised views against those renders.
+SSIM of the synthesised views against those renders. With ``--recording RAW`` (the
+generator's recording the dataset was ingested from) it also holds nvs_true_poses.csv:
+each view at the TRUE pose of its source frame composed with its offset, the poses an
+oracle render should be drawn at.
+
+``--oracle-images DIR`` does not synthesise: it copies an already synthesised dataset
+with each view's image replaced by the oracle render of the same view (the oracle-views
+dataset of the novel-view study, docs/novel_views.md); rows, labels and views.csv stay.
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ from uwpose.atomic import (
     atomic_dir,
     atomic_file,
     check_output_target,
+    read_json,
     require_space,
     tree_size,
     write_json,
@@ -74,6 +82,9 @@ QUALITY_NAME = "quality.json"
 QUALITY_TABLE = "quality.csv"
 ORACLE_POSES = "poses.csv"
 POSE_LIST = "nvs_poses.csv"  # the new rows' poses, as `uwpose generate --poses` reads them
+# With --recording: each view at its source frame's true pose * T_offset (oracle renders).
+TRUE_POSE_LIST = "nvs_true_poses.csv"
+STAMP_TOLERANCE_S = 1e-6  # a dataset row and its ground-truth row: the same image stamp
 # Mask codes: the pixel came from a left-right consistent disparity, from a filled-in one
 # (occlusions, the left band SGBM cannot search), or no source pixel reached it (inpainted).
 MASK_MEASURED, MASK_FILLED, MASK_HOLE = 255, 128, 0
@@ -624,10 +635,13 @@ def synthesize_dataset(
     name: str | None = None,
     oracle: str | Path | None = None,
     workers: int = 1,
+    recording: str | Path | None = None,
 ) -> tuple[Dataset, dict[str, Any]]:
     """Copy ``source`` and add its novel training views; returns the new dataset and the
     summary (counts, seconds; quality medians when ``oracle`` is given). ``workers``
-    processes synthesise the pairs (the output does not depend on their number)."""
+    processes synthesise the pairs (the output does not depend on their number).
+    ``recording``: the raw recording ``source`` was ingested from; adds
+    nvs_true_poses.csv (true_view_poses)."""
     started = time.perf_counter()
     cfg = settings(overrides)
     check_output_target(out, "--out")
@@ -639,6 +653,8 @@ def synthesize_dataset(
             f"--oracle {oracle}: {ORACLE_POSES} not found (expected the output of "
             "`uwpose generate SCENARIO --poses FILE --out DIR`)"
         )
+    if recording is not None:
+        _truth_source(Path(recording))  # a recording without exact poses: before any work
     folders = [entry for entry in Path(source).iterdir() if entry.is_dir()]
     require_space(out, sum(tree_size(folder) for folder in folders))  # the copy, at least
     counts, rejected = Counts(), []
@@ -677,6 +693,10 @@ def synthesize_dataset(
         write_dataset(tmp, Manifest.concatenate([dataset.manifest, extra]), metadata)
         write_views(tmp / VIEWS_NAME, derived)
         write_pose_list(tmp / POSE_LIST, extra)
+        if recording is not None:
+            true = true_view_poses(load_dataset(tmp), Path(recording))
+            _write_poses(tmp / TRUE_POSE_LIST, *true)
+            summary["true_poses"] = {"recording": str(recording), "file": TRUE_POSE_LIST}
         if oracle is not None:
             quality = measure_quality(load_dataset(tmp), Path(oracle))
             write_quality(tmp, quality)
@@ -690,12 +710,140 @@ def synthesize_dataset(
 
 def write_pose_list(path: Path, rows: Manifest) -> None:
     """id, timestamp, px..qz of the new rows: the pose list for the oracle renders."""
+    poses = [Pose(rows.positions[i], rows.quaternions[i]) for i in range(len(rows))]
+    _write_poses(path, list(rows.ids), [float(t) for t in rows.timestamps], poses)
+
+
+def _write_poses(path: Path, ids: list[str], stamps: list[float], poses: list[Pose]) -> None:
     with atomic_file(path) as handle:
         writer = csv.writer(handle, lineterminator="\n")
         writer.writerow(["id", "timestamp", "px", "py", "pz", "qw", "qx", "qy", "qz"])
-        for i in range(len(rows)):
-            pose = [float(v) for v in (*rows.positions[i], *rows.quaternions[i])]
-            writer.writerow([rows.ids[i], f"{rows.timestamps[i]:.9f}", *map(repr, pose)])
+        for ident, stamp, pose in zip(ids, stamps, poses, strict=True):
+            values = [float(v) for v in pose.as_vector()]
+            writer.writerow([ident, f"{stamp:.9f}", *map(repr, values)])
+
+
+def _truth_source(recording: Path) -> str:
+    """How a generated recording states its exact poses (its scenario.json ``poses``):
+    ``ground_truth`` (ground_truth/<pass>.csv; the ingested poses carry tracking noise) or
+    ``ingested`` (the ingested poses are the exact ones, as in the EuRoC simulator)."""
+    where = recording / "scenario.json"
+    if not where.is_file():
+        raise DatasetError(
+            f"--recording {recording}: no scenario.json (a `uwpose generate` output)"
+        )
+    poses = read_json(where).get("poses") or {}
+    if "ground_truth" in poses:
+        return "ground_truth"
+    if str(poses.get("ingested", "")).startswith("exact"):
+        return "ingested"
+    raise DatasetError(
+        f"{where}, field 'poses': expected 'ground_truth' or an exact 'ingested' entry, got {poses}"
+    )
+
+
+def _ground_truth(path: Path) -> tuple[np.ndarray, list[Pose]]:
+    """A generator's ground_truth/<pass>.csv: stamps (s) and exact left-camera poses."""
+    if not path.is_file():
+        raise DatasetError(f"{path}: ground truth of the pass not found")
+    with open(path, newline="", encoding="utf-8") as handle:
+        table = list(csv.DictReader(handle))
+    stamps = np.array([float(row["timestamp"]) for row in table])
+    poses = [
+        Pose(
+            [float(row[c]) for c in ("px", "py", "pz")],
+            [float(row[c]) for c in ("qw", "qx", "qy", "qz")],
+        )
+        for row in table
+    ]
+    return stamps, poses
+
+
+def true_view_poses(dataset: Dataset, recording: Path) -> tuple[list[str], list[float], list[Pose]]:
+    """Each view of ``dataset`` (views.csv) at T_wc_true(source) * T_offset: the exact pose
+    of its source frame in the generator's ``recording`` composed with the view's offset.
+    The rows' own labels compose the ingested pose instead, which for the tank scenarios
+    carries the tracker's noise (3 mm, 0.3 degrees): an oracle render at the label would
+    show the scene from where the noise put the camera, not from where it was."""
+    if dataset.views is None:
+        raise DatasetError(f"{dataset.root}: no {VIEWS_NAME}, no views to pose")
+    kind = _truth_source(recording)
+    index = {ident: i for i, ident in enumerate(dataset.manifest.ids)}
+    truth: dict[str, tuple[np.ndarray, list[Pose]]] = {}
+    ids, stamps, poses = [], [], []
+    views = dataset.views
+    for k, (ident, source_id) in enumerate(zip(views.ids, views.source_ids, strict=True)):
+        i = index[source_id]
+        stamp = float(dataset.manifest.timestamps[i])
+        if kind == "ingested":
+            source = Pose(dataset.manifest.positions[i], dataset.manifest.quaternions[i])
+        else:
+            sequence = str(dataset.manifest.sequences[i])
+            if sequence not in truth:
+                truth[sequence] = _ground_truth(recording / "ground_truth" / f"{sequence}.csv")
+            table_stamps, table_poses = truth[sequence]
+            nearest = int(np.argmin(np.abs(table_stamps - stamp)))
+            if abs(table_stamps[nearest] - stamp) > STAMP_TOLERANCE_S:
+                raise DatasetError(
+                    f"{recording / 'ground_truth' / f'{sequence}.csv'}: no row at the stamp "
+                    f"{stamp:.9f} s of {source_id} (nearest {table_stamps[nearest]:.9f} s)"
+                )
+            source = table_poses[nearest]
+        ids.append(str(ident))
+        stamps.append(stamp)
+        poses.append(source * Pose(views.positions[k], views.quaternions[k]))
+    return ids, stamps, poses
+
+
+def oracle_views_dataset(
+    source: str | Path, out: str | Path, oracle: str | Path, name: str | None = None
+) -> Dataset:
+    """Copy the synthesised dataset ``source`` with every view's image replaced by the
+    oracle render of the same view id (``uwpose generate SCENARIO --poses
+    nvs_true_poses.csv --out ORACLE``): the same rows, labels, splits and views.csv, so a
+    model trained on it differs from one trained on ``source`` only by the views' pixels.
+    Every view must have a render; the output is written whole or not at all."""
+    check_output_target(out, "--out")
+    dataset = load_dataset(source)
+    if dataset.views is None:
+        raise DatasetError(
+            f"{dataset.root}: no {VIEWS_NAME} (--oracle-images replaces the views of a "
+            "synthesised dataset: run `uwpose synthesize` on the source first)"
+        )
+    oracle = Path(oracle)
+    if not (oracle / ORACLE_POSES).is_file():
+        raise DatasetError(
+            f"--oracle-images {oracle}: {ORACLE_POSES} not found (expected the output of "
+            "`uwpose generate SCENARIO --poses FILE --out DIR`)"
+        )
+    renders = read_oracle(oracle)
+    missing = [ident for ident in dataset.views.ids if ident not in renders]
+    if missing:
+        raise DatasetError(
+            f"--oracle-images {oracle}, {ORACLE_POSES}: no render of {len(missing)} of the "
+            f"{len(dataset.views)} views (first: {missing[0]}); expected every id of {VIEWS_NAME}"
+        )
+    index = {ident: i for i, ident in enumerate(dataset.manifest.ids)}
+    root = Path(source)
+    require_space(out, tree_size(root))
+    with atomic_dir(out) as tmp:
+        for entry in root.iterdir():
+            copy = shutil.copytree if entry.is_dir() else shutil.copy2
+            copy(entry, tmp / entry.name)
+        for ident in progress(list(dataset.views.ids), desc="oracle views", unit="view"):
+            image = _oracle_image(renders[ident])
+            target = tmp / str(dataset.manifest.images[index[ident]])
+            if not cv2.imwrite(str(target), image, PNG_PARAMS):
+                raise DatasetError(f"{target}: could not write the oracle image")
+        metadata = dict(dataset.metadata)
+        metadata["name"] = name or f"{dataset.name}_oracle"
+        metadata["provenance"] = {
+            **dict(dataset.metadata.get("provenance", {})),
+            "oracle_images": f"{len(dataset.views)} view images replaced by the renders of "
+            f"{oracle} (same ids; labels unchanged)",
+        }
+        write_dataset(tmp, dataset.manifest, metadata)
+    return load_dataset(out)
 
 
 def read_oracle(oracle: Path) -> dict[str, Path]:
@@ -809,13 +957,38 @@ def register(subparsers: Any) -> None:
         help="renders of the same poses (`uwpose generate SCENARIO --poses OUT/nvs_poses.csv`): "
         "adds quality.json (PSNR, SSIM against them)",
     )
+    parser.add_argument(
+        "--recording",
+        type=Path,
+        help="the `uwpose generate` recording DATASET was ingested from: adds "
+        f"{TRUE_POSE_LIST}, each view at its source frame's true pose * offset",
+    )
+    parser.add_argument(
+        "--oracle-images",
+        type=Path,
+        metavar="ORACLE",
+        help="no synthesis: copy the synthesised DATASET with each view's image replaced by "
+        "ORACLE's render of the same id (`uwpose generate SCENARIO --poses FILE --out ORACLE`)",
+    )
     parser.set_defaults(func=_run)
 
 
 def _run(args: Any) -> int:
+    if args.oracle_images is not None:
+        if args.set or args.oracle or args.recording:
+            raise ConfigError(
+                "--oracle-images copies a synthesised dataset: --set, --oracle and "
+                "--recording do not apply"
+            )
+        data = oracle_views_dataset(args.dataset, args.out, args.oracle_images, args.name)
+        logger.info(
+            f"oracle views {data.name} -> {args.out}: {len(data.views)} view images "
+            f"replaced by the renders of {args.oracle_images}"
+        )
+        return 0
     workers = args.workers if args.workers > 0 else len(os.sched_getaffinity(0))
     dataset, summary = synthesize_dataset(
-        args.dataset, args.out, args.set, args.name, args.oracle, workers
+        args.dataset, args.out, args.set, args.name, args.oracle, workers, args.recording
     )
     c = summary["counts"]
     logger.info(
