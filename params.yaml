@@ -72,3 +72,25 @@ turbidity:
   seeds: [1, 2, 3]         # recording and training seeds
   augmentations: [none, photometric]   # conf/train/augmentation options, the reference first
   water_variation: 0.25    # particle load spread between passes (0: constant water)
+
+# The novel-view study (docs/novel_views.md; not part of `dvc repro`):
+#   dvc repro studies/novel_views/dvc.yaml   -> reports/novel_views/novel_views.md
+# Per scenario one recording (generate.* above, frames here) and four training sets: none,
+# right_camera (uwpose augment), stereo_views (uwpose synthesize, conf/synthesize), and
+# oracle_views (the same views, the renderer's exact images). Each trained with each seed
+# for the same number of optimisation steps and evaluated on the test and unexplored passes.
+novel_views:
+  scenarios:                 # recorded like the main pipeline's (generate.size, seed, water)
+    tank1:
+      frames: 900
+    simulator:
+      frames: 1000
+  scenario_names: [tank1, simulator]   # the keys of `scenarios` (DVC matrices take a list)
+  variants: [none, right_camera, stereo_views, oracle_views]   # the reference first
+  models: [posenet_googlenet]
+  seeds: [1, 2, 3]           # training seeds (the recordings are generate.seed's)
+  steps: 200                 # optimisation steps of every run: about what `none` takes in
+                             # train.max_epochs (tank1 18, simulator 20 batches an epoch)
+  val_every: 20              # validation (and best.ckpt selection) every this many steps
+  target: 0.25               # the issue's target: unexplored median position error lowered
+                             # by this fraction against `none` (median over seeds)

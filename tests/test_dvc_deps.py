@@ -1,7 +1,8 @@
 """The DVC files' deps cover the code and configs each stage runs, so `dvc repro` reruns it.
 
-Checked: the main dvc.yaml and the turbidity study's studies/turbidity/dvc.yaml, whose
-stages run in the project root (wdir ../..), so their deps are relative to it.
+Checked: the main dvc.yaml and the studies' (studies/turbidity/dvc.yaml,
+studies/novel_views/dvc.yaml), whose stages run in the project root (wdir ../..), so
+their deps are relative to it.
 
 For every stage, the `uwpose VERB` of its cmd names an entry module (uwpose.cli.VERBS);
 the uwpose modules it imports, statically and transitively (imports inside functions
@@ -50,7 +51,11 @@ MODULE_NAME = re.compile(rf"{PACKAGE}(\.\w+)+")
 TARGET = re.compile(rf"^[\s-]*_target_:\s*({PACKAGE}(?:\.\w+)+)", re.MULTILINE)
 VERB = re.compile(rf"(?:^|[\s;&|(]){PACKAGE}\s+(\w+)")
 # Every DVC file of the project: the pipeline and the studies beside it.
-DVC_FILES = [ROOT / "dvc.yaml", ROOT / "studies" / "turbidity" / "dvc.yaml"]
+DVC_FILES = [
+    ROOT / "dvc.yaml",
+    ROOT / "studies" / "turbidity" / "dvc.yaml",
+    ROOT / "studies" / "novel_views" / "dvc.yaml",
+]
 STUDY = DVC_FILES[1]
 
 

@@ -48,6 +48,7 @@ STAGES = (
     "uwpose.report",
     "uwpose.compare",
     "uwpose.turbidity",
+    "uwpose.novel_views",
     "uwpose.predict",
     "uwpose.export",
 )
@@ -124,6 +125,7 @@ RUNTIME = (
     "uwpose.markdown",
     "uwpose.normalise",
     "uwpose.normalised",
+    "uwpose.novel_views",
     "uwpose.pose_bag",
     "uwpose.predict",
     "uwpose.report",

@@ -37,6 +37,7 @@ VERBS = {
     "report": "uwpose.report",
     "compare": "uwpose.compare",
     "turbidity": "uwpose.turbidity",
+    "novel_views": "uwpose.novel_views",
     "predict": "uwpose.predict",
     "export": "uwpose.export",
 }
