@@ -92,5 +92,7 @@ novel_views:
   steps: 200                 # optimisation steps of every run: about what `none` takes in
                              # train.max_epochs (tank1 18, simulator 20 batches an epoch)
   val_every: 20              # validation (and best.ckpt selection) every this many steps
+  threads: 1                 # torch threads per training run (two runs side by side on a
+                             # shared 2-core machine lose less to thread contention)
   target: 0.25               # the issue's target: unexplored median position error lowered
                              # by this fraction against `none` (median over seeds)

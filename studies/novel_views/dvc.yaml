@@ -192,7 +192,7 @@ stages:
       experiment=${train.experiment} data.crop=${train.crop} data.batch_size=${train.batch_size}
       trainer.max_epochs=-1 +trainer.max_steps=${novel_views.steps}
       trainer.check_val_every_n_epoch=null +trainer.val_check_interval=${novel_views.val_every}
-      loss.beta=${train.beta} seed=${item.seed}
+      loss.beta=${train.beta} seed=${item.seed} threads=${novel_views.threads}
       run_dir=models/novel_views/${item.model}-${item.scenario}-${item.variant}-seed${item.seed}
       keep_last_checkpoint=false logger.experiment_name=uwpose-novel-views
       logger.log_checkpoint=false
