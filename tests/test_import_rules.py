@@ -49,6 +49,7 @@ STAGES = (
     "uwpose.compare",
     "uwpose.turbidity",
     "uwpose.fuse_stage",
+    "uwpose.novel_views",
     "uwpose.predict",
     "uwpose.export",
 )
@@ -129,6 +130,7 @@ RUNTIME = (
     "uwpose.markdown",
     "uwpose.normalise",
     "uwpose.normalised",
+    "uwpose.novel_views",
     "uwpose.pose_bag",
     "uwpose.predict",
     "uwpose.report",

@@ -38,6 +38,7 @@ VERBS = {
     "compare": "uwpose.compare",
     "turbidity": "uwpose.turbidity",
     "fuse": "uwpose.fuse_stage",
+    "novel_views": "uwpose.novel_views",
     "predict": "uwpose.predict",
     "export": "uwpose.export",
 }
