@@ -252,6 +252,7 @@ stages:
       - src/uwpose/data
       - src/uwpose/__init__.py
       - src/uwpose/atomic.py
+      - src/uwpose/calibration.py
       - src/uwpose/config.py
       - src/uwpose/dataset.py
       - src/uwpose/entry.py
@@ -288,6 +289,7 @@ stages:
       - src/uwpose/novel_views.py
       - src/uwpose/__init__.py
       - src/uwpose/atomic.py
+      - src/uwpose/calibration.py
       - src/uwpose/config.py
       - src/uwpose/dataset.py
       - src/uwpose/errors.py
