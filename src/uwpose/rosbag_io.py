@@ -68,6 +68,19 @@ def header_stamp(msg: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+def sensor_row(kind: str, msgtype: str, msg: Any) -> tuple[float, ...]:
+    """A vehicle sensor message's values: ``imu`` (sensor_msgs/Imu) angular velocity then
+    linear acceleration; ``depth`` (FluidPressure) the pressure in Pa; ``dvl``
+    (TwistStamped or TwistWithCovarianceStamped) the linear velocity."""
+    if kind == "imu":
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        return (w.x, w.y, w.z, a.x, a.y, a.z)
+    if kind == "depth":
+        return (msg.fluid_pressure,)
+    twist = msg.twist.twist if "WithCovariance" in msgtype else msg.twist
+    return (twist.linear.x, twist.linear.y, twist.linear.z)
+
+
 # --- image pixels --------------------------------------------------------------------------
 # rosbags-image (rosbags.image, cv_bridge's conversions without ROS) converts every encoding
 # ROS cameras publish; uwpose checks the message's sizes first and makes the result 8-bit.

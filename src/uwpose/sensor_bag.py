@@ -28,7 +28,7 @@ from uwpose.config import config_dir
 from uwpose.errors import ConfigError, RecordingError
 from uwpose.fusion import DepthStream, DvlStream, Extrinsics, FusionSettings, ImuStream
 from uwpose.geometry import Pose
-from uwpose.rosbag_io import header_stamp, messages, open_bag
+from uwpose.rosbag_io import header_stamp, messages, open_bag, sensor_row
 
 FILE = "fuse/bag.yaml"  # under the config directory
 TYPES = {
@@ -139,18 +139,10 @@ class _Collector:
         self.frame_id = ""
 
     def add(self, msg: Any) -> None:
-        if self.kind == "imu":
-            w, a = msg.angular_velocity, msg.linear_acceleration
-            row: tuple[float, ...] = (w.x, w.y, w.z, a.x, a.y, a.z)
-        elif self.kind == "depth":
-            row = (msg.fluid_pressure,)
-        else:
-            twist = msg.twist.twist if "WithCovariance" in self.msgtype else msg.twist
-            row = (twist.linear.x, twist.linear.y, twist.linear.z)
         if not self.stamps:
             self.frame_id = msg.header.frame_id.lstrip("/")
         self.stamps.append(header_stamp(msg))
-        self.rows.append(row)
+        self.rows.append(sensor_row(self.kind, self.msgtype, msg))
 
 
 class _StaticTf:

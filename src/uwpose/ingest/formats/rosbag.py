@@ -51,6 +51,7 @@ from uwpose.rosbag_io import (
     needs_decoding,
     open_bag,
     pixels_from_image,
+    sensor_row,
 )
 
 NAME = "rosbag"
@@ -176,18 +177,10 @@ class _Sensor:
         self.frame_id = ""
 
     def __call__(self, msg: Any) -> None:
-        if self.kind == "imu":
-            w, a = msg.angular_velocity, msg.linear_acceleration
-            row: tuple[float, ...] = (w.x, w.y, w.z, a.x, a.y, a.z)
-        elif self.kind == "depth":
-            row = (msg.fluid_pressure,)
-        else:
-            twist = msg.twist.twist if "WithCovariance" in self.msgtype else msg.twist
-            row = (twist.linear.x, twist.linear.y, twist.linear.z)
         if not self.stamps:
             self.frame_id = msg.header.frame_id.lstrip("/")
         self.stamps.append(header_stamp(msg))
-        self.rows.append(row)
+        self.rows.append(sensor_row(self.kind, self.msgtype, msg))
 
     def stream(self) -> SensorStream:
         width = 6 if self.kind == "imu" else 1 if self.kind == "depth" else 3
