@@ -43,7 +43,7 @@ def input_error(verb: str, tmp: Path) -> tuple[list[str], str]:
     """argv of an input error of each argparse verb, and the message it must print."""
     missing = tmp / "missing"
     params = tmp / "params.yaml"
-    params.write_text("datasets: 3\nturbidity: 5\n", encoding="utf-8")
+    params.write_text("datasets: 3\nturbidity: 5\nnovel_views: 7\n", encoding="utf-8")
     state_dict = plain_state_dict(tmp / "weights.pt")
     foreign = (
         f"checkpoint {state_dict}: a plain state dict (1 tensors, e.g. 'backbone.conv.weight'), "
@@ -73,6 +73,14 @@ def input_error(verb: str, tmp: Path) -> tuple[list[str], str]:
         "compare": (
             ["no-such-run", "--tracking-uri", f"sqlite:///{tmp / 'mlflow.db'}"],
             "MLflow run 'no-such-run': no run with that id or run name",
+        ),
+        "fuse": (
+            [tmp, "--predictions", missing, "--out", tmp / "fused"],
+            f"{missing}: predictions not found",
+        ),
+        "novel_views": (
+            ["--params", params, "--out", tmp / "nv.md"],
+            f"{params}, field 'novel_views': expected a mapping (docs/novel_views.md)",
         ),
         "turbidity": (
             ["--params", params, "--out", tmp / "t.md"],

@@ -108,7 +108,7 @@ class PixelModel(uwpose.inference.Predictor):
         means = np.array([im.reshape(-1, 3).mean(axis=0) / 255.0 for im in images])
         angles = means[:, 0] * 3.0
         quats = np.stack([np.cos(angles), 0 * angles, 0 * angles, np.sin(angles)], axis=1)
-        return means, quats
+        return means, quats, None  # no standard deviations
 
     @staticmethod
     def expected(rgb: np.ndarray) -> np.ndarray:
