@@ -157,7 +157,7 @@ def pose_nees(traj: Trajectory, helix: Helix = HELIX) -> np.ndarray:
 def test_noisy_runs_are_consistent_nees_within_chi_square_bounds(imu_rate: float) -> None:
     """Monte Carlo: the average pose NEES over the runs at each frame lies inside its
     two-sided 99 % chi-square interval at (nearly) every frame, and its mean over the
-    track is near 6, the pose's dimension; for the filter (5.8 measured at 200 Hz, 6.2
+    track is near 6, the pose's dimension; for the filter (5.8 measured at 200 Hz, 6.3
     at 100 Hz) and for the smoother (6.3, 7.1: the integration error, unmodelled,
     weighs more against its smaller covariance)."""
     runs, duration, dof = 8, 15.0, 6
@@ -390,8 +390,8 @@ def test_the_smoother_equals_a_batch_least_squares_solution() -> None:
     """One second of helix (50 Hz IMU, depth, DVL, 10 poses): the RTS smoother against
     the batch MAP over all ~90 states. The smoother linearises once, about the filtered
     states, the batch iterates to the minimum: they differ by second-order terms, so
-    the gap, in standard deviations, shrinks in proportion to the noise. Measured 0.015
-    sigma at the realistic noise, 0.0047 at 0.3 times it: the bound is 0.05 and a
+    the gap, in standard deviations, shrinks in proportion to the noise. Measured 0.027
+    sigma at the realistic noise, 0.0080 at 0.3 times it: the bound is 0.05 and a
     ratio below 0.5 (a bug, e.g. a sign or a missed term, gives a gap of the order of
     sigma that does not shrink)."""
     full, reduced = smoother_against_batch(1.0), smoother_against_batch(0.3)
@@ -485,6 +485,53 @@ def test_a_dvl_dropout_grows_the_position_covariance_and_it_recovers() -> None:
     assert abs(after / before - 1) < 0.1
     assert len(t) == len(rec.poses.t)  # every frame fused, through the gap
     assert result.counts["dvl"].used + result.counts["dvl"].rejected == keep.sum()
+
+
+def _body_frame_reset(p: np.ndarray, dx: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """The textbook reset, dtheta' = (I - [dtheta/2]x) dtheta, dp and dv kept: the one the
+    filter used before (ErrorStateEkf._reset says why it leaks)."""
+    g = np.eye(15)
+    g[6:9, 6:9] -= 0.5 * so3.skew(dx[6:9])
+    return g @ p @ g.T
+
+
+def heading_std_deg(result: FusionResult) -> np.ndarray:
+    """Per frame, the std of the body's rotation error about the world's vertical."""
+    r_wc = Rotation.from_quat(result.filtered.quaternion, scalar_first=True).as_matrix()
+    r_wb = r_wc @ R_BC.T
+    up = np.einsum("nji,j->ni", r_wb, [0.0, 0.0, 1.0])  # R_WB^T e_z: the body's vertical
+    theta = result.filtered.state_covariance[:, 6:9, 6:9]
+    return np.degrees(np.sqrt(np.einsum("ni,nij,nj->n", up, theta, up)))
+
+
+@pytest.mark.parametrize("reset", ["invariant", "body-frame"])
+def test_imu_and_dvl_leave_the_heading_as_unknown_as_it_started(reset, monkeypatch) -> None:
+    """IMU, DVL and depth cannot observe the heading: with poses that carry no weight,
+    the heading's std stays at its 40 deg prior through 10 s of helix, although the
+    start's 0.3 m/s velocity error makes every early DVL update move the nominal.
+    Measured: 39.9 deg at the end with the filter's reset, 1.7 deg with the body-frame
+    one (its leak is what the second case shows)."""
+    import uwpose.fusion.ekf as ekf
+
+    if reset == "body-frame":
+        monkeypatch.setattr(ekf.ErrorStateEkf, "_reset", staticmethod(_body_frame_reset))
+    rec = record(HELIX, 10.0, Noise(seed=21))
+    mute = PoseStream(rec.poses.t, rec.poses.position, rec.poses.quaternion, np.eye(6) * 1e8)
+    start = true_start(HELIX, 0.0)
+    up = Rotation.from_quat(start.quaternion, scalar_first=True).inv().apply([0.0, 0.0, 1.0])
+    # a velocity prior this wide holds no heading (with 0.5 m/s it would hold some)
+    cov = np.diag(np.repeat(np.square([0.05, 5.0, math.radians(1.0), 1e-4, 0.02]), 3))
+    cov[6:9, 6:9] += np.outer(up, up) * math.radians(40.0) ** 2
+    wrong = InitialState(start.t, start.position, start.quaternion,
+                         start.velocity + [0.3, -0.2, 0.0], covariance=cov)  # fmt: skip
+    cfg = settings("pose.gate_probability=null", "dvl.gate_probability=null")
+    result = fuse(rec.imu, mute, cfg, EXTRINSICS, depth=rec.depth, dvl=rec.dvl, initial=wrong)
+    heading = heading_std_deg(result)
+    print(f"{reset}: heading std {heading[0]:.1f} -> {heading[-1]:.2f} deg")
+    if reset == "invariant":
+        assert heading.min() > 38.0
+    else:
+        assert heading[-1] < 5.0
 
 
 # -- bad input, settings -----------------------------------------------------------------------

@@ -4,7 +4,9 @@ State (docs/fusion.md, "State"): the nominal p (body origin in W, m), v (W, m/s)
 (body-to-world rotation), b_g (rad/s), b_a (m/s^2); the 15-dim error state
 dx = (dp, dv, dtheta, db_g, db_a) with the orientation error a *right* (body-frame)
 perturbation, R_true = R_nominal Exp(dtheta). Each update is gated by its chi-square
-bound (``threshold``; None: no gate) on the normalised innovation squared.
+bound (``threshold``; None: no gate) on the normalised innovation squared. After an
+update the covariance is carried to the moved nominal so that the world-frame error
+stays (``ErrorStateEkf._reset``: the heading IMU, DVL and depth cannot see stays unseen).
 
 Propagation is the midpoint rule: the caller gives the IMU's rate and specific force
 at the middle of the step (``uwpose.fusion.filter`` interpolates the samples), and with
@@ -229,15 +231,34 @@ class ErrorStateEkf:
         # Joseph form: symmetric and positive semi-definite whatever the rounding.
         p = ikh @ p @ ikh.T
         p += gain @ r @ gain.T
+        rotation = self.state.rotation.copy()
         self._inject(dx)
-        # Reset: the error is now about the moved nominal, dtheta' ~ (I - [dtheta/2]x) dtheta.
-        g = _I3 - 0.5 * so3.skew(dx[TH])
-        p[TH, :] = g @ p[TH, :]
-        p[:, TH] = p[:, TH] @ g.T
+        p = self._reset(p, dx, rotation)
         p += p.T
         p *= 0.5
         self.covariance = p
         return UpdateOutcome(True, nis)
+
+    @staticmethod
+    def _reset(p: np.ndarray, dx: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        """The covariance carried over to the moved nominal (``rotation``: R_WB before the
+        injection) so that the world-frame error (eps = R dtheta, dv + [v]x eps,
+        dp + [p]x eps: the right-invariant error of an invariant EKF) stays as it was.
+
+        The usual reset, dtheta' = (I - [dtheta/2]x) dtheta with dp and dv unchanged,
+        keeps the body-frame error instead; after a jump of the nominal velocity it ties
+        the heading to it in a way no sensor measured. With a DVL at 2 mm/s such a leak
+        makes the heading, which IMU and DVL cannot observe, look known: on the
+        simulator's test pass a start with 35 deg of heading error (std 40 deg) fell to a
+        std of 0.5 deg within 0.4 s and then gated the good poses out for 30 s. Under this
+        reset the unobservable heading direction is the same at every nominal, so no
+        update can inform it (tests/test_fusion.py holds the heading's std at its prior).
+        """
+        j = _I15.copy()
+        j[TH, TH] = so3.exp(dx[TH]).T  # R_new^T R_old
+        j[V, TH] = -so3.skew(dx[V]) @ rotation
+        j[P, TH] = -so3.skew(dx[P]) @ rotation
+        return j @ p @ j.T
 
     def _inject(self, dx: np.ndarray) -> None:
         s = self.state
