@@ -9,7 +9,9 @@ hits all alike):
   depth, DVL), counted separately, per second;
 - the whole causal pass (``fuse``) over a mixed stream (IMU 200 Hz, depth 20 Hz, DVL
   10 Hz, poses 10 Hz) of ``--seconds`` of a circling vehicle, in events per second, and
-  the same pass with the RTS smoother (the history it keeps and its backward pass);
+  the same pass with the RTS smoother (the history it keeps and its backward pass),
+  and fed reading by reading in arrival order to ``OnlineFusion`` (the vehicle's path:
+  per-reading checks, the event heap), poses arriving 40 ms late;
 - the references measured in the same run: a bare numpy loop of the propagation's
   covariance product ``P = F @ P @ F.T + Q`` (15 x 15) of the same count, and the
   rotation exp by scipy's ``Rotation.from_rotvec(...).as_matrix()`` against
@@ -44,6 +46,7 @@ from uwpose.fusion import (  # noqa: E402
     ImuStream,
     Noise,
     NominalState,
+    OnlineFusion,
     PoseStream,
     fuse,
     load,
@@ -179,6 +182,28 @@ def loops(settings, n: int) -> dict[str, Callable[[], None]]:
     }
 
 
+POSE_LATENCY = 0.04  # s: the regressor's poses arrive this late (inference)
+
+
+def arrivals(imu, poses, depth, dvl) -> list[tuple[float, str, tuple]]:
+    """Every reading as (arrival time, stream, arguments of OnlineFusion.add_<stream>)."""
+    out = [(t, "imu", (t, g, a)) for t, g, a in zip(imu.t, imu.gyro, imu.accel, strict=True)]
+    out += [(t, "depth", (t, z, s)) for t, z, s in zip(depth.t, depth.z, depth.std, strict=True)]
+    out += [(t, "dvl", (t, v, s)) for t, v, s in zip(dvl.t, dvl.velocity, dvl.std, strict=True)]
+    cov = [None] * len(poses.t) if poses.covariance is None else poses.covariance
+    rows = zip(poses.t, poses.position, poses.quaternion, cov, strict=True)
+    out += [(t + POSE_LATENCY, "pose", (t, p, q, c)) for t, p, q, c in rows]
+    return sorted(out, key=lambda r: (r[0], r[1]))
+
+
+def online(settings, readings) -> None:
+    fusion = OnlineFusion(settings, Extrinsics())
+    add = {name: getattr(fusion, f"add_{name}") for name in ("imu", "depth", "dvl", "pose")}
+    for _, stream, args in readings:
+        add[stream](*args)
+    fusion.finish()
+
+
 def timed(fn: Callable[[], object]) -> float:
     start = time.perf_counter()
     fn()
@@ -195,7 +220,9 @@ def main() -> None:
     settings = load()
     paths = loops(settings, args.n)
     imu, poses, depth, dvl = circling(args.seconds)
-    times: dict[str, list[float]] = {name: [] for name in [*paths, "fuse", "fuse + smoother"]}
+    names = [*paths, "fuse", "fuse + smoother", "online"]
+    times: dict[str, list[float]] = {name: [] for name in names}
+    readings = arrivals(imu, poses, depth, dvl)
     for _ in range(args.rounds):
         for name, fn in paths.items():
             times[name].append(timed(fn))
@@ -211,6 +238,7 @@ def main() -> None:
                 lambda: fuse(imu, poses, settings, Extrinsics(), depth=depth, dvl=dvl, smooth=True)
             )
         )
+        times["online"].append(timed(lambda: online(settings, readings)))
     print(f"CPU: {cpu_model()} ({where}, BLAS threads {os.environ['OPENBLAS_NUM_THREADS']})")
     print(f"median of {args.rounds} rounds; n = {args.n} calls per loop")
     print(f"{'path':28s} {'per second':>12s} {'us per call':>12s}")
@@ -228,6 +256,8 @@ def main() -> None:
     print(
         f"the same with the RTS smoother (history kept, backward pass): {events / t:,.0f} events/s"
     )
+    t = statistics.median(times["online"])
+    print(f"the same fed reading by reading to OnlineFusion: {events / t:,.0f} events/s")
 
 
 if __name__ == "__main__":

@@ -116,6 +116,7 @@ RUNTIME = (
     "uwpose.fusion",  # numpy and scipy only: the filter runs on the vehicle install
     "uwpose.fusion.ekf",
     "uwpose.fusion.filter",
+    "uwpose.fusion.online",
     "uwpose.fusion.settings",
     "uwpose.fusion.smoother",
     "uwpose.fusion.so3",

@@ -26,7 +26,7 @@ import contextlib
 import csv
 import logging
 import shutil
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -167,18 +167,28 @@ def open_frames(source: Path, topic: str | None = None) -> FrameSource:
 # --- prediction and outputs ------------------------------------------------------------
 
 
-def predict_frames(predictor, source: FrameSource, batch_size: int = 8, progress: bool = True):
+def predict_frames(
+    predictor,
+    source: FrameSource,
+    batch_size: int = 8,
+    progress: bool = True,
+    on_batch: Callable[[list, list], None] | None = None,
+):
     """(ids, exact stamps (ns or None), poses, the first error or None): the poses of every
-    frame before an error."""
+    frame before an error. ``on_batch(stamps, poses)`` after each batch (--fuse)."""
     from uwpose import log
 
     ids, stamps, poses, pending = [], [], [], []
 
     def flush() -> None:
+        if not pending:
+            return
         batch = predictor.predict_batch([f.image for f in pending], [f.timestamp for f in pending])
         ids.extend(f.id for f in pending)
         stamps.extend(f.stamp_ns for f in pending)
         poses.extend(batch)
+        if on_batch is not None:
+            on_batch([f.stamp_ns for f in pending], batch)
         pending.clear()
 
     frames = log.progress(source.frames, total=source.total, desc="predict", unit="frame",
@@ -302,34 +312,87 @@ def _prepare_fusion(source: Path, options: FuseOptions):
     return settings, bag_settings
 
 
-def fuse_poses(source: Path, topic: str, poses: list, stamps: list[int], prepared) -> dict:
-    """The causal pass over the bag's sensors and the predicted poses: per frame the fused
-    pose (NaN before the filter starts), its standard deviations and the gate outcome."""
-    from uwpose import fusion, sensor_bag
+class FusionAsItGoes:
+    """--fuse: each batch of predicted poses, after the bag's IMU, depth and DVL readings
+    up to its stamps, goes to the online filter (``uwpose.fusion.OnlineFusion``) as the
+    frames are predicted; a frame's fused pose comes out with the IMU sample after it,
+    as on the vehicle. The sensor topics are read first (one pass over the bag)."""
 
-    settings, bag_settings = prepared
-    sensors = sensor_bag.read_sensors(source, topic, bag_settings, settings)
-    vectors = np.array([p.as_vector() for p in poses]).reshape(-1, 7)
-    t = (np.asarray(stamps, dtype=np.int64) - sensors.t0_ns) * 1e-9
-    try:
-        stream = fusion.PoseStream(t, vectors[:, :3], vectors[:, 3:])
-        result = fusion.fuse(sensors.imu, stream, settings, sensors.extrinsics,
-                             depth=sensors.depth, dvl=sensors.dvl)  # fmt: skip
-    except RecordingError as exc:
-        raise RecordingError(f"--fuse: {source}: {exc}") from None
-    n = len(poses)
-    fused, std = np.full((n, 7), np.nan), np.full((n, 6), np.nan)
-    gate = ["unfused"] * n
-    index, best = result.frame_index, result.filtered
-    fused[index] = np.concatenate([best.position, best.quaternion], axis=1)
-    diag = np.sqrt(np.diagonal(best.covariance, axis1=1, axis2=2))
-    std[index] = np.concatenate([diag[:, :3], np.degrees(diag[:, 3:])], axis=1)
-    outcomes = zip(index.tolist(), result.accepted.tolist(), result.forced.tolist(), strict=True)
-    for row, accepted, forced in outcomes:
-        gate[row] = "forced" if forced else "accepted" if accepted else "rejected"
-    logger.info(f"fused {len(index)} of {n} poses with {', '.join(sensors.topics.values())}; "
-                f"{gate.count('rejected')} gated out")  # fmt: skip
-    return {"poses": fused, "std": std, "gate": gate}
+    def __init__(self, source: Path, topic: str, prepared) -> None:
+        from uwpose import fusion, sensor_bag
+
+        settings, bag_settings = prepared
+        self.source = source
+        self.sensors = sensor_bag.read_sensors(source, topic, bag_settings, settings)
+        self.online = fusion.OnlineFusion(settings, self.sensors.extrinsics)
+        streams = [("imu", self.sensors.imu), ("depth", self.sensors.depth),
+                   ("dvl", self.sensors.dvl)]  # fmt: skip
+        order = sorted(
+            (float(t), k, i)
+            for k, (_, stream) in enumerate(streams)
+            if stream is not None
+            for i, t in enumerate(stream.t)
+        )
+        self.readings = [(t, streams[k][0], i) for t, k, i in order]
+        self.next_reading = 0
+        self.frames: list = []
+        self.n = 0
+        self.error: RecordingError | None = None
+
+    def add(self, stamps_ns: list[int], poses: list) -> None:
+        """One batch. A fusion error is kept for ``finish`` (it is not a bad frame: the
+        prediction goes on, and nothing is written)."""
+        self.n += len(poses)
+        if self.error is not None:
+            return
+        try:
+            for stamp, pose in zip(stamps_ns, poses, strict=True):
+                t = (int(stamp) - self.sensors.t0_ns) * 1e-9
+                self._sensors_until(t)
+                vector = pose.as_vector()
+                self.frames += self.online.add_pose(t, vector[:3], vector[3:])
+        except RecordingError as exc:
+            self.error = RecordingError(f"--fuse: {self.source}: {exc}")
+
+    def finish(self) -> dict:
+        """Per frame the fused pose (NaN before the filter starts), its standard
+        deviations and the gate outcome."""
+        try:
+            if self.error is None:
+                self._sensors_until(np.inf)
+                self.frames += self.online.finish()
+        except RecordingError as exc:
+            self.error = RecordingError(f"--fuse: {self.source}: {exc}")
+        if self.error is not None:
+            raise self.error
+        fused, std = np.full((self.n, 7), np.nan), np.full((self.n, 6), np.nan)
+        gate = ["unfused"] * self.n
+        for frame in self.frames:
+            fused[frame.row] = np.concatenate([frame.position, frame.quaternion])
+            sigma = np.sqrt(np.diag(frame.covariance))
+            std[frame.row] = np.concatenate([sigma[:3], np.degrees(sigma[3:])])
+            gate[frame.row] = (
+                "forced" if frame.forced else "accepted" if frame.accepted else "rejected"
+            )
+        topics = ", ".join(self.sensors.topics.values())
+        logger.info(f"fused {len(self.frames)} of {self.n} poses with {topics}; "
+                    f"{gate.count('rejected')} gated out")  # fmt: skip
+        return {"poses": fused, "std": std, "gate": gate}
+
+    def _sensors_until(self, t: float) -> None:
+        sensors, online = self.sensors, self.online
+        while self.next_reading < len(self.readings) and self.readings[self.next_reading][0] <= t:
+            _, kind, i = self.readings[self.next_reading]
+            if kind == "imu":
+                self.frames += online.add_imu(sensors.imu.t[i], sensors.imu.gyro[i],
+                                              sensors.imu.accel[i])  # fmt: skip
+            elif kind == "depth":
+                self.frames += online.add_depth(sensors.depth.t[i], sensors.depth.z[i],
+                                                sensors.depth.std[i])  # fmt: skip
+            else:
+                self.frames += online.add_dvl(sensors.dvl.t[i], sensors.dvl.velocity[i],
+                                              sensors.dvl.std[i])  # fmt: skip
+            self.next_reading += 1
 
 
 def write_fused(
@@ -401,10 +464,12 @@ def run_predict(
             check_output_target(path, "--out", directory=False)
     predictor = load(model)
     frames = open_frames(source, topic)
-    ids, stamps, poses, error = predict_frames(predictor, frames, batch_size)
+    fusing = FusionAsItGoes(source, frames.topic, prepared) if prepared else None
+    on_batch = fusing.add if fusing is not None else None
+    ids, stamps, poses, error = predict_frames(predictor, frames, batch_size, on_batch=on_batch)
     partial = partial_path(out)
     if error is None:
-        fused = fuse_poses(source, frames.topic, poses, stamps, prepared) if prepared else None
+        fused = fusing.finish() if fusing is not None else None
         written = write_poses(out, ids, poses, stamps, bag)
         if fused is not None:
             written += write_fused(out, ids, poses, stamps, fused)

@@ -41,7 +41,7 @@ IMU, INIT, DEPTH, DVL, POSE = range(5)
 STREAMS = {IMU: "imu", DEPTH: "depth", DVL: "dvl", POSE: "pose"}
 
 
-def _matrix(q_wxyz: np.ndarray) -> np.ndarray:
+def rotation_matrix(q_wxyz: np.ndarray) -> np.ndarray:
     return Rotation.from_quat(q_wxyz, scalar_first=True).as_matrix()
 
 
@@ -73,7 +73,9 @@ class InitialState:
             raise ConfigError("initial state: expected 3-vectors and a w-first quaternion (4)")
         if not all(np.all(np.isfinite(a)) for a in [*arrays, q]) or not math.isfinite(self.t):
             raise ConfigError("initial state: every value must be finite")
-        return NominalState(arrays[0], arrays[1], _matrix(q / np.linalg.norm(q)), *arrays[2:])
+        return NominalState(
+            arrays[0], arrays[1], rotation_matrix(q / np.linalg.norm(q)), *arrays[2:]
+        )
 
 
 @dataclass(frozen=True)
@@ -116,7 +118,7 @@ def gate_threshold(probability: float | None, dof: int) -> float | None:
     return None if probability is None else float(chdtri(dof, 1.0 - probability))
 
 
-class _Run:
+class CausalPass:
     """One causal pass: the event loop's state (filter, counters, outputs, history)."""
 
     def __init__(
@@ -131,9 +133,9 @@ class _Run:
     ) -> None:
         self.settings, self.imu, self.poses, self.depth, self.dvl = settings, imu, poses, depth, dvl
         self.t_bc = extrinsics.camera_position
-        self.r_bc = _matrix(extrinsics.camera_quaternion)
+        self.r_bc = rotation_matrix(extrinsics.camera_quaternion)
         self.depth_arm = extrinsics.depth_lever_arm
-        self.r_bd = _matrix(extrinsics.dvl_quaternion)
+        self.r_bd = rotation_matrix(extrinsics.dvl_quaternion)
         self.dvl_arm = extrinsics.dvl_lever_arm
         self.noise = Noise(
             settings.imu.gyro_noise_density,
@@ -310,29 +312,40 @@ class _Run:
 
     def run(self, initial: InitialState | None) -> None:
         for kind, i, t in _events(self.imu, self.poses, self.depth, self.dvl, initial):
-            if kind == IMU:
-                if self.ekf is not None:
-                    self.propagate_to(t)
-                self.counts["imu"]["used" if self.ekf is not None else "skipped"] += 1
-                self.last_imu = i
-            elif kind == INIT:
-                if self.last_imu < 0:
-                    raise ConfigError(f"initial state at {t!r} s: before the first IMU sample")
-                self.start_from_state(initial)
-            elif self.ekf is None:
-                if kind == POSE and self.last_imu >= 0 and initial is None and i >= self.first_pose:
-                    self.start_from_pose(i)
-                else:
-                    self.counts[STREAMS[kind]]["skipped"] += 1
-            else:
+            self.step(kind, i, t, initial)
+        self.check_started()
+
+    def step(self, kind: int, i: int, t: float, initial: InitialState | None = None) -> None:
+        """One event, in the order of ``_events`` (the online filter's too)."""
+        if kind == IMU:
+            if self.ekf is not None:
                 self.propagate_to(t)
-                self.event(kind, i, t)
+            self.counts["imu"]["used" if self.ekf is not None else "skipped"] += 1
+            self.last_imu = i
+        elif kind == INIT:
+            if self.last_imu < 0:
+                raise ConfigError(f"initial state at {t!r} s: before the first IMU sample")
+            self.start_from_state(initial)
+        elif self.ekf is None:
+            if kind == POSE and self.last_imu >= 0 and initial is None and i >= self.first_pose:
+                self.start_from_pose(i)
+            else:
+                self.counts[STREAMS[kind]]["skipped"] += 1
+        else:
+            self.propagate_to(t)
+            self.event(kind, i, t)
+
+    def check_started(self) -> None:
         if self.ekf is None:
             raise RecordingError("pose.t: no pose at or after the first IMU sample to start from")
 
     # -- outputs -------------------------------------------------------------------------
 
-    def trajectory(self, states: list[NominalState], covs: list[np.ndarray]) -> Trajectory:
+    def trajectory(
+        self, states: list[NominalState], covs: list[np.ndarray], frames: list[int] | None = None
+    ) -> Trajectory:
+        """The camera poses of ``states`` (at the pose rows ``frames``; default: all)."""
+        frames = self.frames if frames is None else frames
         rotations = np.array([s.rotation for s in states])
         positions = np.array([s.position for s in states])
         centres = positions + rotations @ self.t_bc
@@ -343,7 +356,7 @@ class _Run:
         jac[:, 3:6, TH] = rotations
         state_cov = np.array(covs)
         return Trajectory(
-            t=self.poses.t[np.array(self.frames, dtype=int)],
+            t=self.poses.t[np.array(frames, dtype=int)],
             position=centres,
             quaternion=_quaternion(rotations @ self.r_bc),
             covariance=jac @ state_cov @ np.swapaxes(jac, 1, 2),
@@ -424,18 +437,32 @@ def confirmed_start(
         return 0
     candidates = np.flatnonzero(poses.t >= imu.t[0])
     for i in candidates[: max(len(candidates) - k, 0)].tolist():
-        end = float(poses.t[i + k])
-        window = _until(poses, end)
-        run = _Run(settings, extrinsics, _until(imu, end), window, _until(depth, end),
-                   _until(dvl, end), keep_history=False)  # fmt: skip
-        run.first_pose = i
-        run.run(None)
-        if 2 * int(np.sum(run.accepted[1:])) > k:
+        if start_confirmed(i, imu, poses, settings, extrinsics, depth, dvl):
             return i
-        logger.info(
-            "the pose at %.3f s is not confirmed by the next %d: not a start", poses.t[i], k
-        )
     return 0
+
+
+def start_confirmed(
+    i: int,
+    imu: ImuStream,
+    poses: PoseStream,
+    settings: FusionSettings,
+    extrinsics: Extrinsics,
+    depth: DepthStream | None,
+    dvl: DvlStream | None,
+) -> bool:
+    """Whether a filter started at pose ``i`` lets most of the next ``pose.start_check``
+    poses through its gate (a trial pass over the streams up to the last of them)."""
+    k = settings.pose.start_check
+    end = float(poses.t[i + k])
+    run = CausalPass(settings, extrinsics, _until(imu, end), _until(poses, end), _until(depth, end),
+               _until(dvl, end), keep_history=False)  # fmt: skip
+    run.first_pose = i
+    run.run(None)
+    if 2 * int(np.sum(run.accepted[1:])) > k:
+        return True
+    logger.info("the pose at %.3f s is not confirmed by the next %d: not a start", poses.t[i], k)
+    return False
 
 
 def fuse(
@@ -453,7 +480,7 @@ def fuse(
     Without ``initial``, the filter starts at ``confirmed_start``'s pose; the poses before
     it are skipped (counted) and have no fused pose."""
     extrinsics = extrinsics or Extrinsics()
-    run = _Run(
+    run = CausalPass(
         settings,
         extrinsics,
         imu,
