@@ -12,11 +12,13 @@ import hashlib
 import logging
 import os
 import re
+import signal
 import socket
 import subprocess
 import sys
 from pathlib import Path
 
+import lightning.pytorch as pl
 import pytest
 import torch
 
@@ -243,6 +245,35 @@ def test_a_diverged_run_exits_2_saying_why(toy: Path, tmp_path: Path, capsys) ->
 
     summary = json.loads((run_dir / "train_summary.json").read_text())
     assert summary["best_val_score"] is None and summary["failure"].startswith("no finite")
+
+
+class SigtermAfterFirstEpoch(pl.Callback):
+    """Sends this process SIGTERM as the first training epoch ends, as a scheduler or
+    `kill` would (Lightning's own handler catches it)."""
+
+    def on_train_epoch_end(self, trainer, module) -> None:
+        if trainer.current_epoch == 0:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+
+def test_a_run_stopped_by_sigterm_fails_and_keeps_last_ckpt(toy: Path, tmp_path: Path, capsys):
+    """Lightning stops gracefully on SIGTERM and fit() returns as if done: such a run
+    must not pass for a result (DVC would record it), and keeps what resumes it."""
+    run_dir = tmp_path / "run"
+    target = f"{__name__}.{SigtermAfterFirstEpoch.__name__}"
+    cfg = tiny_cfg(toy, "toy", run_dir, ONE_THREAD, "trainer.max_epochs=3",
+                   f"+callbacks.sigterm._target_={target}", "keep_last_checkpoint=false",
+                   "callbacks.last_checkpoint.min_interval_s=0")  # fmt: skip
+    with pytest.raises(SystemExit) as info:
+        _task(cfg)
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert f"uwpose train: error: {run_dir}: stopped by SIGTERM after 1 of 3 epochs" in err
+    import json
+
+    summary = json.loads((run_dir / "train_summary.json").read_text())
+    assert summary["failure"].startswith("stopped by SIGTERM") and summary["epochs"] == 1
+    assert (run_dir / "last.ckpt").is_file()  # kept although keep_last_checkpoint=false
 
 
 def test_nan_statistics_stop_training_before_it_starts(toy: Path, tmp_path: Path) -> None:

@@ -335,6 +335,12 @@ def summarise(prep: Prepared) -> dict[str, Any]:
 
 def failure(prep: Prepared, summary: dict[str, Any]) -> str | None:
     """Why a finished training produced no usable model; None when it did."""
+    trainer = prep.trainer
+    if trainer.received_sigterm:  # Lightning stops at the next step (fit catches it)
+        return (
+            f"stopped by SIGTERM after {summary['epochs']} of {trainer.max_epochs} epochs: "
+            f"an unfinished run, not a result (resume=auto goes on from {LAST_NAME})"
+        )
     if summary["best_val_score"] is None:
         return (
             f"no finite validation error in {summary['epochs']} epochs (the model diverged "
@@ -434,12 +440,21 @@ def calibrate_uncertainty(prep: Prepared) -> dict[str, Any] | None:
 def fit(prep: Prepared) -> dict[str, Any]:
     import time
 
+    from lightning.pytorch.utilities.exceptions import SIGTERMException
+
     from uwpose.atomic import write_json
 
     start = time.perf_counter()
-    with _no_checkpoint_dir_warning():
-        prep.trainer.fit(prep.model, datamodule=prep.datamodule, ckpt_path=prep.ckpt_path)
-    calibration = calibrate_uncertainty(prep) if prep.trainer.is_global_zero else None
+    try:
+        with _no_checkpoint_dir_warning():
+            prep.trainer.fit(prep.model, datamodule=prep.datamodule, ckpt_path=prep.ckpt_path)
+    except SIGTERMException:
+        # A SystemExit with no code: the process would exit 0 with an epoch-0 best.ckpt
+        # in place, and DVC would record the cut-short run as the stage's result.
+        logger.warning("SIGTERM: training stopped; the run is recorded as unfinished")
+    interrupted = prep.trainer.received_sigterm
+    run_calibration = prep.trainer.is_global_zero and not interrupted
+    calibration = calibrate_uncertainty(prep) if run_calibration else None
     summary = summarise(prep)
     summary["uncertainty_calibration"] = calibration
     summary["train_seconds"] = round(time.perf_counter() - start, 2)
@@ -447,7 +462,7 @@ def fit(prep: Prepared) -> dict[str, Any]:
     if prep.trainer.is_global_zero:
         write_json(prep.run_dir / SUMMARY_NAME, summary)
         log_results(prep, summary)
-        if not prep.cfg.get("keep_last_checkpoint", True):
+        if not prep.cfg.get("keep_last_checkpoint", True) and not interrupted:
             # last.ckpt only serves to resume an interrupted run; it is about three times
             # the size of best.ckpt (optimiser state) and would fill the DVC cache.
             (prep.run_dir / LAST_NAME).unlink(missing_ok=True)
