@@ -75,8 +75,14 @@ def measure(name: str, out: Path, frames: int, size: str, workers: int) -> dict:
     return {
         "pairs_per_s": summary.pairs_per_second,
         "cpu_ms_per_pair": 1000 * cpu / pairs,
-        "full_frames": int(load_scenario(name)["frames"]),
+        "full_frames": int(_scenario_mapping(load_scenario(name))["frames"]),
     }
+
+
+def _scenario_mapping(loaded) -> dict:
+    """load_scenario's merged mapping: it returns (mapping, typed view) since the typed
+    scenario settings, a bare mapping in a tree before them (``--previous``)."""
+    return loaded[0] if isinstance(loaded, tuple) else loaded
 
 
 def run_all(args: argparse.Namespace) -> dict[str, dict]:
