@@ -1,0 +1,67 @@
+"""Each benchmark runs end to end at its smallest size and prints its table.
+
+Not timings (the figures are not checked): the benchmarks import the package's internals
+and rot when those change (bench_generate crashed for weeks after load_scenario began
+returning its typed view as well). Each runs as a user runs it, as a script.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+RUNS = {
+    "bench_fuse.py": (["--seconds", "2", "--rounds", "1", "-n", "20"], "OnlineFusion"),
+    "bench_generate.py": (["--size", "64x48", "--frames", "12"], "all scenarios at full size"),
+    "bench_ingest.py": (["--frames", "12", "--size", "64x48", "--repeats", "1"], "frames/s"),
+    "bench_synthesize.py": (["--pairs", "2", "--size", "64x48", "--repeat", "1"], "views/s"),
+    "bench_train.py": (
+        [
+            "--presets",
+            "posenet_googlenet",
+            "--crop",
+            "32",
+            "--batch",
+            "2",
+            "--steps",
+            "1",
+            "--warmup",
+            "0",
+            "--repeats",
+            "1",
+            "--threads",
+            "1",
+        ],
+        "(images/s)",
+    ),  # fmt: skip
+}
+
+
+@pytest.mark.parametrize("script", sorted(RUNS))
+def test_the_benchmark_runs_at_its_smallest_size(script: str, tmp_path: Path) -> None:
+    args, expected = RUNS[script]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / script), *args],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert expected in done.stdout, done.stdout[-3000:]
+
+
+def test_every_benchmark_script_is_run_here_or_said_why_not() -> None:
+    # data-bound or minutes-long: run by hand (docs/performance.md gives the commands)
+    by_hand = {"ablate_recipe.py", "bench_latency.py", "novel_views_extent.py",
+               "quality_synthesize.py"}  # fmt: skip
+    scripts = {p.name for p in (ROOT / "benchmarks").glob("*.py")}
+    assert scripts == set(RUNS) | by_hand
