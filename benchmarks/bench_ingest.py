@@ -129,7 +129,10 @@ def main() -> None:
         times = []
         for r in range(args.repeats):
             start = time.perf_counter()
-            summary = ingest(bag.parent.parent, Path(tmp) / f"ds{r}")
+            # one sequence, no val split: carving one (guard bands drop frames) would
+            # time less than the whole bag
+            summary = ingest(bag.parent.parent, Path(tmp) / f"ds{r}",
+                             overrides=["splits.val_from_train.enabled=false"])  # fmt: skip
             times.append(time.perf_counter() - start)
         assert summary.kept == args.frames, summary.format_text()
     best = min(times)
