@@ -88,9 +88,7 @@ novel_views:
   scenario_names: [tank1, simulator]   # the keys of `scenarios` (DVC matrices take a list)
   variants: [none, right_camera, stereo_views, oracle_views]   # the reference first
   models: [posenet_googlenet]
-  seeds: [1, 2]              # training seeds (the recordings are generate.seed's); the
-                             # design is [1, 2, 3]: seed 3 did not fit the time of the
-                             # measured run (docs/novel_views.md)
+  seeds: [1, 2, 3]           # training seeds (the recordings are generate.seed's)
   steps: 200                 # optimisation steps of every run: about what `none` takes in
                              # train.max_epochs (tank1 18, simulator 20 batches an epoch)
   val_every: 20              # validation (and best.ckpt selection) every this many steps
