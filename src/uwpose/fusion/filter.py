@@ -455,8 +455,8 @@ def start_confirmed(
     poses through its gate (a trial pass over the streams up to the last of them)."""
     k = settings.pose.start_check
     end = float(poses.t[i + k])
-    run = CausalPass(settings, extrinsics, _until(imu, end), _until(poses, end), _until(depth, end),
-               _until(dvl, end), keep_history=False)  # fmt: skip
+    run = CausalPass(settings, extrinsics, _until(imu, end), _until(poses, end),
+                     _until(depth, end), _until(dvl, end), keep_history=False)  # fmt: skip
     run.first_pose = i
     run.run(None)
     if 2 * int(np.sum(run.accepted[1:])) > k:

@@ -108,8 +108,8 @@ class OnlineFusion:
         self.depth = _Rows(t=(), z=(), std=())
         self.dvl = _Rows(t=(), velocity=(3,), std=(3,))
         self.poses = _Rows(t=(), position=(3,), quaternion=(4,), covariance=(6, 6), rotation=(3, 3))
-        self.run = CausalPass(settings, self.extrinsics, self.imu, self.poses, self.depth, self.dvl,
-                        keep_history=False)  # fmt: skip
+        self.run = CausalPass(settings, self.extrinsics, self.imu, self.poses, self.depth,
+                              self.dvl, keep_history=False)  # fmt: skip
         self.run.pose_rotations = _Column(self.poses, "rotation")
         self.pending: list[tuple[float, int, int]] = []  # (t, kind, row): a heap
         self.processed_t = -np.inf  # the stamp of the last event the filter took
