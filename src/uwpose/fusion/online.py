@@ -252,20 +252,16 @@ class OnlineFusion:
         self.pending, self.checking = [], False
 
     def _snapshot(self) -> tuple:
-        imu, poses = self.imu, self.poses
-        depth, dvl = self.depth, self.dvl
+        """The readings so far as the batch pass's streams. Views, not copies: rows are
+        only ever appended (a growing buffer is replaced, never written below ``n``)."""
+        imu, poses, depth, dvl = self.imu, self.poses, self.depth, self.dvl
         return (
-            ImuStream(imu.t.copy(), imu.gyro.copy(), imu.accel.copy()),
-            PoseStream(
-                poses.t.copy(),
-                poses.position.copy(),
-                poses.quaternion.copy(),
-                poses.covariance.copy(),
-            ),  # fmt: skip
+            ImuStream(imu.t, imu.gyro, imu.accel),
+            PoseStream(poses.t, poses.position, poses.quaternion, poses.covariance),
             self.settings,
             self.extrinsics,
-            DepthStream(depth.t.copy(), depth.z.copy(), depth.std.copy()) if depth.n else None,
-            DvlStream(dvl.t.copy(), dvl.velocity.copy(), dvl.std.copy()) if dvl.n else None,
+            DepthStream(depth.t, depth.z, depth.std) if depth.n else None,
+            DvlStream(dvl.t, dvl.velocity, dvl.std) if dvl.n else None,
         )
 
     def _new_frames(self) -> list[FusedFrame]:
