@@ -94,5 +94,5 @@ novel_views:
   val_every: 20              # validation (and best.ckpt selection) every this many steps
   threads: 1                 # torch threads per training run (two runs side by side on a
                              # shared 2-core machine lose less to thread contention)
-  target: 0.25               # the issue's target: unexplored median position error lowered
+  target: 0.25               # the study's target: unexplored median position error lowered
                              # by this fraction against `none` (median over seeds)
