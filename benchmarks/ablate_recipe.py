@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -30,6 +28,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from uwpose.machine import processor
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATASETS = ("simulator", "tank1", "tank2")
@@ -52,16 +52,6 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "new_beta10": (*NEW, "loss.beta=10"),
     "new_20ep": (*NEW, "trainer.max_epochs=20"),
 }
-
-
-def cpu_name() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return platform.processor() or "unknown CPU"
-    name = next((ln.split(":", 1)[1].strip() for ln in out.splitlines() if "Model name" in ln), "")
-    amx = "with AMX" if "amx_bf16" in out else "no AMX"
-    return f"{name or 'unknown CPU'} ({os.cpu_count()} cores, {amx})"
 
 
 def git_commit() -> str:
@@ -197,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
                 )
     header = (
         f"{args.model}, validation medians of the selected checkpoint (median over seeds "
-        f"{args.seeds}); base `{' '.join(base)}`; commit {git_commit()}; {cpu_name()}"
+        f"{args.seeds}); base `{' '.join(base)}`; commit {git_commit()}; {processor().describe()}"
     )
     text = header + "\n\n" + table(rows, args.datasets, refs) + "\n"
     print("\n" + text)

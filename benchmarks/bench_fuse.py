@@ -30,7 +30,6 @@ for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import math  # noqa: E402
-import platform  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
@@ -52,17 +51,7 @@ from uwpose.fusion import (  # noqa: E402
     load,
     so3,
 )
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as info:
-            for line in info:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+from uwpose.machine import describe  # noqa: E402
 
 
 def pin_one_core() -> str:
@@ -239,7 +228,7 @@ def main() -> None:
             )
         )
         times["online"].append(timed(lambda: online(settings, readings)))
-    print(f"CPU: {cpu_model()} ({where}, BLAS threads {os.environ['OPENBLAS_NUM_THREADS']})")
+    print(f"{describe()} ({where}, BLAS threads {os.environ['OPENBLAS_NUM_THREADS']})")
     print(f"median of {args.rounds} rounds; n = {args.n} calls per loop")
     print(f"{'path':28s} {'per second':>12s} {'us per call':>12s}")
     for name in paths:

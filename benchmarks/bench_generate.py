@@ -148,6 +148,9 @@ def main() -> None:
     if args.json:  # the --previous child: one JSON line
         print(json.dumps(run_all(args)))
         return
+    from uwpose.machine import describe  # here: a --previous tree may predate it
+
+    print(describe())
     print(
         f"uwpose generate at {args.size}, {args.frames} pairs per scenario, "
         f"{args.workers} worker(s), load average {os.getloadavg()[0]:.1f}"

@@ -23,6 +23,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from uwpose.ingest import ingest
+from uwpose.machine import describe
 
 TS = get_typestore(Stores.ROS2_HUMBLE)
 T = TS.types
@@ -136,6 +137,7 @@ def main() -> None:
             times.append(time.perf_counter() - start)
         assert summary.kept == args.frames, summary.format_text()
     best = min(times)
+    print(describe())
     print(f"bag: {args.frames} stereo pairs {width}x{height}, JPEG ~{jpeg_bytes / 1e3:.0f} kB, "
           f"{bag_mb:.1f} MB")  # fmt: skip
     print(f"bare read+deserialise: {args.frames / read_s:8.0f} frames/s ({read_s:.2f} s)")

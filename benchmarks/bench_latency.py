@@ -31,6 +31,7 @@ import torch
 import yaml
 
 from uwpose.config import app_config_dir
+from uwpose.machine import describe
 
 PRESETS = ("posenet_googlenet", "posenet_resnet50", "poselstm_resnet50", "poselstm_googlenet")
 
@@ -165,6 +166,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     size = round(args.resolution * 256 / 224)
+    print(describe())
     print(f"batch 1, crop {args.resolution} px (exported paths: raw {size}x{size} input), "
           f"{args.threads} threads, torch {torch.__version__}, "
           f"load average {os.getloadavg()[0]:.2f} at the start")  # fmt: skip

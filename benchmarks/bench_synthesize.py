@@ -16,24 +16,16 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import os
-import platform
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
 
 from uwpose.geometry import matrix_from_quat
+from uwpose.machine import describe
 from uwpose.synth.build import make_renderer, make_rig, make_scene, plan_passes, with_exposure
 from uwpose.synth.settings import resolve
 from uwpose.synthesize import PNG_PARAMS, StereoRig, offsets_for, settings, synthesize_pair
-
-
-def cpu_model() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.processor() or "unknown"
 
 
 def render_pairs(size: str, count: int) -> tuple[list[tuple[np.ndarray, np.ndarray]], StereoRig]:
@@ -97,7 +89,7 @@ def main() -> int:
     args = parser.parse_args()
     cfg = settings()
     k = int(cfg["views_per_pair"])
-    print(f"CPU: {cpu_model()}; OpenCV threads: {cv2.getNumThreads()}")
+    print(f"{describe()}; OpenCV threads: {cv2.getNumThreads()}")
     pairs, rig = render_pairs(args.size, args.pairs)
     offsets = [offsets_for(f"bench{i}", k, cfg) for i in range(len(pairs))]
 

@@ -45,6 +45,8 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from uwpose.machine import describe
+
 PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
 PRESETS = ("posenet_googlenet", "posenet_resnet50", "poselstm_resnet50", "poselstm_googlenet")
 
@@ -273,6 +275,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="uwpose-bench-") as tmp:
         scratch = Path(tmp)
         data = args.data or make_normalised(scratch / "data", size=args.crop + 8, frames=256)
+        print(describe())
         print(
             f"threads {torch.get_num_threads()}, crop {args.crop}, batch {args.batch}, "
             f"{args.steps} timed steps after {args.warmup} warm-up, data {data}"

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import platform
 import subprocess
 import sys
 import time
@@ -26,16 +25,10 @@ import numpy as np
 
 from uwpose.dataset import load_dataset
 from uwpose.geometry import Pose
+from uwpose.machine import describe, processor
 from uwpose.synthesize import measure_quality
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def cpu_model() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.processor() or "unknown"
 
 
 def uwpose(*args: str) -> None:
@@ -87,7 +80,7 @@ def main() -> int:
     parser.add_argument("--waters", nargs="+", default=["clear"])
     parser.add_argument("--every", type=int, default=4, help="measure every N-th view")
     args = parser.parse_args()
-    print(f"CPU: {cpu_model()}")
+    print(describe())
     results = {}
     for water in args.waters:
         started = time.perf_counter()
@@ -137,7 +130,7 @@ def main() -> int:
         cells = " | ".join(f"{r['median'][k]:.3f}" for k in keys)
         c = r["counts"]
         print(f"{water} | {r['views']} | {cells} | {c['views_made']} / {c['views_rejected_holes']}")
-    print(json.dumps({"cpu": cpu_model(), "results": results}))
+    print(json.dumps({"cpu": processor().describe(), "results": results}))
     return 0
 
 

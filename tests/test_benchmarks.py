@@ -57,6 +57,9 @@ def test_the_benchmark_runs_at_its_smallest_size(script: str, tmp_path: Path) ->
     )
     assert done.returncode == 0, done.stderr[-3000:]
     assert expected in done.stdout, done.stdout[-3000:]
+    # Figures mean nothing without the processor: its model and whether AMX was there.
+    header = next((ln for ln in done.stdout.splitlines() if ln.startswith("CPU: ")), "")
+    assert "cores;" in header and "AMX" in header, done.stdout[:1000]
 
 
 def test_every_benchmark_script_is_run_here_or_said_why_not() -> None:

@@ -29,6 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from uwpose import rundir
 from uwpose.errors import CheckpointError, ConfigError
+from uwpose.machine import processor
 from uwpose.rundir import BEST_NAME, LAST_NAME, SUMMARY_NAME
 
 logger = logging.getLogger(__name__)
@@ -49,15 +50,6 @@ class Prepared:
     ckpt_path: str | None
 
 
-def cpu_has_fast_bf16() -> bool:
-    """True where the CPU computes bf16 natively (AVX-512-BF16 or AMX), per /proc/cpuinfo."""
-    try:
-        flags = Path("/proc/cpuinfo").read_text(encoding="utf-8")
-    except OSError:
-        return False
-    return "amx_bf16" in flags or "avx512_bf16" in flags
-
-
 def resolve_precision(precision: str, accelerator: str) -> str:
     """``auto``: bf16-mixed where the device has fast bf16, else 16-mixed (GPU) / 32 (CPU)."""
     if precision != "auto":
@@ -66,7 +58,7 @@ def resolve_precision(precision: str, accelerator: str) -> str:
 
     if accelerator in ("gpu", "cuda") or (accelerator == "auto" and torch.cuda.is_available()):
         return "bf16-mixed" if torch.cuda.is_bf16_supported() else "16-mixed"
-    return "bf16-mixed" if cpu_has_fast_bf16() else "32-true"
+    return "bf16-mixed" if processor().fast_bf16 else "32-true"
 
 
 def _container(node: Any) -> Any:
