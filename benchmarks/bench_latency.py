@@ -12,7 +12,11 @@ ResNet-50 at the same resolution, eager fp32 and bf16, measured in the same run
 conf/export/int8.yaml; calibrated here on random images, which sets the speed, not the
 accuracy). ``--profile`` prints, per ONNX Runtime path, where its time goes: the share
 of each op type in the summed kernel times of onnxruntime's profiler (shares hold on a
-loaded machine where absolute times do not).
+loaded machine where absolute times do not). ``--openvino`` times the same ONNX files (fp32,
+and the int8 QDQ one with ``--int8``) in OpenVINO's CPU runtime as well, where the
+``openvino`` package is installed (it is no dependency of uwpose: on the 2-core AMD EPYC
+Zen 3 it ran at ONNX Runtime's speed; its int8 kernels for AMX and VNNI are the reason
+to measure it on the other processors).
 """
 
 from __future__ import annotations
@@ -108,6 +112,19 @@ def op_shares(path: Path, feed: dict, threads: int, runs: int) -> list[tuple[str
     return [(op, dur / total) for op, dur in totals.most_common()]
 
 
+def openvino_call(path: Path, threads: int, feed: dict) -> Callable[[], object]:
+    """A batch-1 call of ``path`` (ONNX) compiled by OpenVINO for the CPU, latency-tuned."""
+    try:
+        import openvino
+    except ImportError:
+        raise SystemExit("--openvino: the openvino package is not installed "
+                         "(.venv/bin/pip install openvino)") from None  # fmt: skip
+    core = openvino.Core()
+    settings = {"INFERENCE_NUM_THREADS": threads, "PERFORMANCE_HINT": "LATENCY"}
+    request = core.compile_model(core.read_model(str(path)), "CPU", settings).create_infer_request()
+    return lambda: request.infer(feed)
+
+
 def preset_paths(preset: str, args: argparse.Namespace, work: Path) -> dict:
     """(preset, path) -> a batch-1 call, for every path of one preset."""
     from uwpose.export import example_image, export_metadata, export_onnx, export_torchscript
@@ -140,6 +157,9 @@ def preset_paths(preset: str, args: argparse.Namespace, work: Path) -> dict:
         int8 = ort_session(int8_path, args.threads)
         paths["onnxruntime int8"] = lambda: int8.run(None, feed)
         onnx_files["onnxruntime int8"] = int8_path
+    if args.openvino:
+        for name, path in list(onnx_files.items()):
+            paths[name.replace("onnxruntime", "openvino")] = openvino_call(path, args.threads, feed)
     if args.profile:
         for name, path in onnx_files.items():
             shares = op_shares(path, feed, args.threads, args.n)
@@ -160,6 +180,9 @@ def main() -> None:
         "--set", action="append", default=[], metavar="KEY=VALUE",
         help="with --int8: override a key of conf/export/int8.yaml (repeatable)",
     )  # fmt: skip
+    parser.add_argument(
+        "--openvino", action="store_true", help="also OpenVINO on the same ONNX files"
+    )
     parser.add_argument(
         "--profile", action="store_true", help="op-type shares of each ONNX Runtime path"
     )
