@@ -17,6 +17,11 @@ For each preset this prints images per second of
     ``gradient_clip_val``, on batches already in memory (the ceiling the loop can
     approach; its learning-rate schedule step, under 0.1 ms, is left out);
   - ``bare fp32``: the same loop without bf16 autocast.
+  - ``GFLOP/img``: the matrix-product work of one bare step per image (convolutions, linear
+    layers and LSTMs, forward and backward; torch's FLOP counter), ``GEMM GF/s`` a 2048^3
+    matrix product in the training precision, measured before and after the run, and
+    ``% of GEMM`` the bare loop's rate of that work against it: how near the step runs to
+    what the processor does on its best-shaped work.
 The loops take turns step by step in one process (after each trainer step, one bare
 step of each precision, timed apart), so the ratios hold on a shared machine whose
 speed drifts by 10-30 % within a minute: run to run they vary by about 0.03, where
@@ -148,6 +153,30 @@ class BareLoop:
         self.optimizer.step()
 
 
+def step_gflop_per_image(bare: BareLoop, bf16: bool) -> float:
+    """Matrix-product GFLOP (convolutions, linear layers, LSTMs; forward and backward) of
+    one bare training step per image, as torch's FLOP counter sees them."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        bare.step(bf16)
+    return counter.get_total_flops() / 1e9 / len(bare.batches[0]["image"])
+
+
+def gemm_gflops(bf16: bool, n: int = 2048, repeats: int = 5) -> float:
+    """GFLOP/s of an n^3 matrix product in the training precision (median of repeats):
+    the ceiling the step's convolutions are compared with."""
+    dtype = torch.bfloat16 if bf16 else torch.float32
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+    a @ b  # warm-up: oneDNN / BLAS kernel selection
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        a @ b
+        times.append(time.perf_counter() - start)
+    return 2 * n**3 / float(np.median(times)) / 1e9
+
+
 class Interleaved:
     """Lightning callback: after each trainer step, one bare step in each precision,
     each timed on its own stopwatch. The loops take turns step by step, so a machine
@@ -231,13 +260,18 @@ def measure(cfg: DictConfig, args: argparse.Namespace) -> tuple[float, ...]:
     prep = prepare(cfg)
     bf16 = str(prep.trainer.precision).startswith("bf16")
     precisions = {"bare": bf16} if args.no_fp32 or not bf16 else {"bare": True, "fp32": False}
-    timer = Interleaved(BareLoop(cfg), args.warmup, precisions)
+    bare_loop = BareLoop(cfg)
+    gflop = step_gflop_per_image(bare_loop, bf16)
+    timer = Interleaved(bare_loop, args.warmup, precisions)
     prep.trainer.callbacks.append(timer.callback)
+    gemm_before = gemm_gflops(bf16)
     prep.trainer.fit(prep.model, datamodule=prep.datamodule)
+    gemm = (gemm_before + gemm_gflops(bf16)) / 2  # around the run: the machine drifts
     real, real_cpu = timer.trainer.rates(timer.images)
     bare, bare_cpu = timer.clocks["bare"].rates(timer.images)
     fp32 = timer.clocks["fp32"].rates(timer.images)[0] if "fp32" in timer.clocks else float("nan")
-    return real, bare, real / bare, real_cpu / bare_cpu, fp32, bare / fp32
+    share = 100 * gflop * bare / gemm
+    return real, bare, real / bare, real_cpu / bare_cpu, fp32, bare / fp32, gflop, gemm, share
 
 
 def main() -> None:
@@ -281,6 +315,7 @@ def main() -> None:
             f"{args.steps} timed steps after {args.warmup} warm-up, data {data}"
         )
         columns = ("trainer", "bare", "ratio", "cpu ratio", "bare fp32", "bf16/fp32")
+        columns += ("GFLOP/img", "GEMM GF/s", "% of GEMM")
         print(f"{'preset':22s} " + " ".join(f"{c:>10s}" for c in columns) + "   (images/s)")
         for preset in args.presets:
             runs = [
