@@ -85,9 +85,10 @@ def amx_in_use() -> bool | None:
     """Whether oneDNN may use AMX tiles in this process (the kernel grants them per
     process); None when torch is not imported, so the answer is unknown."""
     torch = sys.modules.get("torch")
-    if torch is None:
+    supported = getattr(getattr(torch, "cpu", None), "_is_amx_tile_supported", None)
+    if supported is None:  # no torch, or one without these (private) probes
         return None
-    return bool(torch.cpu._is_amx_tile_supported() and torch.cpu._init_amx())
+    return bool(supported() and torch.cpu._init_amx())
 
 
 def describe() -> str:
