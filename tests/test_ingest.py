@@ -870,8 +870,8 @@ def sec(ns: int) -> str:
     return f"{ns // 10**9}.{ns % 10**9:09d}"
 
 
-def test_tum_folder(tmp_path: Path) -> None:
-    folder = tmp_path / "rgbd_dataset_freiburg1_xyz"
+def write_tum_folder(folder: Path) -> tuple[dict[int, bytes], np.ndarray, np.ndarray]:
+    """A TUM RGB-D folder of 30 images: its image bytes by stamp, image and pose stamps."""
     (folder / "rgb").mkdir(parents=True)
     img = image_stamps(30)
     lines, images = ["# color images", "# timestamp filename"], {}
@@ -888,6 +888,12 @@ def test_tum_folder(tmp_path: Path) -> None:
             " ".join([sec(stamp), *map(repr, p.tolist()), *map(repr, q[[1, 2, 3, 0]].tolist())])
         )
     (folder / "groundtruth.txt").write_text("\n".join(rows) + "\n")
+    return images, img, gt
+
+
+def test_tum_folder(tmp_path: Path) -> None:
+    folder = tmp_path / "rgbd_dataset_freiburg1_xyz"
+    images, img, gt = write_tum_folder(folder)
     summary = ingest(folder, tmp_path / "ds", overrides=["splits.guard=0.3"])
     dataset = load_dataset(tmp_path / "ds")
     name = folder.name
@@ -897,6 +903,31 @@ def test_tum_folder(tmp_path: Path) -> None:
         assert (dataset.root / m.images[i]).read_bytes() == images[int(stamp)]
     assert summary.format == "tum" and set(m.splits) == {"train", "val", "test"}
     assert m.timestamps[m.splits == "train"].max() < m.timestamps[m.splits == "val"].min()
+
+
+def test_the_same_recording_ingests_to_the_same_bytes_in_any_clone(
+    tmp_path: Path, monkeypatch
+) -> None:
+    # metadata.json records the source relative to the project: two clones at different
+    # paths write identical datasets (and normalised stats), so DVC's run cache and a
+    # shared remote serve one clone's outputs to the other.
+    metadata = {}
+    for clone in ("one", "two"):
+        root = tmp_path / clone / "project"
+        write_tum_folder(root / "data" / "raw" / "rec")
+        monkeypatch.setenv("UWPOSE_ROOT", str(root))
+        monkeypatch.chdir(root)
+        ingest(Path("data/raw/rec"), Path("data/datasets/rec"), overrides=["splits.guard=0.3"])
+        metadata[clone] = (root / "data" / "datasets" / "rec" / "metadata.json").read_bytes()
+    assert metadata["one"] == metadata["two"]
+    assert load_dataset(Path("data/datasets/rec")).metadata["provenance"]["source"] == (
+        "data/raw/rec"
+    )
+    outside = tmp_path / "elsewhere" / "rec"  # outside the project: the absolute path
+    write_tum_folder(outside)
+    ingest(outside, Path("data/datasets/outside"), overrides=["splits.guard=0.3"])
+    provenance = load_dataset(Path("data/datasets/outside")).metadata["provenance"]
+    assert provenance["source"] == str(outside.resolve())
 
 
 def quat_to_matrix_reference(w: float, x: float, y: float, z: float) -> np.ndarray:

@@ -77,6 +77,17 @@ def project_root() -> Path:
     return clone_root() or Path.cwd().resolve()
 
 
+def portable_path(path: str | os.PathLike) -> str:
+    """``path`` relative to the project root when inside it, else absolute: what outputs
+    record, so that the same inputs give byte-identical outputs in any clone (and DVC's
+    run cache and remotes can share them) and no output names the machine."""
+    resolved = Path(path).resolve()
+    try:
+        return str(resolved.relative_to(project_root()))
+    except ValueError:
+        return str(resolved)
+
+
 def packaged_config_dir() -> Path | None:
     """The conf/ shipped inside the installed package, if it is a folder on disk."""
     shipped = resources.files("uwpose").joinpath(PACKAGE_CONF)

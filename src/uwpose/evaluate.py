@@ -29,7 +29,7 @@ from uwpose import baselines, calibration, log, metrics, plots, rundir
 from uwpose.atomic import atomic_dir, atomic_file, check_output_target, read_json, write_json
 from uwpose.baseline_format import read_baselines
 from uwpose.checkpoint import CROP, DATASET, SOURCE_FINGERPRINT, check_normalisation, load_model
-from uwpose.config import project_root
+from uwpose.config import portable_path
 from uwpose.errors import CheckpointError, ConfigError
 from uwpose.geometry import canonical_quat
 from uwpose.normalised import STATS_NAME, NormalisedData, NormalisedSplit, load_normalised
@@ -195,14 +195,6 @@ def _train_summary(checkpoint: Path, cfg: DictConfig, model) -> dict[str, Any] |
 
 def _run_id(summary: dict | None) -> str | None:
     return (summary or {}).get("mlflow_run_id") or None
-
-
-def _display_path(path: Path) -> str:
-    """Path relative to the project root when inside it, so outputs do not name the machine."""
-    try:
-        return str(path.resolve().relative_to(project_root()))
-    except ValueError:
-        return str(path.resolve())
 
 
 def _model_name(summary: dict | None, model) -> str:
@@ -403,7 +395,7 @@ def run_evaluate(cfg: DictConfig) -> dict[str, Any]:
         "dataset": cfg.data.name,
         "split": cfg.split,
         **_model_info(model, summary),
-        "checkpoint": _display_path(checkpoint),
+        "checkpoint": portable_path(checkpoint),
         "mlflow_run_id": _run_id(summary),
         "dataset_fingerprint": data.stats["source_fingerprint"],
         **metrics.error_report(errors, thresholds),

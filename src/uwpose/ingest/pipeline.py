@@ -19,6 +19,7 @@ from omegaconf import DictConfig
 
 from uwpose import __version__
 from uwpose.atomic import atomic_dir, check_output_target, require_space, tree_size
+from uwpose.config import portable_path
 from uwpose.dataset import (
     MANIFEST_NAME,
     METADATA_NAME,
@@ -354,7 +355,7 @@ def _metadata(
         "description": cfg.world_frame.description or "",
     }
     provenance = {
-        "source": str(source.resolve()),
+        "source": portable_path(source),  # not the clone's absolute path
         "format": fmt,
         "tool": "uwpose ingest",
         "tool_version": __version__,
