@@ -75,6 +75,7 @@ CONTRACTS = (
     "uwpose.image_quality",
     "uwpose.inference",
     "uwpose.log",
+    "uwpose.machine",  # the processor kind: train (precision auto) and every benchmark
     "uwpose.markdown",
     "uwpose.metrics",
     "uwpose.mlflow_model",
@@ -128,6 +129,7 @@ RUNTIME = (
     "uwpose.ingest",
     "uwpose.ingest.formats",
     "uwpose.log",
+    "uwpose.machine",  # the processor kind: train (precision auto) and every benchmark
     "uwpose.markdown",
     "uwpose.normalise",
     "uwpose.normalised",
