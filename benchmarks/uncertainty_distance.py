@@ -1,0 +1,153 @@
+"""Does the distance to the training data say when a pose regressor leaves its envelope?
+
+The validation-scaled standard deviations (docs/uncertainty.md) hold on the test pass and
+not on the unexplored one, where the errors grow and the predicted std does not. A common
+remedy inflates the std with the distance from a query to the training set. This study
+measures, per trained cell (models/<model>-<dataset>/best.ckpt with model.uncertainty, its
+data/normalised/<dataset>), whether either distance could carry that:
+
+- ``embedding``: Euclidean distance from the head's embedding of the query to the nearest
+  training frame's embedding (the features the pose is read from);
+- ``thumbnail``: the nearest-neighbour baseline's descriptor distance (a 32 x 32 colour
+  thumbnail, unit norm: uwpose.baselines), independent of the network.
+
+Columns, per cell and distance: the median distance of the test and unexplored frames
+over that of validation (how much farther they lie); the rank correlation (Spearman)
+between the distance and the position error over test and unexplored together (the
+information is there); the slope of log(Mahalanobis radius of the position error) on
+log(distance) over validation (what a calibration fitted on validation can learn); and the
+2-sigma position coverage of validation / test / unexplored with the std as trained and
+after inflating it by max(1, (d / median validation d) ^ slope) (nominal 95.45 %).
+
+    python benchmarks/uncertainty_distance.py [--root .] [--cells posenet_googlenet-tank1]
+
+Data-bound (it needs a reproduced project): run by hand, not in the test suite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.stats import chi2, spearmanr
+
+from uwpose import baselines, calibration
+from uwpose.checkpoint import CROP, load_model
+from uwpose.machine import describe
+from uwpose.normalised import load_normalised
+
+PASSES = ("val", "test", "unexplored")
+TWO_SIGMA_3DOF = chi2.ppf(0.9545, 3)
+
+
+def centre_crop(images: np.ndarray, crop: int) -> np.ndarray:
+    offset = (images.shape[1] - crop) // 2
+    return images[:, offset : offset + crop, offset : offset + crop]
+
+
+@torch.no_grad()
+def infer(model, images: np.ndarray, crop: int, batch: int = 64) -> dict[str, np.ndarray]:
+    """Metric position, quaternion, calibrated std and head embedding of each image."""
+    parts: dict[str, list[np.ndarray]] = {"p": [], "q": [], "std": [], "embedding": []}
+    for start in range(0, len(images), batch):
+        chunk = np.ascontiguousarray(centre_crop(images[start : start + batch], crop))
+        x = torch.from_numpy(chunk).permute(0, 3, 1, 2).contiguous()
+        feature, _ = model.backbone(model._prepare(x), with_taps=False, spatial=model.head.spatial)
+        position, quaternion, std = model.predict_metric_std(x)
+        values = (position, quaternion, std, model.head.embed(feature))
+        for key, value in zip(parts, values, strict=True):
+            parts[key].append(value.double().numpy())
+    return {key: np.concatenate(value) for key, value in parts.items()}
+
+
+def nearest_distance(queries: np.ndarray, bank: np.ndarray) -> np.ndarray:
+    """Euclidean distance from each query row to its nearest bank row."""
+    squared = (queries**2).sum(1)[:, None] + (bank**2).sum(1)[None] - 2.0 * queries @ bank.T
+    return np.sqrt(np.maximum(squared.min(axis=1), 0.0))
+
+
+def coverage(residual: np.ndarray, std: np.ndarray) -> float:
+    return float(((((residual / std) ** 2).sum(1)) < TWO_SIGMA_3DOF).mean())
+
+
+def study_cell(model, data, distance_of: dict) -> list[str]:
+    """One line per distance kind for one trained cell."""
+    crop = int(model.hparams["normalisation"][CROP])
+    out = {split: infer(model, np.asarray(data.split(split).images), crop) for split in PASSES}
+    residual, std = {}, {}
+    for split in PASSES:
+        truth = data.split(split).poses
+        r = calibration.residuals(truth[:, :3], truth[:, 3:7], out[split]["p"], out[split]["q"])
+        residual[split], std[split] = r[:, :3], out[split]["std"][:, :3]
+    bank = infer(model, np.asarray(data.split("train").images), crop)["embedding"]
+    distances = {"embedding": {s: nearest_distance(out[s]["embedding"], bank) for s in PASSES}}
+    distances.update(distance_of)
+    lines = []
+    for kind, d in distances.items():
+        ref = float(np.median(d["val"]))
+        radius = np.sqrt(((residual["val"] / std["val"]) ** 2).sum(1))
+        slope = float(np.polyfit(np.log(d["val"]), np.log(radius), 1)[0])
+        far = np.r_[d["test"], d["unexplored"]]
+        error = np.concatenate([np.linalg.norm(residual[s], axis=1) for s in PASSES[1:]])
+        rho = float(spearmanr(far, error)[0])
+        covered = []
+        for split in PASSES:
+            inflate = np.maximum(1.0, (d[split] / ref) ** max(slope, 0.0))[:, None]
+            before, after = (
+                coverage(residual[split], std[split]),
+                coverage(residual[split], std[split] * inflate),
+            )
+            covered.append(f"{100 * before:3.0f}->{100 * after:3.0f}")
+        ratios = f"{np.median(d['test']) / ref:5.2f} {np.median(d['unexplored']) / ref:5.2f}"
+        lines.append(f"{kind:9s} {ratios} {rho:5.2f} {slope:6.2f}  {' '.join(covered)}")
+    return lines
+
+
+def thumbnail_distances(data) -> dict[str, np.ndarray]:
+    describe_images, database = baselines.thumbnail_fit()(np.asarray(data.split("train").images))
+    out = {}
+    for split in PASSES:
+        similarity = (describe_images(np.asarray(data.split(split).images)) @ database.T).max(1)
+        out[split] = np.sqrt(np.maximum(2.0 - 2.0 * similarity, 0.0))  # unit rows: chord
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--root", type=Path, default=Path("."), help="a reproduced project")
+    parser.add_argument("--cells", nargs="*", help="model-dataset folders (default: all)")
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    print(describe())
+    checkpoints = sorted((args.root / "models").glob("*/best.ckpt"))
+    if args.cells:
+        checkpoints = [c for c in checkpoints if c.parent.name in args.cells]
+    if not checkpoints:
+        print(f"no models/*/best.ckpt under {args.root}: run `make repro` first", file=sys.stderr)
+        return 2
+    print("cell / distance     test/val unexp/val rho slope  2-sigma % val test unexplored")
+    thumbnails: dict[str, dict] = {}
+    for checkpoint in checkpoints:
+        dataset = checkpoint.parent.name.rsplit("-", 1)[1]
+        model = load_model(checkpoint, torch.device("cpu")).eval()
+        if not model.has_uncertainty:
+            print(f"{checkpoint.parent.name}: no variance layer (model.uncertainty), skipped")
+            continue
+        data = load_normalised(args.root / "data/normalised" / dataset)
+        if not data.has_split("unexplored"):
+            print(f"{checkpoint.parent.name}: no unexplored pass, skipped")
+            continue
+        if dataset not in thumbnails:
+            thumbnails[dataset] = thumbnail_distances(data)
+        print(checkpoint.parent.name)
+        for line in study_cell(model, data, {"thumbnail": thumbnails[dataset]}):
+            print(f"  {line}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
