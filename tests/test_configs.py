@@ -29,8 +29,8 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from uwpose import config, tracking
 from uwpose.data.photometric import parse_augmentation
 from uwpose.models.losses import build_loss, position_units
+from uwpose.models.network import ModelConfig
 from uwpose.models.regressor import (
-    ModelConfig,
     SelectionConfig,
     optimizer_from_config,
     scheduler_from_config,

@@ -386,3 +386,19 @@ def test_a_target_that_names_no_class_is_an_input_error() -> None:
     )
     # Any other instantiation error wraps a constructor's exception: a bug, a traceback.
     assert entry.input_error_message(InstantiationException("Error in call to target")) is None
+
+
+def test_a_checkpoint_with_a_broken_record_names_the_file(tmp_path: Path) -> None:
+    import torch
+
+    from uwpose.checkpoint import load_model
+
+    base = {"state_dict": {}, "pytorch-lightning_version": "2.6.0"}
+    cases = {
+        "list.ckpt": ({**base, "hyper_parameters": ["model"]}, "whose hyper_parameters is a list"),
+        "norecord.ckpt": ({**base, "hyper_parameters": {"model": {}}}, "no field 'normalisation'"),
+    }
+    for name, (content, expected) in cases.items():
+        torch.save(content, tmp_path / name)
+        with pytest.raises(CheckpointError, match=f"checkpoint {tmp_path / name}: .*{expected}"):
+            load_model(tmp_path / name, "cpu")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -21,6 +22,7 @@ import torch
 from omegaconf import OmegaConf
 
 import uwpose
+from test_runtime import ROOT, SITECUSTOMIZE
 from uwpose.calibration import STD_COLUMNS, std_to_columns
 from uwpose.cli import main as cli
 from uwpose.dataset import load_dataset
@@ -29,6 +31,7 @@ from uwpose.export import build_pipeline, int8_settings, scoped_nodes
 from uwpose.geometry import orientation_error_deg
 from uwpose.inference import Pose, model_crop
 from uwpose.normalise import normalise_dataset
+from uwpose.normalised import load_normalised
 
 LEFT_TOPIC = "/stereo/left/image_raw/compressed"
 
@@ -105,9 +108,8 @@ def test_checkpoint_predictions_equal_evaluation(tank: dict[str, Path]) -> None:
     poses = _vectors(predictor.predict_batch(images))
     cfg = OmegaConf.create({"data": {"batch_size": 4, "num_workers": 0},
                             "timing": {"warmup_batches": 0}})  # fmt: skip
-    expected, _, std = predict_split(
-        predictor.model, tank["normalised"], "test", 6, cfg, torch.device("cpu")
-    )
+    data = load_normalised(tank["normalised"])
+    expected, _, std = predict_split(predictor.model, data, "test", 6, cfg, torch.device("cpu"))
     np.testing.assert_allclose(poses[:, :3], expected[:, :3], rtol=0, atol=1e-6)
     # The presets predict uncertainty: the same calibrated std through both paths.
     assert predictor.model.calibration["split"] == "val"
@@ -463,6 +465,59 @@ def test_api_rejects_grey_and_four_channel_arrays(tank) -> None:
         predictor.predict(np.zeros((6, 8, 4), np.uint8))
     with pytest.raises(ValueError, match="image 0: image of dtype float32; expected uint8"):
         predictor.predict(np.zeros((6, 8, 3), np.float32))
+
+
+# Loads a checkpoint, predicts one image, runs evaluation's pass over the test split and
+# builds the export pipeline, in a process where Lightning cannot be imported; prints the
+# Lightning modules that got imported all the same (none expected) and the test poses.
+WITHOUT_LIGHTNING = """\
+import json, sys
+import numpy as np, torch
+from omegaconf import OmegaConf
+import uwpose
+from uwpose.evaluate import predict_split
+from uwpose.export import build_pipeline
+from uwpose.normalised import load_normalised
+predictor = uwpose.load(sys.argv[1])
+predictor.predict(np.zeros((40, 40, 3), np.uint8))
+cfg = OmegaConf.create({"data": {"batch_size": 4, "num_workers": 0},
+                        "timing": {"warmup_batches": 0}})
+data = load_normalised(sys.argv[2])
+pred, _, _ = predict_split(predictor.model, data, "test", 6, cfg, torch.device("cpu"))
+build_pipeline(predictor.model)
+loaded = sorted(m for m in sys.modules if m.partition(".")[0] in {"lightning", "torchmetrics"})
+print(json.dumps({"loaded": loaded, "pred": pred.tolist()}))
+"""
+
+
+def test_checkpoints_load_evaluate_and_export_without_lightning(tank, tmp_path: Path) -> None:
+    """The network is a plain nn.Module (uwpose.models.PoseNetwork): evaluation, export
+    and uwpose.load of a checkpoint need no Lightning, and give the poses they give with
+    it importable."""
+    folder = tmp_path / "blocker"
+    folder.mkdir()
+    blocked = ["lightning", "lightning_fabric", "pytorch_lightning", "torchmetrics"]
+    (folder / "sitecustomize.py").write_text(SITECUSTOMIZE.format(blocked=blocked))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(folder), str(ROOT / "src")])}
+    args = [str(tank["checkpoint"]), str(tank["normalised"])]
+    done = subprocess.run(
+        [sys.executable, "-c", WITHOUT_LIGHTNING, *args], env=env, capture_output=True,
+        text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    assert result["loaded"] == []
+    cfg = OmegaConf.create({"data": {"batch_size": 4, "num_workers": 0},
+                            "timing": {"warmup_batches": 0}})  # fmt: skip
+    # The LightningModule that trained it, restored by Lightning: the same poses.
+    from uwpose.models import PoseRegressor
+
+    trained = PoseRegressor.load_from_checkpoint(
+        str(tank["checkpoint"]), map_location="cpu", weights_only=False
+    )
+    data = load_normalised(tank["normalised"])
+    here, _, _ = predict_split(trained, data, "test", 6, cfg, torch.device("cpu"))
+    np.testing.assert_array_equal(np.array(result["pred"]), here)
 
 
 class Executable:

@@ -5,8 +5,9 @@ de-normalisation need (docs/architecture.md, "Checkpoints are self-describing").
 field names are spelled here once; the statistics keep the names they have in the
 normalised directory's stats.json (uwpose.normalised), which ``check_normalisation``
 compares field by field. ``load_model`` reads a checkpoint with ``weights_only``
-safety. Evaluation, export and inference (``uwpose.load``, ``uwpose predict``) share
-this module; none of them imports another stage for it.
+safety and rebuilds its network (uwpose.models.PoseNetwork, no Lightning). Evaluation,
+export and inference (``uwpose.load``, ``uwpose predict``) share this module; none of
+them imports another stage for it.
 """
 
 from __future__ import annotations
@@ -88,15 +89,10 @@ def _numpy_safe_globals() -> list:
     return [core.multiarray._reconstruct, np.ndarray, np.dtype, *dtypes]
 
 
-def _foreign_checkpoint(checkpoint: Path) -> str | None:
-    """What a loadable file that Lightning cannot restore holds instead of a checkpoint."""
+def _foreign(data: Any) -> str | None:
+    """What a loaded file holds instead of a checkpoint `uwpose train` wrote; None if one."""
     import torch
 
-    try:
-        with torch.serialization.safe_globals(_numpy_safe_globals()):
-            data = torch.load(checkpoint, map_location="cpu", weights_only=True)
-    except Exception:  # noqa: BLE001 - unreadable: the caller reports Lightning's reason
-        return None
     if not isinstance(data, dict):
         return f"holds a {type(data).__name__}, not a Lightning checkpoint"
     if "state_dict" not in data:
@@ -108,14 +104,32 @@ def _foreign_checkpoint(checkpoint: Path) -> str | None:
             )
         return f"a mapping of {sorted(map(str, data))[:5]}, not a Lightning checkpoint"
     missing = [k for k in ("hyper_parameters", "pytorch-lightning_version") if k not in data]
-    return f"a checkpoint without {' and '.join(missing)}" if missing else None
+    if missing:
+        return f"a checkpoint without {' and '.join(missing)}"
+    for key in ("state_dict", "hyper_parameters"):
+        if not isinstance(data[key], dict):
+            return f"a checkpoint whose {key} is a {type(data[key]).__name__}, not a mapping"
+    return None
+
+
+def _reason(exc: Exception) -> str:
+    """The line of a loading error that says what is wrong, at most 300 characters."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()] or [type(exc).__name__]
+    return next((ln for ln in lines if "Unsupported global" in ln), lines[0])[:300]
+
+
+# The training module's own parameters, which the network does not hold (the learned
+# loss weights of loss=learned): a checkpoint's state_dict keys that start with these.
+TRAINING_ONLY_PREFIXES = ("criterion.",)
 
 
 def load_model(checkpoint: Path, device):
-    """An eval-mode PoseRegressor on ``device`` from a checkpoint `uwpose train` wrote."""
+    """An eval-mode ``uwpose.models.PoseNetwork`` on ``device`` from a checkpoint that
+    `uwpose train` wrote: the network rebuilt from its hyper-parameters, its weights
+    loaded, with no Lightning import."""
     import torch
 
-    from uwpose.models import PoseRegressor
+    from uwpose.models.network import PoseNetwork
 
     if not checkpoint.is_file():
         raise InputNotFoundError(f"checkpoint {checkpoint}: file not found")
@@ -123,19 +137,28 @@ def load_model(checkpoint: Path, device):
         # weights_only loading (torch's default): a checkpoint is data, never code to run.
         # numpy arrays (e.g. an RNG state saved for resuming) are data too: allow them.
         with torch.serialization.safe_globals(_numpy_safe_globals()):
-            model = PoseRegressor.load_from_checkpoint(str(checkpoint), map_location="cpu")
-    except (pickle.UnpicklingError, RuntimeError, EOFError, KeyError, TypeError) as exc:
-        # Lightning indexes what it loaded: a file of the wrong kind fails with a KeyError
-        # or TypeError; say what it holds (a TypeError otherwise is a bug: traceback).
-        if isinstance(exc, (KeyError, TypeError)) and (foreign := _foreign_checkpoint(checkpoint)):
-            raise CheckpointError(
-                f"checkpoint {checkpoint}: {foreign}; expected a checkpoint written by "
-                "`uwpose train` (best.ckpt: keys state_dict, hyper_parameters, "
-                "pytorch-lightning_version)"
-            ) from None
-        if isinstance(exc, TypeError):
-            raise
-        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()] or [type(exc).__name__]
-        reason = next((ln for ln in lines if "Unsupported global" in ln), lines[0])[:300]
-        raise CheckpointError(f"checkpoint {checkpoint}: cannot load it ({reason})") from None
+            data = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError) as exc:
+        raise CheckpointError(f"checkpoint {checkpoint}: cannot load it ({_reason(exc)})") from None
+    if foreign := _foreign(data):
+        raise CheckpointError(
+            f"checkpoint {checkpoint}: {foreign}; expected a checkpoint written by "
+            "`uwpose train` (best.ckpt: keys state_dict, hyper_parameters, "
+            "pytorch-lightning_version)"
+        )
+    try:
+        model = PoseNetwork(data["hyper_parameters"])
+    except CheckpointError as exc:  # a record field missing: name the file
+        raise CheckpointError(f"checkpoint {checkpoint}: {exc}") from None
+    weights = {
+        k: v for k, v in data["state_dict"].items() if not k.startswith(TRAINING_ONLY_PREFIXES)
+    }
+    try:
+        model.load_state_dict(weights, strict=True)
+    except RuntimeError as exc:
+        raise CheckpointError(f"checkpoint {checkpoint}: cannot load it ({_reason(exc)})") from None
+    state = data.get("uwpose", {})
+    model.best_val = dict(state.get("best_val", {}))
+    model.run_identity = dict(state.get("run") or {})
+    model.checkpoint_epoch = data.get("epoch")
     return model.to(device).eval()

@@ -60,27 +60,23 @@ def _numpy(value: Any) -> np.ndarray:
 
 
 def predict_split(
-    model, root: Path, split: str, n: int, cfg: DictConfig, device
+    model, data: NormalisedData, split: str, n: int, cfg: DictConfig, device
 ) -> tuple[np.ndarray, float, np.ndarray | None]:
     """(N, 7) metric predictions in split row order, inference ms per image, and the
     (N, 6) calibrated standard deviations (m, rad; None: the model predicts none)."""
     import torch
 
-    from uwpose.data import PoseDataModule
+    from uwpose.data.splits import split_loader
 
     crop = int(model.hparams["normalisation"][CROP])
-    module = PoseDataModule(
-        str(root), crop=crop, batch_size=cfg.data.batch_size, num_workers=cfg.data.num_workers
-    )
+    loader = split_loader(data, split, crop, cfg.data.batch_size, cfg.data.num_workers)
     predictions = np.full((n, 7), np.nan)
     stds = np.full((n, 6), np.nan) if model.has_uncertainty else None
     seen = np.zeros(n, dtype=bool)
     timed_s, timed_images, total_s = 0.0, 0, 0.0
     model.eval()
     with torch.inference_mode():
-        batches = log.progress(
-            module.split_dataloader(split, shuffle=False), desc=f"evaluate {split}", unit="batch"
-        )
+        batches = log.progress(loader, desc=f"evaluate {split}", unit="batch")
         for batch_index, batch in enumerate(batches):
             images = batch["image"].to(device)
             start = time.perf_counter()
@@ -384,7 +380,7 @@ def run_evaluate(cfg: DictConfig) -> dict[str, Any]:
         return _skip_missing(cfg, data, _out_dir(cfg, name))
     split = data.split(cfg.split)
     ids = [f["id"] for f in split.frames]
-    pred, ms_per_image, std = predict_split(model, data.root, cfg.split, len(split), cfg, device)
+    pred, ms_per_image, std = predict_split(model, data, cfg.split, len(split), cfg, device)
     errors = _errors(split.poses, pred, ids)  # raises on a NaN or zero prediction
     pred[:, 3:7] = canonical_quat(pred[:, 3:7])
     thresholds = OmegaConf.to_container(cfg.metrics.thresholds)

@@ -209,7 +209,7 @@ def export_torchscript(model, out: Path, metadata: dict[str, Any]) -> None:
         example = torch.zeros((1, 3, crop, crop), dtype=torch.uint8)
         # Trace the network (fixed crop), script the size-dependent pre/post-processing,
         # then freeze: constants folded, batch norm folded into the convolutions.
-        pipeline.network = model.to_torchscript(method="trace", example_inputs=(example,))
+        pipeline.network = torch.jit.trace(model.eval(), example_inputs=(example,))
         frozen = torch.jit.freeze(torch.jit.script(pipeline))
         with atomic_file(out, "wb") as handle:
             torch.jit.save(frozen, handle, _extra_files={EXTRA_FILE: json.dumps(metadata)})

@@ -1,109 +1,36 @@
-"""``PoseDataModule``: batches from a normalised directory (docs/architecture.md).
+"""``PoseDataModule``: training batches from a normalised directory (docs/architecture.md).
 
-Images are memory-mapped uint8 (N, S, S, 3) arrays; an item is the centre crop as a
-uint8 (3, crop, crop) tensor, so nothing is decoded or scaled per item (the model
-normalises on the batch). Positions come out min-max scaled with the training
-statistics of stats.json. ``setup("fit")`` opens train and val only: the test split
-is read by evaluation, once. ``augmentation`` (conf/train/augmentation/, default off) changes
-the appearance of training batches only, on the device (uwpose.data.photometric).
+Items and the epoch order come from uwpose.data.splits (centre-cropped uint8 images,
+positions min-max scaled with the training statistics of stats.json). ``setup("fit")``
+opens train and val only: the test split is read by evaluation, once. ``augmentation``
+(conf/train/augmentation/, default off) changes the appearance of training batches
+only, on the device (uwpose.data.photometric).
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 import lightning.pytorch as pl
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch.utils.data import DataLoader
 
 from uwpose.checkpoint import normalisation_record
 from uwpose.data.photometric import augmentation_generator, parse_augmentation
+from uwpose.data.splits import (
+    EpochShuffleSampler,
+    PoseSplitDataset,
+    check_batch_size,
+    check_crop,
+    frame_groups,
+)
 from uwpose.dataset import DatasetError
 from uwpose.errors import ConfigError
 from uwpose.geometry import position_error
-from uwpose.normalised import STATS_NAME, NormalisedData, PositionScaler, load_normalised
-
-
-class PoseSplitDataset(Dataset):
-    """One split: centre-cropped uint8 images, normalised positions, w-first quaternions."""
-
-    def __init__(self, images: np.ndarray, poses: np.ndarray, scaler: PositionScaler, crop: int):
-        size = images.shape[1]
-        self.images = images
-        self.offset = (size - crop) // 2
-        self.crop = crop
-        self.positions = scaler.transform(poses[:, :3]).astype(np.float32)
-        self.quaternions = np.ascontiguousarray(poses[:, 3:7], dtype=np.float32)
-
-    def __len__(self) -> int:
-        return len(self.positions)
-
-    def __getitem__(self, index: int) -> dict[str, Any]:
-        o, c = self.offset, self.crop
-        patch = self.images[index, o : o + c, o : o + c]
-        return {
-            "image": torch.from_numpy(np.ascontiguousarray(patch.transpose(2, 0, 1))),
-            "position": torch.from_numpy(self.positions[index]),
-            "quaternion": torch.from_numpy(self.quaternions[index]),
-            "index": index,
-        }
-
-
-class EpochShuffleSampler(Sampler[int]):
-    """A random order that depends only on (seed, epoch).
-
-    Lightning calls ``set_epoch`` each epoch, so a run resumed from a checkpoint sees
-    the same batches as an uninterrupted one, and the global RNG is left untouched.
-    With ``groups`` (a group id per row, e.g. the stereo views of one frame), an epoch
-    visits every group once, through one of its rows drawn at random: a stereo-augmented
-    dataset then trains for as many steps per epoch as its source. Where every group
-    has a single row the order is the plain one.
-    """
-
-    def __init__(self, length: int, seed: int, groups: np.ndarray | None = None):
-        self.length = length
-        self.seed = seed
-        self.epoch = 0
-        self.members: list[np.ndarray] | None = None
-        if groups is not None:
-            if len(groups) != length:
-                raise ValueError(f"groups: expected {length} group ids, got {len(groups)}")
-            _, inverse = np.unique(np.asarray(groups), return_inverse=True)
-            order = np.argsort(inverse, kind="stable")
-            members = np.split(order, np.flatnonzero(np.diff(inverse[order])) + 1)
-            if len(members) < length:
-                self.members = members
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = epoch
-
-    def __len__(self) -> int:
-        return self.length if self.members is None else len(self.members)
-
-    def __iter__(self) -> Iterator[int]:
-        generator = torch.Generator().manual_seed(self.seed + self.epoch)
-        if self.members is None:
-            return iter(torch.randperm(self.length, generator=generator).tolist())
-        order = torch.randperm(len(self.members), generator=generator).tolist()
-        picks = torch.rand(len(self.members), generator=generator).tolist()
-        return iter(int(self.members[g][int(picks[g] * len(self.members[g]))]) for g in order)
-
-
-def frame_groups(frames: list[dict[str, str]]) -> np.ndarray | None:
-    """A group id per row: rows of one (sequence, timestamp) are the views of one frame.
-
-    None where a group holds two rows of one camera: the stamps do not identify frames
-    there (a recording without real timestamps), so every row counts on its own.
-    """
-    keys = np.array([f"{f['sequence']}\0{f['timestamp']}" for f in frames], dtype=object)
-    views = {(key, f["camera"]) for key, f in zip(keys, frames, strict=True)}
-    if len(views) < len(frames):
-        return None
-    return np.unique(keys, return_inverse=True)[1]
-
+from uwpose.normalised import STATS_NAME, NormalisedData, load_normalised
 
 EPOCHS = ("frames", "images")
 
@@ -125,14 +52,8 @@ class PoseDataModule(pl.LightningDataModule):
         self.root = root
         self.normalised: NormalisedData = load_normalised(root)
         self.name = name or str(self.normalised.stats.get("dataset", os.path.basename(root)))
-        size = int(self.normalised.stats["image_size"])
-        if not 1 <= int(crop) <= size:
-            raise ConfigError(
-                f"data.crop: expected 1 to the stored image size {size} of "
-                f"{self.normalised.root / STATS_NAME}, got {crop}"
-            )
-        if int(batch_size) < 1:
-            raise ConfigError(f"data.batch_size: expected a positive integer, got {batch_size}")
+        check_crop(crop, self.normalised)
+        check_batch_size(batch_size)
         if epoch not in EPOCHS:
             raise ConfigError(f"data.epoch: expected one of {', '.join(EPOCHS)}, got {epoch!r}")
         self.epoch = epoch

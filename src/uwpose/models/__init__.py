@@ -1,4 +1,12 @@
-"""Pose regression models: torchvision backbones x regression heads, as LightningModules."""
+"""Pose regression models: torchvision backbones x regression heads.
+
+``PoseNetwork`` (uwpose.models.network) is the network alone, which evaluation, export
+and inference load from a checkpoint without Lightning; ``PoseRegressor`` is the
+LightningModule that trains it, imported on first use so that importing this package
+does not import Lightning.
+"""
+
+from typing import TYPE_CHECKING, Any
 
 from uwpose.models.backbones import BACKBONES, WeightsError, build_backbone, hub_cache_path
 from uwpose.models.heads import (
@@ -12,7 +20,21 @@ from uwpose.models.heads import (
     corner_scan_orders,
 )
 from uwpose.models.losses import LOSSES, build_loss, quaternion_distance
-from uwpose.models.regressor import MONITOR, ModelConfig, PoseRegressor, model_name
+from uwpose.models.network import ModelConfig, PoseNetwork, model_name
+
+if TYPE_CHECKING:
+    from uwpose.models.regressor import MONITOR, PoseRegressor
+
+_LIGHTNING = ("MONITOR", "PoseRegressor")  # from uwpose.models.regressor, imported lazily
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LIGHTNING:
+        from uwpose.models import regressor
+
+        return getattr(regressor, name)
+    raise AttributeError(f"module 'uwpose.models' has no attribute {name!r}")
+
 
 __all__ = [
     "BACKBONES",
@@ -25,6 +47,7 @@ __all__ = [
     "CornerLSTMHead",
     "LSTMHead",
     "ModelConfig",
+    "PoseNetwork",
     "PoseRegressor",
     "WeightsError",
     "build_backbone",

@@ -1,43 +1,31 @@
-"""``PoseRegressor``: backbone x head as a self-contained LightningModule.
+"""``PoseRegressor``: the LightningModule that trains a pose network.
 
-The module takes uint8 RGB images and does the image normalisation itself (buffers
-from stats.json), so a checkpoint or an exported graph needs no preprocessing code.
-It predicts normalised positions; ``predict_metric`` inverts the min-max scaling
-exactly like ``uwpose.normalised.PositionScaler.inverse`` (one torch definition,
-uwpose.models.positions, shared with the export). All hyperparameters, including the
-normalisation statistics (field names: uwpose.checkpoint), are saved, so
-``PoseRegressor.load_from_checkpoint(path)`` rebuilds it with no other input.
+The network itself, what a trained model does with an image (backbone x head, the image
+normalisation inside the model, the exact inverse of the position scaling), is
+``uwpose.models.network.PoseInference``, mixed in here and in the Lightning-free
+``PoseNetwork`` that evaluation, export and inference load. This module adds the
+training: loss, optimiser and schedule, validation metrics and model selection, and
+what a checkpoint saves beyond the weights. All hyperparameters, including the
+normalisation statistics (field names: uwpose.checkpoint), are saved, so a checkpoint
+rebuilds the network with no other input.
 """
 
 from __future__ import annotations
 
 import random
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from typing import Any
 
 import lightning.pytorch as pl
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
-from uwpose.checkpoint import IMAGE_MEAN, IMAGE_STD, missing_fields
-from uwpose.errors import CheckpointError, ConfigError
+from uwpose.errors import ConfigError
 from uwpose.geometry import orientation_error_deg, position_error
-from uwpose.models.backbones import build_backbone
-from uwpose.models.heads import HEADS, AuxRegressor, build_head
 from uwpose.models.losses import build_loss, pose_terms, position_units
-from uwpose.models.positions import denormalise_positions, position_scaling
-from uwpose.models.uncertainty import (
-    VarianceHead,
-    pose_residuals,
-    scale_vector,
-    uncertainty_settings,
-    variance_nll,
-)
-
-# A model's derived name is <family>_<backbone> (ModelConfig.display_name).
-FAMILIES = {"affine": "posenet", "lstm": "poselstm", "lstm_corners": "poselstm_corners"}
+from uwpose.models.network import PoseInference
+from uwpose.models.uncertainty import pose_residuals, uncertainty_settings, variance_nll
 
 # best.ckpt and early stopping follow this validation score (see ``SelectionConfig``).
 MONITOR = "val/score"
@@ -81,55 +69,6 @@ class SelectionConfig:
         if self.score == "position":
             return position_median_m
         return position_median_m + self.view_distance_m * np.radians(orientation_median_deg)
-
-
-@dataclass(frozen=True)
-class ModelConfig:
-    """The ``model`` config group (conf/train/model/*.yaml)."""
-
-    backbone: str = "googlenet"
-    head: str = "affine"
-    name: str | None = None  # None: <family of the head (FAMILIES)>_<backbone>
-    pretrained: str = "none"
-    weights_path: str | None = None
-    aux_heads: bool = False  # PoseNet's auxiliary regressors; GoogLeNet only
-    aux_loss_weight: float = 0.3
-    feature_dim: int = 2048
-    dropout: float = 0.5
-    lstm_hidden: int = 256
-    lstm_grid: tuple[int, int] = (32, 64)
-    corner_channels: int | None = 256  # lstm_corners: 1x1 conv to this many (None: none)
-    channels_last: bool = True
-    zero_init_residual: bool = False  # ResNets: residual branches start at zero
-    # Predict a per-frame diagonal pose covariance (uwpose.models.uncertainty). The presets
-    # (conf/train/model) set it; False here only so that checkpoints written before the
-    # key existed load as what they are, models without the variance layer.
-    uncertainty: bool = False
-
-    @classmethod
-    def from_dict(cls, config: dict[str, Any]) -> ModelConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(config) - known)
-        if unknown:
-            raise ConfigError(f"model: unknown setting(s) {unknown}; known: {sorted(known)}")
-        values = dict(config)
-        if "lstm_grid" in values:
-            values["lstm_grid"] = tuple(int(v) for v in values["lstm_grid"])
-        return cls(**values)
-
-    @property
-    def display_name(self) -> str:
-        return self.name or f"{FAMILIES.get(self.head, self.head)}_{self.backbone}"
-
-
-def model_name(config: dict[str, Any]) -> str:
-    return ModelConfig.from_dict(config).display_name
-
-
-def _check_normalisation(normalisation: dict[str, Any]) -> None:
-    missing = missing_fields(normalisation)
-    if missing:
-        raise CheckpointError(f"normalisation: missing field(s) {missing}")
 
 
 def validation_errors(
@@ -199,7 +138,7 @@ def _schedule_length(factory: Any, config: dict, length: int, steps: int) -> dic
     }
 
 
-class PoseRegressor(pl.LightningModule):
+class PoseRegressor(PoseInference, pl.LightningModule):
     def __init__(
         self,
         model: dict[str, Any],
@@ -214,140 +153,15 @@ class PoseRegressor(pl.LightningModule):
         super().__init__()
         # logger=False: train.py logs the whole resolved config itself.
         self.save_hyperparameters(logger=False)
-        self.config = ModelConfig.from_dict(dict(model))
-        _check_normalisation(normalisation)
-        self._build_network(load_pretrained)
+        self._init_network(model, normalisation, calibration, load_pretrained)
         loss = loss or {"kind": "fixed", "beta": 30.0, "position_units": "metric"}
         self.criterion = build_loss(loss)
         self.metric_loss = position_units(loss) == "metric"
         self.uncertainty_weight, self.uncertainty_nll = uncertainty_settings(loss)
-        # The validation variance scales (train.calibrate_uncertainty); None: uncalibrated.
-        self.calibration = dict(calibration) if calibration else None
         self.selection = SelectionConfig.from_dict(selection)
-        self._register_normalisation(normalisation)
-        self.best_val: dict[str, float] = {}
-        # The training run's seed, data and configuration (uwpose.rundir.run_identity),
-        # set by train.prepare and saved in every checkpoint; empty for older checkpoints.
-        self.run_identity: dict[str, Any] = {}
-        # The epoch of the checkpoint this module was loaded from (None: not loaded).
-        self.checkpoint_epoch: int | None = None
         self._val_outputs: list[tuple[torch.Tensor, ...]] = []
         if self.config.channels_last:
             self.to(memory_format=torch.channels_last)
-
-    # -- construction ---------------------------------------------------------------
-    def _build_network(self, load_pretrained: bool) -> None:
-        cfg = self.config
-        if cfg.head not in HEADS:
-            raise ConfigError(
-                f"model.head: unknown head {cfg.head!r}; known heads: {', '.join(HEADS)}"
-            )
-        pretrained = cfg.pretrained if load_pretrained else "none"
-        self.backbone = build_backbone(
-            cfg.backbone, pretrained, cfg.weights_path, zero_init_residual=cfg.zero_init_residual
-        )
-        self.head = build_head(
-            cfg.head,
-            self.backbone.out_dim,
-            hidden=cfg.feature_dim,
-            dropout=cfg.dropout,
-            lstm_hidden=cfg.lstm_hidden,
-            lstm_grid=cfg.lstm_grid,
-            corner_channels=cfg.corner_channels,
-        )
-        # Auxiliary regressors exist only where the backbone has taps (GoogLeNet).
-        taps = self.backbone.tap_channels if cfg.aux_heads else ()
-        self.aux = nn.ModuleList(AuxRegressor(c) for c in taps)
-        # Built last and on a forked RNG: the pose layers draw the same initial weights and
-        # training the same dropout masks with or without it (docs/uncertainty.md).
-        self.variance = None
-        if cfg.uncertainty:
-            with torch.random.fork_rng(devices=[]):
-                self.variance = VarianceHead(self.head.embed_dim)
-
-    def _register_normalisation(self, norm: dict[str, Any]) -> None:
-        mean = torch.tensor(norm[IMAGE_MEAN], dtype=torch.float32).view(1, 3, 1, 1)
-        std = torch.tensor(norm[IMAGE_STD], dtype=torch.float32).view(1, 3, 1, 1)
-        position_min, position_scale = position_scaling(norm)
-        # Non-persistent: the hyperparameters are the source of truth on reload.
-        self.register_buffer("image_mean", mean, persistent=False)
-        self.register_buffer("image_std", std, persistent=False)
-        self.register_buffer("position_min", position_min, persistent=False)
-        self.register_buffer("position_scale", position_scale, persistent=False)
-
-    # -- inference ------------------------------------------------------------------
-    def _prepare(self, images: torch.Tensor) -> torch.Tensor:
-        if images.dtype != torch.uint8 or images.ndim != 4 or images.shape[1] != 3:
-            raise TypeError(
-                f"PoseRegressor expects uint8 RGB images (B, 3, H, W), got {images.dtype} "
-                f"{tuple(images.shape)}"
-            )
-        x = (images.float() / 255.0 - self.image_mean) / self.image_std
-        return x.contiguous(memory_format=torch.channels_last) if self.config.channels_last else x
-
-    def _forward_all(
-        self, images: torch.Tensor, with_aux: bool, with_variance: bool = True
-    ) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor | None]:
-        """(position, unit quaternion) of the final head, then of the auxiliary heads;
-        and the final head's (B, 6) log-variances (None without the variance layer or
-        when not asked for: the pose-only forward, which exports trace, skips it)."""
-        use_aux = with_aux and len(self.aux) > 0
-        # The corner-scanning head reads the map before global pooling (head.spatial).
-        feature, taps = self.backbone(
-            self._prepare(images), with_taps=use_aux, spatial=self.head.spatial
-        )
-        embedding = self.head.embed(feature)
-        raw = [self.head.out(embedding)] + (
-            [aux(t) for aux, t in zip(self.aux, taps, strict=True)] if use_aux else []
-        )
-        poses = [(p.float(), F.normalize(q.float(), dim=1, eps=1e-12)) for p, q in raw]
-        wanted = with_variance and self.variance is not None
-        return poses, (self.variance(embedding) if wanted else None)
-
-    def _outputs(
-        self, images: torch.Tensor, with_aux: bool
-    ) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """(position, unit quaternion) of the final head, then of the auxiliary heads."""
-        return self._forward_all(images, with_aux, with_variance=False)[0]
-
-    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """uint8 (B, 3, H, W) RGB -> normalised position (B, 3), unit quaternion (B, 4)."""
-        return self._outputs(images, with_aux=False)[0]
-
-    @property
-    def has_uncertainty(self) -> bool:
-        return self.variance is not None
-
-    def denormalise(self, position: torch.Tensor) -> torch.Tensor:
-        """Normalised -> metric positions (float64), as PositionScaler.inverse."""
-        return denormalise_positions(position, self.position_min, self.position_scale)
-
-    @torch.no_grad()
-    def predict_metric(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        position, quaternion = self(images)
-        return self.denormalise(position), quaternion
-
-    @torch.no_grad()
-    def predict_log_variance(
-        self, images: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """Normalised position, unit quaternion and the raw (uncalibrated) log-variances."""
-        outputs, log_variance = self._forward_all(images, with_aux=False)
-        return outputs[0][0], outputs[0][1], log_variance
-
-    @torch.no_grad()
-    def predict_metric_std(
-        self, images: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """Metric position, unit quaternion and (B, 6) float64 standard deviations: position
-        x y z (m), rotation vector x y z in W (rad), scaled by the validation calibration
-        (raw where the checkpoint has none); None without the variance layer."""
-        position, quaternion, log_variance = self.predict_log_variance(images)
-        if log_variance is None:
-            return self.denormalise(position), quaternion, None
-        scale = torch.from_numpy(scale_vector(self.calibration)).to(log_variance.device)
-        std = torch.sqrt(torch.exp(log_variance.double()) * scale)
-        return self.denormalise(position), quaternion, std
 
     # -- training -------------------------------------------------------------------
     def _loss(self, outputs: list, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -495,14 +309,6 @@ class PoseRegressor(pl.LightningModule):
             torch.set_rng_state(state["rng"]["torch"])
             _set_numpy_rng_state(state["rng"]["numpy"])
             random.setstate(state["rng"]["python"])
-
-    def describe(self) -> dict[str, Any]:
-        """Model settings and parameter count, for logs and reports."""
-        return {
-            **asdict(self.config),
-            "name": self.config.display_name,
-            "parameters": sum(p.numel() for p in self.parameters()),
-        }
 
 
 def _numpy_rng_state() -> dict[str, Any]:
