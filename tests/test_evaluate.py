@@ -493,3 +493,21 @@ def test_a_split_of_several_passes_gets_one_trajectory_per_pass(setup, tmp_path:
         np.testing.assert_allclose(trajectory.positions_xyz, truth[rows, :3], atol=1e-8)
     run_evaluate(_cfg(setup, tmp_path / "one"))  # one pass: no sequences folder
     assert not (tmp_path / "one" / "sequences").exists()
+
+
+def test_evaluation_loader_reads_every_row_once_in_order_leaving_the_global_rng(setup):
+    from uwpose.data import split_loader
+    from uwpose.errors import ConfigError
+    from uwpose.normalised import load_normalised
+
+    data = load_normalised(setup["normalised"])
+    torch.manual_seed(5)
+    expected_draw = torch.rand(1)
+    torch.manual_seed(5)
+    rows = [i for batch in split_loader(data, "test", 32, 3) for i in batch["index"].tolist()]
+    assert rows == list(range(7))  # 7 test rows, batches of 3, 3, 1
+    assert torch.equal(torch.rand(1), expected_draw)
+    with pytest.raises(ConfigError, match="data.batch_size: expected a positive integer, got 0"):
+        split_loader(data, "test", 32, 0)
+    with pytest.raises(ConfigError, match="data.crop: expected 1 to the stored image size 40"):
+        split_loader(data, "test", 41, 4)

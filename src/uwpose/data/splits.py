@@ -128,4 +128,6 @@ def split_loader(
         batch_size=check_batch_size(batch_size),
         num_workers=int(num_workers),
         persistent_workers=int(num_workers) > 0,
+        # An own generator: creating the iterator must not advance the global RNG.
+        generator=torch.Generator().manual_seed(0),
     )
