@@ -32,29 +32,25 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from scipy.stats import chi2, spearmanr
+from scipy.stats import spearmanr
 
 from uwpose import baselines, calibration
 from uwpose.checkpoint import CROP, load_model
+from uwpose.data import split_loader
 from uwpose.machine import describe
 from uwpose.normalised import load_normalised
 
 PASSES = ("val", "test", "unexplored")
-TWO_SIGMA_3DOF = chi2.ppf(0.9545, 3)
-
-
-def centre_crop(images: np.ndarray, crop: int) -> np.ndarray:
-    offset = (images.shape[1] - crop) // 2
-    return images[:, offset : offset + crop, offset : offset + crop]
+TWO_SIGMA = calibration.SIGMA_LEVELS["2sigma"]
 
 
 @torch.no_grad()
-def infer(model, images: np.ndarray, crop: int, batch: int = 64) -> dict[str, np.ndarray]:
-    """Metric position, quaternion, calibrated std and head embedding of each image."""
+def infer(model, data, split: str, crop: int) -> dict[str, np.ndarray]:
+    """Metric position, quaternion, calibrated std and head embedding of each row of
+    ``split``, in row order (evaluation's loader)."""
     parts: dict[str, list[np.ndarray]] = {"p": [], "q": [], "std": [], "embedding": []}
-    for start in range(0, len(images), batch):
-        chunk = np.ascontiguousarray(centre_crop(images[start : start + batch], crop))
-        x = torch.from_numpy(chunk).permute(0, 3, 1, 2).contiguous()
+    for batch in split_loader(data, split, crop, batch_size=64):
+        x = batch["image"]
         feature, _ = model.backbone(model._prepare(x), with_taps=False, spatial=model.head.spatial)
         position, quaternion, std = model.predict_metric_std(x)
         values = (position, quaternion, std, model.head.embed(feature))
@@ -69,33 +65,42 @@ def nearest_distance(queries: np.ndarray, bank: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(squared.min(axis=1), 0.0))
 
 
+def position_m2(residual: np.ndarray, std: np.ndarray) -> np.ndarray:
+    """The position group's Mahalanobis^2 of (N, 6) residuals under (N, 6) std."""
+    return calibration.mahalanobis_sq(residual, std)["position"]
+
+
 def coverage(residual: np.ndarray, std: np.ndarray) -> float:
-    return float(((((residual / std) ** 2).sum(1)) < TWO_SIGMA_3DOF).mean())
+    """The position group's 2-sigma coverage, as the report counts it."""
+    return calibration.coverage(position_m2(residual, std), [TWO_SIGMA])[0]
 
 
 def study_cell(model, data, distance_of: dict) -> list[str]:
     """One line per distance kind for one trained cell."""
     crop = int(model.hparams["normalisation"][CROP])
-    out = {split: infer(model, np.asarray(data.split(split).images), crop) for split in PASSES}
+    out = {split: infer(model, data, split, crop) for split in PASSES}
     residual, std = {}, {}
     for split in PASSES:
         truth = data.split(split).poses
-        r = calibration.residuals(truth[:, :3], truth[:, 3:7], out[split]["p"], out[split]["q"])
-        residual[split], std[split] = r[:, :3], out[split]["std"][:, :3]
-    bank = infer(model, np.asarray(data.split("train").images), crop)["embedding"]
+        p, q = out[split]["p"], out[split]["q"]
+        residual[split] = calibration.residuals(truth[:, :3], truth[:, 3:7], p, q)
+        std[split] = out[split]["std"]
+    bank = infer(model, data, "train", crop)["embedding"]
     distances = {"embedding": {s: nearest_distance(out[s]["embedding"], bank) for s in PASSES}}
     distances.update(distance_of)
     lines = []
     for kind, d in distances.items():
         ref = float(np.median(d["val"]))
-        radius = np.sqrt(((residual["val"] / std["val"]) ** 2).sum(1))
+        radius = np.sqrt(position_m2(residual["val"], std["val"]))
         slope = float(np.polyfit(np.log(d["val"]), np.log(radius), 1)[0])
         far = np.r_[d["test"], d["unexplored"]]
-        error = np.concatenate([np.linalg.norm(residual[s], axis=1) for s in PASSES[1:]])
+        error = np.concatenate([np.linalg.norm(residual[s][:, :3], axis=1) for s in PASSES[1:]])
         rho = float(spearmanr(far, error)[0])
         covered = []
         for split in PASSES:
-            inflate = np.maximum(1.0, (d[split] / ref) ** max(slope, 0.0))[:, None]
+            # The position std only: the rotation columns keep their own.
+            inflate = np.ones_like(std[split])
+            inflate[:, :3] = np.maximum(1.0, (d[split] / ref) ** max(slope, 0.0))[:, None]
             before, after = (
                 coverage(residual[split], std[split]),
                 coverage(residual[split], std[split] * inflate),
