@@ -71,6 +71,10 @@ def _test_images(tank: dict[str, Path]) -> tuple[list[Path], list[np.ndarray]]:
     return paths, [cv2.cvtColor(cv2.imread(str(p)), cv2.COLOR_BGR2RGB) for p in paths]
 
 
+# What predict_split reads of evaluate's config.
+EVALUATION = {"data": {"batch_size": 4, "num_workers": 0}, "timing": {"warmup_batches": 0}}
+
+
 def _vectors(poses: list[Pose]) -> np.ndarray:
     return np.array([p.as_vector() for p in poses])
 
@@ -106,8 +110,7 @@ def test_checkpoint_predictions_equal_evaluation(tank: dict[str, Path]) -> None:
     predictor = uwpose.load(tank["checkpoint"])
     _, images = _test_images(tank)
     poses = _vectors(predictor.predict_batch(images))
-    cfg = OmegaConf.create({"data": {"batch_size": 4, "num_workers": 0},
-                            "timing": {"warmup_batches": 0}})  # fmt: skip
+    cfg = OmegaConf.create(EVALUATION)
     data = load_normalised(tank["normalised"])
     expected, _, std = predict_split(predictor.model, data, "test", 6, cfg, torch.device("cpu"))
     np.testing.assert_allclose(poses[:, :3], expected[:, :3], rtol=0, atol=1e-6)
@@ -480,8 +483,7 @@ from uwpose.export import build_pipeline
 from uwpose.normalised import load_normalised
 predictor = uwpose.load(sys.argv[1])
 predictor.predict(np.zeros((40, 40, 3), np.uint8))
-cfg = OmegaConf.create({"data": {"batch_size": 4, "num_workers": 0},
-                        "timing": {"warmup_batches": 0}})
+cfg = OmegaConf.create(json.loads(sys.argv[3]))
 data = load_normalised(sys.argv[2])
 pred, _, _ = predict_split(predictor.model, data, "test", 6, cfg, torch.device("cpu"))
 build_pipeline(predictor.model)
@@ -499,7 +501,7 @@ def test_checkpoints_load_evaluate_and_export_without_lightning(tank, tmp_path: 
     blocked = ["lightning", "lightning_fabric", "pytorch_lightning", "torchmetrics"]
     (folder / "sitecustomize.py").write_text(SITECUSTOMIZE.format(blocked=blocked))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(folder), str(ROOT / "src")])}
-    args = [str(tank["checkpoint"]), str(tank["normalised"])]
+    args = [str(tank["checkpoint"]), str(tank["normalised"]), json.dumps(EVALUATION)]
     done = subprocess.run(
         [sys.executable, "-c", WITHOUT_LIGHTNING, *args], env=env, capture_output=True,
         text=True, timeout=300,
@@ -507,8 +509,7 @@ def test_checkpoints_load_evaluate_and_export_without_lightning(tank, tmp_path: 
     assert done.returncode == 0, done.stderr[-3000:]
     result = json.loads(done.stdout.strip().splitlines()[-1])
     assert result["loaded"] == []
-    cfg = OmegaConf.create({"data": {"batch_size": 4, "num_workers": 0},
-                            "timing": {"warmup_batches": 0}})  # fmt: skip
+    cfg = OmegaConf.create(EVALUATION)
     # The LightningModule that trained it, restored by Lightning: the same poses.
     from uwpose.models import PoseRegressor
 

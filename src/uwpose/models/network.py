@@ -115,6 +115,8 @@ class PoseInference:
         self.run_identity: dict[str, Any] = {}
         # The epoch of the checkpoint this module was loaded from (None: not loaded).
         self.checkpoint_epoch: int | None = None
+        if self.config.channels_last:
+            self.to(memory_format=torch.channels_last)
 
     # -- construction ---------------------------------------------------------------
     def _build_network(self, load_pretrained: bool) -> None:
@@ -259,8 +261,6 @@ class PoseNetwork(PoseInference, nn.Module):
             self.hparams.get("calibration"),
             load_pretrained=False,
         )
-        if self.config.channels_last:
-            self.to(memory_format=torch.channels_last)
 
     @property
     def device(self) -> torch.device:

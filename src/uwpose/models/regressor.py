@@ -160,8 +160,6 @@ class PoseRegressor(PoseInference, pl.LightningModule):
         self.uncertainty_weight, self.uncertainty_nll = uncertainty_settings(loss)
         self.selection = SelectionConfig.from_dict(selection)
         self._val_outputs: list[tuple[torch.Tensor, ...]] = []
-        if self.config.channels_last:
-            self.to(memory_format=torch.channels_last)
 
     # -- training -------------------------------------------------------------------
     def _loss(self, outputs: list, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
