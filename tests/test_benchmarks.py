@@ -20,6 +20,11 @@ RUNS = {
     "bench_fuse.py": (["--seconds", "2", "--rounds", "1", "-n", "20"], "OnlineFusion"),
     "bench_generate.py": (["--size", "64x48", "--frames", "12"], "all scenarios at full size"),
     "bench_ingest.py": (["--frames", "12", "--size", "64x48", "--repeats", "1"], "frames/s"),
+    "bench_parallel.py": (
+        ["--crop", "32", "--batch", "4", "--processes", "2", "--steps", "1", "--warmup", "0"]
+        + ["--rounds", "1"],
+        "images/s summed over processes",
+    ),
     "bench_synthesize.py": (["--pairs", "2", "--size", "64x48", "--repeat", "1"], "views/s"),
     "bench_train.py": (
         [
