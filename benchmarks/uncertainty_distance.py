@@ -4,12 +4,24 @@ The validation-scaled standard deviations (docs/uncertainty.md) hold on the test
 not on the unexplored one, where the errors grow and the predicted std does not. A common
 remedy inflates the std with the distance from a query to the training set. This study
 measures, per trained cell (models/<model>-<dataset>/best.ckpt with model.uncertainty, its
-data/normalised/<dataset>), whether either distance could carry that:
+data/normalised/<dataset>), whether a distance or a spread could carry that:
 
 - ``embedding``: Euclidean distance from the head's embedding of the query to the nearest
   training frame's embedding (the features the pose is read from);
 - ``thumbnail``: the nearest-neighbour baseline's descriptor distance (a 32 x 32 colour
-  thumbnail, unit norm: uwpose.baselines), independent of the network.
+  thumbnail, unit norm: uwpose.baselines), independent of the network;
+- ``dropout``: not a distance but the other common novelty signal, Monte Carlo dropout:
+  the spread (norm of the per-axis std, metres) of the metric position over
+  ``DROPOUT_SAMPLES`` passes of the head with its dropout on, the backbone's feature
+  computed once (the demo's heads drop 10 % of the embedding; the backbones have none);
+- ``ensemble``: where the project trained further seeds (``train.seeds``: the folders
+  models/<model>-<dataset>-seed<N>), the disagreement of the cell's models: the norm of
+  the per-axis std (metres) of their metric positions, the table's seed included. With
+  seeds the cell also gets a ``mixture`` line: the seed ensemble as one model (Lakshminarayanan
+  et al. 2017: the members' mean position, variance the mean of their calibrated variances
+  plus the variance of their means, nothing fitted), its 2-sigma position coverage of
+  validation / test / unexplored beside the table's model's, and the median position
+  error of the table's model -> the ensemble mean on test and unexplored.
 
 Columns, per cell and distance: the median distance of the test and unexplored frames
 over that of validation (how much farther they lie); the rank correlation (Spearman)
@@ -27,6 +39,7 @@ Data-bound (it needs a reproduced project): run by hand, not in the test suite.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from pathlib import Path
 
@@ -42,6 +55,8 @@ from uwpose.normalised import load_normalised
 
 PASSES = ("val", "test", "unexplored")
 TWO_SIGMA = calibration.SIGMA_LEVELS["2sigma"]
+DROPOUT_SAMPLES = 30
+SEED_RUN = re.compile(r"-seed\d+$")  # a further seed's run folder (dvc.yaml train_seed)
 
 
 @torch.no_grad()
@@ -57,6 +72,29 @@ def infer(model, data, split: str, crop: int) -> dict[str, np.ndarray]:
         for key, value in zip(parts, values, strict=True):
             parts[key].append(value.double().numpy())
     return {key: np.concatenate(value) for key, value in parts.items()}
+
+
+@torch.no_grad()
+def dropout_spread(model, data, split: str, crop: int) -> np.ndarray:
+    """Per row of ``split``: the norm of the per-axis std (m) of the metric position over
+    DROPOUT_SAMPLES head passes with dropout on (the backbone once, in eval mode)."""
+    torch.manual_seed(0)
+    spreads = []
+    for batch in split_loader(data, split, crop, batch_size=64):
+        x = batch["image"]
+        feature, _ = model.backbone(model._prepare(x), with_taps=False, spatial=model.head.spatial)
+        model.head.dropout.train()
+        try:
+            samples = torch.stack(
+                [
+                    model.denormalise(model.head.out(model.head.embed(feature))[0].float())
+                    for _ in range(DROPOUT_SAMPLES)
+                ]
+            )
+        finally:
+            model.head.dropout.eval()
+        spreads.append(samples.std(dim=0).norm(dim=1).numpy())
+    return np.concatenate(spreads)
 
 
 def nearest_distance(queries: np.ndarray, bank: np.ndarray) -> np.ndarray:
@@ -75,8 +113,39 @@ def coverage(residual: np.ndarray, std: np.ndarray) -> float:
     return calibration.coverage(position_m2(residual, std), [TWO_SIGMA])[0]
 
 
-def study_cell(model, data, distance_of: dict) -> list[str]:
-    """One line per distance kind for one trained cell."""
+def ensemble_spread(positions: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Per pass and row: the norm of the per-axis std (m) of the models' positions."""
+    return {
+        split: np.linalg.norm(np.stack([p[split] for p in positions]).std(axis=0, ddof=1), axis=1)
+        for split in PASSES
+    }
+
+
+def mixture_line(outputs: list[dict], residual: dict, truth: dict) -> str:
+    """The seed ensemble as one Gaussian per frame against the table's model (position).
+
+    ``outputs``: per model (the table's first) its ``infer`` output per pass; ``residual``
+    the table's model's (N, 6) residuals, ``truth`` the (N, 3) true positions per pass."""
+    single, mixed, errors = [], [], []
+    for split in PASSES:
+        positions = np.stack([o[split]["p"] for o in outputs])
+        variances = np.stack([o[split]["std"][:, :3] ** 2 for o in outputs])
+        mean_error = positions.mean(axis=0) - truth[split]
+        std = np.sqrt(variances.mean(axis=0) + positions.var(axis=0, ddof=1))
+        single.append(coverage(residual[split], outputs[0][split]["std"]))
+        mixed.append(calibration.coverage(((mean_error / std) ** 2).sum(1), [TWO_SIGMA])[0])
+        if split != "val":
+            one = np.median(np.linalg.norm(residual[split][:, :3], axis=1))
+            errors.append(
+                f"{100 * one:.2f}->{100 * np.median(np.linalg.norm(mean_error, axis=1)):.2f}"
+            )
+    cover = " ".join(f"{100 * a:3.0f}->{100 * b:3.0f}" for a, b in zip(single, mixed, strict=True))
+    return f"mixture   2-sigma % {cover}  median cm test, unexplored {', '.join(errors)}"
+
+
+def study_cell(model, data, distance_of: dict, members: list) -> list[str]:
+    """One line per distance kind for one trained cell (``members``: its further seeds'
+    models, for the ensemble row)."""
     crop = int(model.hparams["normalisation"][CROP])
     out = {split: infer(model, data, split, crop) for split in PASSES}
     residual, std = {}, {}
@@ -88,6 +157,11 @@ def study_cell(model, data, distance_of: dict) -> list[str]:
     bank = infer(model, data, "train", crop)["embedding"]
     distances = {"embedding": {s: nearest_distance(out[s]["embedding"], bank) for s in PASSES}}
     distances.update(distance_of)
+    if model.head.dropout.p > 0:  # without dropout every pass gives the same pose
+        distances["dropout"] = {s: dropout_spread(model, data, s, crop) for s in PASSES}
+    outputs = [out] + [{s: infer(m, data, s, crop) for s in PASSES} for m in members]
+    if members:
+        distances["ensemble"] = ensemble_spread([{s: o[s]["p"] for s in PASSES} for o in outputs])
     lines = []
     for kind, d in distances.items():
         ref = float(np.median(d["val"]))
@@ -108,6 +182,9 @@ def study_cell(model, data, distance_of: dict) -> list[str]:
             covered.append(f"{100 * before:3.0f}->{100 * after:3.0f}")
         ratios = f"{np.median(d['test']) / ref:5.2f} {np.median(d['unexplored']) / ref:5.2f}"
         lines.append(f"{kind:9s} {ratios} {rho:5.2f} {slope:6.2f}  {' '.join(covered)}")
+    if members:
+        truth = {s: data.split(s).poses[:, :3] for s in PASSES}
+        lines.append(mixture_line(outputs, residual, truth))
     return lines
 
 
@@ -128,7 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     print(describe())
-    checkpoints = sorted((args.root / "models").glob("*/best.ckpt"))
+    found = sorted((args.root / "models").glob("*/best.ckpt"))
+    checkpoints = [c for c in found if not SEED_RUN.search(c.parent.name)]
     if args.cells:
         checkpoints = [c for c in checkpoints if c.parent.name in args.cells]
     if not checkpoints:
@@ -148,8 +226,10 @@ def main(argv: list[str] | None = None) -> int:
             continue
         if dataset not in thumbnails:
             thumbnails[dataset] = thumbnail_distances(data)
-        print(checkpoint.parent.name)
-        for line in study_cell(model, data, {"thumbnail": thumbnails[dataset]}):
+        seeds = [c for c in found if c.parent.name.startswith(f"{checkpoint.parent.name}-seed")]
+        members = [load_model(c, torch.device("cpu")).eval() for c in seeds]
+        print(f"{checkpoint.parent.name}" + (f" (+{len(members)} seeds)" if members else ""))
+        for line in study_cell(model, data, {"thumbnail": thumbnails[dataset]}, members):
             print(f"  {line}", flush=True)
     return 0
 
