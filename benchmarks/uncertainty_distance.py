@@ -20,8 +20,9 @@ data/normalised/<dataset>), whether a distance or a spread could carry that:
   seeds the cell also gets a ``mixture`` line: the seed ensemble as one model (Lakshminarayanan
   et al. 2017: the members' mean position, variance the mean of their calibrated variances
   plus the variance of their means, nothing fitted), its 2-sigma position coverage of
-  validation / test / unexplored beside the table's model's, and the median position
-  error of the table's model -> the ensemble mean on test and unexplored.
+  validation / test / unexplored beside the table's model's, the same after refitting the
+  mixture's variance scale on validation (as training scales a single model's), and the
+  median position error of the table's model -> the ensemble mean on test and unexplored.
 
 Columns, per cell and distance: the median distance of the test and unexplored frames
 over that of validation (how much farther they lie); the rank correlation (Spearman)
@@ -127,20 +128,30 @@ def mixture_line(outputs: list[dict], residual: dict, truth: dict) -> str:
     ``outputs``: per model (the table's first) its ``infer`` output per pass; ``residual``
     the table's model's (N, 6) residuals, ``truth`` the (N, 3) true positions per pass."""
     single, mixed, errors = [], [], []
+    m2 = {}
     for split in PASSES:
         positions = np.stack([o[split]["p"] for o in outputs])
         variances = np.stack([o[split]["std"][:, :3] ** 2 for o in outputs])
         mean_error = positions.mean(axis=0) - truth[split]
-        std = np.sqrt(variances.mean(axis=0) + positions.var(axis=0, ddof=1))
+        variance = variances.mean(axis=0) + positions.var(axis=0, ddof=1)
+        m2[split] = (mean_error**2 / variance).sum(axis=1)
         single.append(coverage(residual[split], outputs[0][split]["std"]))
-        mixed.append(calibration.coverage(((mean_error / std) ** 2).sum(1), [TWO_SIGMA])[0])
+        mixed.append(calibration.coverage(m2[split], [TWO_SIGMA])[0])
         if split != "val":
             one = np.median(np.linalg.norm(residual[split][:, :3], axis=1))
             errors.append(
                 f"{100 * one:.2f}->{100 * np.median(np.linalg.norm(mean_error, axis=1)):.2f}"
             )
+    # refitted as training scales a single model's: mean Mahalanobis^2 per dof on val = 1
+    scale = float(np.mean(m2["val"]) / 3)
+    refit = "/".join(
+        f"{100 * calibration.coverage(m2[s] / scale, [TWO_SIGMA])[0]:.0f}" for s in PASSES
+    )
     cover = " ".join(f"{100 * a:3.0f}->{100 * b:3.0f}" for a, b in zip(single, mixed, strict=True))
-    return f"mixture   2-sigma % {cover}  median cm test, unexplored {', '.join(errors)}"
+    return (
+        f"mixture   2-sigma % {cover}  refitted (x{scale:.2f}) {refit}"
+        f"  median cm test, unexplored {', '.join(errors)}"
+    )
 
 
 def study_cell(model, data, distance_of: dict, members: list) -> list[str]:
