@@ -57,33 +57,37 @@ from uwpose.normalised import load_normalised
 PASSES = ("val", "test", "unexplored")
 TWO_SIGMA = calibration.SIGMA_LEVELS["2sigma"]
 DROPOUT_SAMPLES = 30
+BATCH = 64
 SEED_RUN = re.compile(r"-seed\d+$")  # a further seed's run folder (dvc.yaml train_seed)
 
 
 @torch.no_grad()
 def infer(model, data, split: str, crop: int) -> dict[str, np.ndarray]:
-    """Metric position, quaternion, calibrated std and head embedding of each row of
-    ``split``, in row order (evaluation's loader)."""
+    """Metric position, quaternion, calibrated std, head embedding and the backbone's
+    feature (float32, what the head reads) of each row of ``split``, in row order
+    (evaluation's loader)."""
     parts: dict[str, list[np.ndarray]] = {"p": [], "q": [], "std": [], "embedding": []}
-    for batch in split_loader(data, split, crop, batch_size=64):
+    features = []
+    for batch in split_loader(data, split, crop, batch_size=BATCH):
         x = batch["image"]
         feature, _ = model.backbone(model._prepare(x), with_taps=False, spatial=model.head.spatial)
         position, quaternion, std = model.predict_metric_std(x)
         values = (position, quaternion, std, model.head.embed(feature))
         for key, value in zip(parts, values, strict=True):
             parts[key].append(value.double().numpy())
-    return {key: np.concatenate(value) for key, value in parts.items()}
+        features.append(feature.float().numpy())
+    out = {key: np.concatenate(value) for key, value in parts.items()}
+    return {**out, "feature": np.concatenate(features)}
 
 
 @torch.no_grad()
-def dropout_spread(model, data, split: str, crop: int) -> np.ndarray:
-    """Per row of ``split``: the norm of the per-axis std (m) of the metric position over
-    DROPOUT_SAMPLES head passes with dropout on (the backbone once, in eval mode)."""
+def dropout_spread(model, features: np.ndarray) -> np.ndarray:
+    """Per row of ``features`` (``infer``'s): the norm of the per-axis std (m) of the
+    metric position over DROPOUT_SAMPLES head passes with dropout on."""
     torch.manual_seed(0)
     spreads = []
-    for batch in split_loader(data, split, crop, batch_size=64):
-        x = batch["image"]
-        feature, _ = model.backbone(model._prepare(x), with_taps=False, spatial=model.head.spatial)
+    for start in range(0, len(features), BATCH):
+        feature = torch.from_numpy(features[start : start + BATCH])
         model.head.dropout.train()
         try:
             samples = torch.stack(
@@ -114,10 +118,13 @@ def coverage(residual: np.ndarray, std: np.ndarray) -> float:
     return calibration.coverage(position_m2(residual, std), [TWO_SIGMA])[0]
 
 
-def ensemble_spread(positions: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    """Per pass and row: the norm of the per-axis std (m) of the models' positions."""
+def ensemble_spread(outputs: list[dict]) -> dict[str, np.ndarray]:
+    """Per pass and row: the norm of the per-axis std (m) of the models' positions
+    (``outputs``: per model its ``infer`` output per pass)."""
     return {
-        split: np.linalg.norm(np.stack([p[split] for p in positions]).std(axis=0, ddof=1), axis=1)
+        split: np.linalg.norm(
+            np.stack([o[split]["p"] for o in outputs]).std(axis=0, ddof=1), axis=1
+        )
         for split in PASSES
     }
 
@@ -169,10 +176,10 @@ def study_cell(model, data, distance_of: dict, members: list) -> list[str]:
     distances = {"embedding": {s: nearest_distance(out[s]["embedding"], bank) for s in PASSES}}
     distances.update(distance_of)
     if model.head.dropout.p > 0:  # without dropout every pass gives the same pose
-        distances["dropout"] = {s: dropout_spread(model, data, s, crop) for s in PASSES}
+        distances["dropout"] = {s: dropout_spread(model, out[s]["feature"]) for s in PASSES}
     outputs = [out] + [{s: infer(m, data, s, crop) for s in PASSES} for m in members]
     if members:
-        distances["ensemble"] = ensemble_spread([{s: o[s]["p"] for s in PASSES} for o in outputs])
+        distances["ensemble"] = ensemble_spread(outputs)
     lines = []
     for kind, d in distances.items():
         ref = float(np.median(d["val"]))
