@@ -25,6 +25,11 @@ RUNS = {
         + ["--rounds", "1"],
         "images/s summed over processes",
     ),
+    "bench_progressive.py": (
+        ["--crop", "32", "--scale", "0.5", "--epochs", "2", "--max-epochs", "3", "--batch", "2"]
+        + ["--steps", "1", "--rounds", "1"],
+        "training step time",
+    ),
     "bench_synthesize.py": (["--pairs", "2", "--size", "64x48", "--repeat", "1"], "views/s"),
     "bench_train.py": (
         [

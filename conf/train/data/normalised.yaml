@@ -11,3 +11,6 @@ epoch: frames        # frames: an epoch visits every recorded frame once, throug
                      # its views (a stereo-augmented dataset trains as many steps as its
                      # source: the right camera adds views, not steps); images: every
                      # training image once (the augmented dataset then trains 2x the steps)
+progressive: null    # {scale: <0-1>, epochs: <n>}: training images scaled down to scale x
+                     # the crop at the first epoch, growing linearly to full size at epoch
+                     # n (cheaper early epochs; uwpose.data.progressive). null: full size

@@ -4,7 +4,8 @@ Items and the epoch order come from uwpose.data.splits (centre-cropped uint8 ima
 positions min-max scaled with the training statistics of stats.json). ``setup("fit")``
 opens train and val only: the test split is read by evaluation, once. ``augmentation``
 (conf/train/augmentation/, default off) changes the appearance of training batches
-only, on the device (uwpose.data.photometric).
+only, on the device (uwpose.data.photometric); ``progressive`` (default off) scales the
+first epochs' training batches down (uwpose.data.progressive).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from torch.utils.data import DataLoader
 
 from uwpose.checkpoint import normalisation_record
 from uwpose.data.photometric import augmentation_generator, parse_augmentation
+from uwpose.data.progressive import parse_progressive
 from uwpose.data.splits import (
     EpochShuffleSampler,
     PoseSplitDataset,
@@ -47,6 +49,7 @@ class PoseDataModule(pl.LightningDataModule):
         seed: int = 0,
         augmentation: Mapping[str, Any] | None = None,
         epoch: str = "frames",
+        progressive: Mapping[str, Any] | None = None,
     ):
         super().__init__()
         self.root = root
@@ -63,6 +66,7 @@ class PoseDataModule(pl.LightningDataModule):
         self.pin_memory = bool(pin_memory)
         self.seed = int(seed)
         self.augmentation = parse_augmentation(augmentation)
+        self.progressive = parse_progressive(progressive)
         self._datasets: dict[str, PoseSplitDataset] = {}
         self._groups: dict[str, np.ndarray | None] = {}
         # (trainer, epoch) of the training batches counted so far, and their count.
@@ -116,19 +120,24 @@ class PoseDataModule(pl.LightningDataModule):
         return self.split_dataloader("val")
 
     def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
-        """Augment training batches (never validation, test or prediction ones)."""
+        """Augment, then resize, training batches (never validation, test or prediction)."""
         trainer = self.trainer
-        if self.augmentation is None or trainer is None or not trainer.training:
+        untouched = self.augmentation is None and self.progressive is None
+        if untouched or trainer is None or not trainer.training:
             return batch
         images = batch["image"]
-        generator = augmentation_generator(
-            self.seed,
-            trainer.current_epoch,
-            self._training_batch_index(trainer),
-            trainer.global_rank,  # ranks see different images: independent draws
-            images.device,
-        )
-        return {**batch, "image": self.augmentation(images, generator)}
+        if self.augmentation is not None:
+            generator = augmentation_generator(
+                self.seed,
+                trainer.current_epoch,
+                self._training_batch_index(trainer),
+                trainer.global_rank,  # ranks see different images: independent draws
+                images.device,
+            )
+            images = self.augmentation(images, generator)
+        if self.progressive is not None:
+            images = self.progressive.resize(images, trainer.current_epoch)
+        return {**batch, "image": images}
 
     def _training_batch_index(self, trainer: pl.Trainer) -> int:
         """The index of this training batch in its epoch, counted here.
