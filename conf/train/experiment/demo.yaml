@@ -13,13 +13,8 @@ defaults:
 # gradient clipping, no auxiliary heads.
 data:
   batch_size: 32         # 16 was unstable under the one-cycle peak (tank 2: 4.6 -> 25 cm)
-  # Progressive resizing: the first epochs see the crop scaled down (56 px: 32, 36, ...
-  # 52, then 56 from epoch 6): 0.75 of the pixels, about 0.85 of the step time here;
-  # validation at full size. Tank 2's validation medians over 3 seeds: within seed noise
-  # (PoseNet head), better (LSTM head); docs/recipe.md, "Progressive resizing".
-  progressive:
-    scale: 0.57
-    epochs: 6
+  # data.progressive stays off: smaller early epochs saved about 15 % of the step time
+  # here and made 8 of the 12 demo cells worse (docs/recipe.md, "Progressive resizing").
 model:
   pretrained: none
   aux_heads: false       # PoseNet's auxiliary regressors: no better here, and slower
