@@ -12,6 +12,14 @@ neighbour retrieval (thumbnail + HOG) on the same validation frames, so a row re
     .venv/bin/python benchmarks/ablate_recipe.py --datasets tank2 \\
         --variant 'beta1=loss.beta=1' --variant 'beta10=loss.beta=10'
     .venv/bin/python benchmarks/ablate_recipe.py --out docs/ablation.md --json ablation.json
+    .venv/bin/python benchmarks/ablate_recipe.py --datasets simulator tank1 tank2 tank1_aug \
+        --models posenet_googlenet posenet_resnet50 poselstm_resnet50 --seeds 42 1 2 \
+        --variant 'demo=' --variant 'p6=data.progressive={scale:0.57,epochs:6}'
+
+A change chosen on one dataset or model must be checked on all of them before it becomes
+a default (progressive resizing helped tank 2's ResNets and broke GoogLeNet there:
+docs/recipe.md): ``--models`` trains every variant with each, and ``NAME=`` (no
+overrides) is the base recipe itself, trained in the same run as the reference.
 
 Each variant's overrides are written out in full below. Runs are sequential (2 cores:
 two trainings at once would halve both, and the seconds column would mean nothing).
@@ -137,17 +145,47 @@ def table(rows: list[dict], datasets: list[str], refs: dict[str, dict]) -> str:
 
 def parse_variant(text: str) -> tuple[str, tuple[str, ...]]:
     name, _, rest = text.partition("=")
-    if not name or not rest:
+    if not name or "=" not in text:
         raise argparse.ArgumentTypeError(
-            f"--variant: expected NAME=OVERRIDE[,OVERRIDE...], got {text!r}"
+            f"--variant: expected NAME=OVERRIDE[;OVERRIDE...] (NAME= for the base alone), "
+            f"got {text!r}"
         )
     return name, tuple(o for o in rest.split(";") if o)
+
+
+def ablate(
+    model: str, variants: dict[str, tuple[str, ...]], args: argparse.Namespace,
+    base: tuple[str, ...],
+) -> list[dict]:  # fmt: skip
+    """Every variant x dataset x seed of one model, trained in turn; one row each."""
+    rows = []
+    for name, overrides in variants.items():
+        for dataset in args.datasets:
+            for seed in args.seeds:
+                run_dir = args.work / f"{model}-{name}-{dataset}-{seed}"
+                summary = train_once(
+                    model, dataset, args.normalised_dir / dataset, overrides, run_dir, seed, base
+                )
+                rows.append({"variant": name, "dataset": dataset, "seed": seed,
+                             "overrides": list(overrides), **summary})  # fmt: skip
+                pos = summary["best_val_position_median_m"]
+                ori = summary["best_val_orientation_median_deg"]
+                print(
+                    f"{model} {name:24s} {dataset:10s} seed {seed}: val {pos:.4f} m / "
+                    f"{ori:.2f} deg, epoch {summary['best_epoch']}, "
+                    f"{summary['train_seconds']:.0f} s",
+                    flush=True,
+                )
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--datasets", nargs="+", default=list(DEFAULT_DATASETS))
-    parser.add_argument("--model", default="posenet_googlenet")
+    parser.add_argument(
+        "--models", "--model", nargs="+", default=["posenet_googlenet"],
+        help="conf/train/model presets; every variant is trained with each",
+    )  # fmt: skip
     parser.add_argument("--normalised-dir", type=Path, default=ROOT / "data" / "normalised")
     parser.add_argument("--seeds", type=int, nargs="+", default=[42])
     parser.add_argument(
@@ -162,34 +200,17 @@ def main(argv: list[str] | None = None) -> int:
     base = BASE if args.base is None else tuple(args.base)
     variants = dict(args.variant) or VARIANTS
     refs = {d: val_baselines(args.normalised_dir / d) for d in args.datasets}
-    rows = []
-    for name, overrides in variants.items():
-        for dataset in args.datasets:
-            for seed in args.seeds:
-                run_dir = args.work / f"{name}-{dataset}-{seed}"
-                summary = train_once(
-                    args.model,
-                    dataset,
-                    args.normalised_dir / dataset,
-                    overrides,
-                    run_dir,
-                    seed,
-                    base,
-                )
-                rows.append({"variant": name, "dataset": dataset, "seed": seed,
-                             "overrides": list(overrides), **summary})  # fmt: skip
-                pos = summary["best_val_position_median_m"]
-                ori = summary["best_val_orientation_median_deg"]
-                print(
-                    f"{name:24s} {dataset:10s} seed {seed}: val {pos:.4f} m / {ori:.2f} deg, "
-                    f"epoch {summary['best_epoch']}, {summary['train_seconds']:.0f} s",
-                    flush=True,
-                )
-    header = (
-        f"{args.model}, validation medians of the selected checkpoint (median over seeds "
-        f"{args.seeds}); base `{' '.join(base)}`; commit {git_commit()}; {processor().describe()}"
-    )
-    text = header + "\n\n" + table(rows, args.datasets, refs) + "\n"
+    rows, text = [], ""
+    for model in args.models:
+        model_rows = ablate(model, variants, args, base)
+        rows += model_rows
+        header = (
+            f"{model}, validation medians of the selected checkpoint (median over seeds "
+            f"{args.seeds}); base `{' '.join(base)}`; commit {git_commit()}; "
+            f"{processor().describe()}"
+        )
+        text += header + "\n\n" + table(model_rows, args.datasets, refs) + "\n\n"
+    text = text.rstrip("\n") + "\n"
     print("\n" + text)
     if args.out:
         args.out.write_text(text, encoding="utf-8")
