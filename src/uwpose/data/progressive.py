@@ -1,8 +1,10 @@
 """Progressive resizing of training batches (``data.progressive``; off by default).
 
-A convolutional step costs in proportion to the pixels it sees, so the first epochs,
-which learn coarse features, can see the crop scaled down and the last ones see it at
-full size (fast.ai's progressive resizing; Howard, DAWNBench 2018). The whole crop is
+A convolution's work grows with the pixels it sees, so the first epochs, which learn
+coarse features, can see the crop scaled down and the last ones see it at full size
+(fast.ai's progressive resizing; Howard, DAWNBench 2018). Measure before using it: on a
+2-core AVX2 CPU the demo's schedule kept 0.85 of the step time and cost accuracy
+(docs/recipe.md, "Progressive resizing"; benchmarks/bench_progressive.py). The whole crop is
 resized, never cropped further: the field of view, and so the camera the label
 describes, stays the same. The side grows linearly from ``scale`` times the crop at the
 first epoch to the crop at epoch ``epochs``; every later epoch, validation, test and
