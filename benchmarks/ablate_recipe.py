@@ -12,8 +12,8 @@ neighbour retrieval (thumbnail + HOG) on the same validation frames, so a row re
     .venv/bin/python benchmarks/ablate_recipe.py --datasets tank2 \\
         --variant 'beta1=loss.beta=1' --variant 'beta10=loss.beta=10'
     .venv/bin/python benchmarks/ablate_recipe.py --out docs/ablation.md --json ablation.json
-    .venv/bin/python benchmarks/ablate_recipe.py --datasets simulator tank1 tank2 tank1_aug \
-        --models posenet_googlenet posenet_resnet50 poselstm_resnet50 --seeds 42 1 2 \
+    .venv/bin/python benchmarks/ablate_recipe.py --datasets simulator tank1 tank2 tank1_aug \\
+        --models posenet_googlenet posenet_resnet50 poselstm_resnet50 --seeds 42 1 2 \\
         --variant 'demo=' --variant 'p6=data.progressive={scale:0.57,epochs:6}'
 
 A change chosen on one dataset or model must be checked on all of them before it becomes
