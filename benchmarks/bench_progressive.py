@@ -2,13 +2,14 @@
 
 A schedule trains its first epochs on the crop scaled down (uwpose.data.progressive). A
 step's time does not fall with the pixels alone (the head, the optimiser and the
-per-layer overheads stay), so this measures it: optimiser steps of a torchvision backbone
-with a 7-output layer (the pose vector), Adam (fused), channels-last, fp32, on a random
-batch held in memory, at every side the schedule visits and at the full crop. The sides
-take turns for ``--rounds`` rounds so that the machine's drift (10-30 % within minutes
-on a shared host) hits them alike. Printed: images per second per side (median over
-rounds), and the schedule's training time against every epoch at the crop, from those
-rates (epochs of equal step counts), beside its pixel fraction.
+per-layer overheads stay), so this measures it: bench_parallel's optimiser steps (a
+torchvision backbone with a 7-output layer, the pose vector; Adam, fused; channels-last;
+fp32; a random batch held in memory; one untimed step first) at every side the schedule
+visits and at the full crop. The sides take turns for ``--rounds`` rounds so that the
+machine's drift (10-30 % within minutes on a shared host) hits them alike. Printed:
+images per second per side (median over rounds), and the schedule's training time
+against every epoch at the crop, from those rates (epochs of equal step counts), beside
+its pixel fraction.
 
     .venv/bin/python benchmarks/bench_progressive.py
     .venv/bin/python benchmarks/bench_progressive.py --backbone googlenet --scale 0.5 --epochs 6
@@ -19,38 +20,12 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import time
-from collections.abc import Callable
 
 import torch
-import torchvision
+from bench_parallel import BACKBONES, timed_steps  # the same model, batch and step
 
 from uwpose.data.progressive import ProgressiveResize
 from uwpose.machine import describe
-
-BACKBONES: dict[str, Callable[[], torch.nn.Module]] = {
-    "resnet50": lambda: torchvision.models.resnet50(num_classes=7, zero_init_residual=True),
-    "googlenet": lambda: torchvision.models.googlenet(
-        num_classes=7, aux_logits=False, init_weights=False
-    ),
-}
-
-
-def step_rate(model: torch.nn.Module, optimiser, batch: int, side: int, steps: int) -> float:
-    """Images per second of ``steps`` optimiser steps at ``side`` px (one warm-up step)."""
-    images = torch.randn(batch, 3, side, side).to(memory_format=torch.channels_last)
-    poses = torch.randn(batch, 7)
-
-    def step() -> None:
-        optimiser.zero_grad(set_to_none=True)
-        torch.nn.functional.mse_loss(model(images), poses).backward()
-        optimiser.step()
-
-    step()
-    start = time.perf_counter()
-    for _ in range(steps):
-        step()
-    return steps * batch / (time.perf_counter() - start)
 
 
 def schedule_time(schedule: ProgressiveResize, rates: dict[int, float], max_epochs: int,
@@ -86,12 +61,12 @@ def main() -> None:
         f"{args.steps} timed steps per side and round; load average {os.getloadavg()[0]:.1f}"
     )
     torch.manual_seed(0)
-    model = BACKBONES[args.backbone]().to(memory_format=torch.channels_last)
-    optimiser = torch.optim.Adam(model.parameters(), lr=1e-4, fused=True)
+    model = BACKBONES[args.backbone]()
     samples: dict[int, list[float]] = {side: [] for side in sides}
     for _ in range(args.rounds):
         for side in sides:
-            samples[side].append(step_rate(model, optimiser, args.batch, side, args.steps))
+            rate = timed_steps(model, args.batch, side, 1, args.steps, ready=lambda: None)
+            samples[side].append(rate)
     rates = {side: statistics.median(values) for side, values in samples.items()}
     print(f"{'side':>5} {'img/s':>8} {'pixels':>7} {'time':>6}  (relative to {args.crop} px)")
     for side in sides:
