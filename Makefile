@@ -16,7 +16,13 @@ setup: $(VENV)/.installed
 $(VENV)/.installed: pyproject.toml constraints.txt
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[train,dev]' -c constraints.txt
+	$(BIN)/python -m pip install --quiet --no-compile -e '.[train,dev]' -c constraints.txt
+	@# The .pyc files pip would write, on every core instead of pip's one (about 100 s of
+	@# a 150 s install on 2 cores). They must be there: without them a machine that sets
+	@# PYTHONDONTWRITEBYTECODE compiles torch and the rest again in every process. As under
+	@# pip, files that do not compile on this Python (torch's py312 test helpers) are
+	@# skipped (-qq: quietly; || true: compileall's exit status 1 for them).
+	@$(BIN)/python -m compileall -qq -j 0 $(VENV)/lib || true
 	@touch $@
 
 repro: setup

@@ -2,6 +2,7 @@
 
 - Config resolution (uwpose.config): UWPOSE_CONFIG_DIR, then the project's own conf/
   (UWPOSE_ROOT's, or the clone's), then the conf/ shipped in the installed package.
+- make setup's venv holds the training stack's .pyc files (compiled after pip).
 - The wheel holds every module and every file of conf/ (as uwpose/conf).
 - Slow: the wheel installed (not editable, --no-deps) into a fresh venv that sees this
   environment's dependencies through a .pth file, run from a folder outside the clone:
@@ -102,6 +103,24 @@ def test_outside_a_clone_the_root_is_the_working_directory(no_env, tmp_path: Pat
         FileNotFoundError, match=f"no uwpose configs found.*{config.ENV_CONFIG_DIR}"
     ):
         config.config_dir()
+
+
+# -- the development install (make setup) ------------------------------------------------
+
+
+@pytest.mark.parametrize("package", ["torch", "torchvision", "lightning", "mlflow", "scipy"])
+def test_the_training_stack_is_byte_compiled(package: str) -> None:
+    """make setup installs with pip --no-compile and compiles on every core afterwards:
+    the .pyc files must be there, or a machine that sets PYTHONDONTWRITEBYTECODE (this
+    project's does) compiles the stack from source in every process (23-26 s of imports
+    instead of about 10)."""
+    import importlib.util
+
+    module = pytest.importorskip(package)
+    if not sys.prefix.startswith(str(ROOT)):
+        pytest.skip(f"{sys.prefix} is not this clone's make setup venv")
+    cached = Path(importlib.util.cache_from_source(module.__file__))
+    assert cached.is_file(), f"{cached}: not compiled (run make setup again)"
 
 
 # -- the wheel ----------------------------------------------------------------------------
