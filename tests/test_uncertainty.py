@@ -209,6 +209,16 @@ def test_scale_fit_recovers_a_known_variance() -> None:
         fit_variance_scales(np.zeros((0, 6)), np.ones((0, 6)))
 
 
+@pytest.mark.parametrize("level", [*calibration.SIGMA_LEVELS.values(), 0.1, 0.5, 0.9, 0.99])
+def test_coverage_bounds_are_scipy_stats_chi2_quantiles_to_the_bit(level: float) -> None:
+    """coverage avoids importing scipy.stats, yet its region is chi2.ppf's own float."""
+    from scipy.stats import chi2
+
+    bound = chi2.ppf(level, calibration.DOF)
+    on, above = bound, np.nextafter(bound, np.inf)
+    assert calibration.coverage(np.array([on, above]), [level]) == [0.5]
+
+
 def test_coverage_of_samples_from_a_known_gaussian_is_nominal() -> None:
     rng = np.random.default_rng(1)
     n = 40000

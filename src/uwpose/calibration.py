@@ -87,11 +87,15 @@ def gaussian_nll(residual: np.ndarray, std: np.ndarray) -> dict[str, np.ndarray]
 
 
 def coverage(m2: np.ndarray, levels: Sequence[float]) -> list[float]:
-    """Fraction of ``m2`` (3-dof Mahalanobis^2) inside the chi-square(3) region of each level."""
-    from scipy.stats import chi2
+    """Fraction of ``m2`` (3-dof Mahalanobis^2) inside the chi-square(3) region of each level.
+
+    The region's bound is chi2.ppf(level, 3), computed as scipy.stats computes it (twice
+    the inverse regularised lower incomplete gamma function at dof / 2), without importing
+    scipy.stats (0.5 s of every evaluate process's start)."""
+    from scipy.special import gammaincinv
 
     m2 = np.asarray(m2, float)
-    return [float(np.mean(m2 <= chi2.ppf(level, DOF))) for level in levels]
+    return [float(np.mean(m2 <= 2.0 * gammaincinv(DOF / 2, level))) for level in levels]
 
 
 def is_calibrated(coverage_2sigma: float) -> bool:
