@@ -150,6 +150,29 @@ def test_uwpose_debug_shows_the_traceback_of_an_input_error(tmp_path, monkeypatc
     assert capsys.readouterr().err == f"uwpose normalise: error: {message}\n"
 
 
+def test_the_uwpose_command_is_console_which_exits_with_mains_status(tmp_path, monkeypatch):
+    """console() (the installed script, python -m uwpose.cli) freezes the garbage
+    collector's objects before the exit; main(), which tests and other in-process callers
+    use, leaves them alone."""
+    import gc
+    from importlib.metadata import entry_points
+
+    (script,) = [e for e in entry_points(group="console_scripts") if e.name == "uwpose"]
+    assert script.value == "uwpose.cli:console"
+    argv, _ = input_error("normalise", tmp_path)
+    frozen = gc.get_freeze_count()
+    assert cli.main(argv) == 2
+    assert gc.get_freeze_count() == frozen
+    monkeypatch.setattr(sys, "argv", ["uwpose", *argv])
+    try:
+        with pytest.raises(SystemExit) as exited:
+            cli.console()
+        assert exited.value.code == 2
+        assert gc.get_freeze_count() > frozen
+    finally:
+        gc.unfreeze()
+
+
 # ----------------------------------------------------------------------- Hydra apps
 
 

@@ -15,10 +15,12 @@ takes every argument after it as an override: ``uwpose -q train ...``.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import logging
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 from uwpose import __version__, entry, log
 
@@ -98,5 +100,19 @@ def _run_verb(args: argparse.Namespace, overrides: list[str] | None) -> int:
         return module.hydra_entry()  # entry.run_hydra: the same policy
 
 
+def console() -> NoReturn:
+    """The ``uwpose`` command (and ``python -m uwpose.cli``): main(), then the exit.
+
+    The interpreter's exit ends in a garbage collection over every object torch,
+    Lightning and MLflow created at import, about 1.4 s of each training or evaluation
+    process's 2 s of exit on a 2-core CPU; frozen objects are skipped. By the time main
+    returns, the verb has closed what it wrote (atomic files, MLflow runs), and the atexit
+    handlers (logging's flush, temporary folders) still run. In-process callers (the
+    tests) call main(), which leaves their garbage collector alone."""
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()
