@@ -104,8 +104,8 @@ def console() -> NoReturn:
     """The ``uwpose`` command (and ``python -m uwpose.cli``): main(), then the exit.
 
     The interpreter's exit ends in a garbage collection over every object torch,
-    Lightning and MLflow created at import, about 1.4 s of each training or evaluation
-    process's 2 s of exit on a 2-core CPU; frozen objects are skipped. By the time main
+    Lightning and MLflow created at import, which frozen objects skip: 1.7 s -> 0.3 s
+    after those imports on a 2-core CPU (docs/performance.md, "The exit"). By the time main
     returns, the verb has closed what it wrote (atomic files, MLflow runs), and the atexit
     handlers (logging's flush, temporary folders) still run. In-process callers (the
     tests) call main(), which leaves their garbage collector alone."""
