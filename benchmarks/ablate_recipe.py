@@ -200,14 +200,15 @@ def main(argv: list[str] | None = None) -> int:
     base = BASE if args.base is None else tuple(args.base)
     variants = dict(args.variant) or VARIANTS
     refs = {d: val_baselines(args.normalised_dir / d) for d in args.datasets}
+    # The same for every model's table: the recipe, the code and the processor.
+    context = f"base `{' '.join(base)}`; commit {git_commit()}; {processor().describe()}"
     rows, text = [], ""
     for model in args.models:
         model_rows = ablate(model, variants, args, base)
         rows += model_rows
         header = (
             f"{model}, validation medians of the selected checkpoint (median over seeds "
-            f"{args.seeds}); base `{' '.join(base)}`; commit {git_commit()}; "
-            f"{processor().describe()}"
+            f"{args.seeds}); {context}"
         )
         text += header + "\n\n" + table(model_rows, args.datasets, refs) + "\n\n"
     text = text.rstrip("\n") + "\n"

@@ -65,7 +65,9 @@ def main() -> None:
     samples: dict[int, list[float]] = {side: [] for side in sides}
     for _ in range(args.rounds):
         for side in sides:
-            rate = timed_steps(model, args.batch, side, 1, args.steps, ready=lambda: None)
+            rate = timed_steps(
+                model, args.batch, side, warmup=1, steps=args.steps, ready=lambda: None
+            )
             samples[side].append(rate)
     rates = {side: statistics.median(values) for side, values in samples.items()}
     print(f"{'side':>5} {'img/s':>8} {'pixels':>7} {'time':>6}  (relative to {args.crop} px)")
