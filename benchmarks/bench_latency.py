@@ -58,7 +58,9 @@ def interleaved(paths: dict[str, Callable[[], object]], n: int, rounds: int) -> 
 
 
 def build_model(preset: str, resolution: int):
-    from uwpose.models import PoseRegressor
+    """The network `uwpose export` exports (a PoseNetwork, as checkpoint.load_model
+    returns; a LightningModule outside a Trainer cannot be traced), random weights."""
+    from uwpose.models.network import PoseNetwork
 
     config = yaml.safe_load((app_config_dir("train") / "model" / f"{preset}.yaml").read_text())
     normalisation = {
@@ -68,7 +70,7 @@ def build_model(preset: str, resolution: int):
         "source_fingerprint": "bench",
     }  # fmt: skip
     torch.manual_seed(0)
-    return PoseRegressor(model=config, normalisation=normalisation, load_pretrained=False).eval()
+    return PoseNetwork({"model": config, "normalisation": normalisation}).eval()
 
 
 def reference(resolution: int) -> dict[tuple[str, str], Callable[[], object]]:

@@ -19,6 +19,11 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNS = {
     "bench_fuse.py": (["--seconds", "2", "--rounds", "1", "-n", "20"], "OnlineFusion"),
     "bench_generate.py": (["--size", "64x48", "--frames", "12"], "all scenarios at full size"),
+    # One small preset: every preset goes through the same export code (PoseNetwork).
+    "bench_latency.py": (
+        ["--presets", "posenet_googlenet", "--resolution", "32", "-n", "1", "--rounds", "1"],
+        "p50/ref fp32",
+    ),
     "bench_ingest.py": (["--frames", "12", "--size", "64x48", "--repeats", "1"], "frames/s"),
     "bench_parallel.py": (
         ["--crop", "32", "--batch", "4", "--processes", "2", "--steps", "1", "--warmup", "0"]
@@ -29,6 +34,10 @@ RUNS = {
         ["--crop", "32", "--scale", "0.5", "--epochs", "2", "--max-epochs", "3", "--batch", "2"]
         + ["--steps", "1", "--rounds", "1"],
         "training step time",
+    ),
+    "quality_synthesize.py": (
+        ["--work", "quality", "--frames", "40", "--waters", "clear", "--every", "10"],
+        "psnr_valid",
     ),
     "bench_synthesize.py": (["--pairs", "2", "--size", "64x48", "--repeat", "1"], "views/s"),
     "bench_train.py": (
@@ -74,7 +83,6 @@ def test_the_benchmark_runs_at_its_smallest_size(script: str, tmp_path: Path) ->
 
 def test_every_benchmark_script_is_run_here_or_said_why_not() -> None:
     # data-bound or minutes-long: run by hand (docs/performance.md gives the commands)
-    by_hand = {"ablate_recipe.py", "bench_latency.py", "novel_views_extent.py",
-               "quality_synthesize.py", "uncertainty_distance.py"}  # fmt: skip
+    by_hand = {"ablate_recipe.py", "novel_views_extent.py", "uncertainty_distance.py"}
     scripts = {p.name for p in (ROOT / "benchmarks").glob("*.py")}
     assert scripts == set(RUNS) | by_hand

@@ -603,7 +603,7 @@ def test_corner_lstm_head_exports_to_onnx_and_torchscript(tmp_path: Path) -> Non
 
     from uwpose.export import export_metadata, export_onnx, export_torchscript
     from uwpose.export_format import INPUT_NAME
-    from uwpose.models import PoseRegressor
+    from uwpose.models.network import PoseNetwork
 
     torch.manual_seed(0)
     normalisation = {
@@ -613,7 +613,8 @@ def test_corner_lstm_head_exports_to_onnx_and_torchscript(tmp_path: Path) -> Non
     }  # fmt: skip
     config = {"backbone": "resnet18", "head": "lstm_corners", "lstm_hidden": 16,
               "corner_channels": 32, "dropout": 0.1}  # fmt: skip
-    model = PoseRegressor(model=config, normalisation=normalisation).eval()
+    # The network `uwpose export` exports (checkpoint.load_model's PoseNetwork).
+    model = PoseNetwork({"model": config, "normalisation": normalisation}).eval()
     onnx_path, script_path = tmp_path / "corners.onnx", tmp_path / "corners.pt"
     export_onnx(model, onnx_path, export_metadata(model, "onnx"))
     export_torchscript(model, script_path, export_metadata(model, "torchscript"))

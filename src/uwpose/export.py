@@ -153,7 +153,8 @@ def _pipeline_class():
 
 
 def build_pipeline(model):
-    """The exportable module around an eval-mode PoseRegressor."""
+    """The exportable module around an eval-mode network (checkpoint.load_model's
+    PoseNetwork: a LightningModule outside a Trainer cannot be traced)."""
     return _pipeline_class()(model.eval(), dict(model.hparams["normalisation"])).eval()
 
 
