@@ -615,8 +615,9 @@ def test_poses_before_the_imu_are_skipped_and_counted() -> None:
 
 
 def test_the_gates_are_the_chi_square_quantiles() -> None:
-    for dof in (1, 3, 6):
-        assert gate_threshold(0.997, dof) == pytest.approx(chi2.ppf(0.997, dof), rel=1e-12)
+    for dof in (1, 3, 6):  # the quantile of calibration's coverage too: chi2.ppf's own float
+        for probability in (0.95, 0.99, 0.997, 0.9999):
+            assert gate_threshold(probability, dof) == chi2.ppf(probability, dof)
     assert gate_threshold(None, 6) is None
     assert settings().smooth is False and run(_short()).smoothed is None
     assert run(_short(), settings("smooth=true")).smoothed is not None

@@ -86,16 +86,21 @@ def gaussian_nll(residual: np.ndarray, std: np.ndarray) -> dict[str, np.ndarray]
     }
 
 
-def coverage(m2: np.ndarray, levels: Sequence[float]) -> list[float]:
-    """Fraction of ``m2`` (3-dof Mahalanobis^2) inside the chi-square(3) region of each level.
-
-    The region's bound is chi2.ppf(level, 3), computed as scipy.stats computes it (twice
-    the inverse regularised lower incomplete gamma function at dof / 2), without importing
-    scipy.stats (0.5 s of every evaluate process's start)."""
+def chi2_quantile(probability: float, dof: int) -> float:
+    """chi2.ppf(probability, dof), computed as scipy.stats computes it (twice the inverse
+    regularised lower incomplete gamma function at dof / 2: the same float), without
+    importing scipy.stats (0.5 s of every process's start). The coverage regions here and
+    the fusion filter's innovation gate both use it."""
     from scipy.special import gammaincinv
 
+    return float(2.0 * gammaincinv(dof / 2, probability))
+
+
+def coverage(m2: np.ndarray, levels: Sequence[float]) -> list[float]:
+    """Fraction of ``m2`` (3-dof Mahalanobis^2) inside the chi-square(3) region of each level
+    (bounded by ``chi2_quantile(level, 3)``)."""
     m2 = np.asarray(m2, float)
-    return [float(np.mean(m2 <= 2.0 * gammaincinv(DOF / 2, level))) for level in levels]
+    return [float(np.mean(m2 <= chi2_quantile(level, DOF))) for level in levels]
 
 
 def is_calibrated(coverage_2sigma: float) -> bool:

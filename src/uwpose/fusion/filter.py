@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
-from scipy.special import chdtri
 
+from uwpose.calibration import chi2_quantile
 from uwpose.errors import ConfigError, RecordingError
 from uwpose.fusion import so3
 from uwpose.fusion.ekf import BA, BG, DIM, TH, ErrorStateEkf, Noise, NominalState, P, V
@@ -113,9 +113,8 @@ class FusionResult:
 
 def gate_threshold(probability: float | None, dof: int) -> float | None:
     """The chi-square bound a normalised innovation squared must not exceed: the
-    ``probability`` quantile with ``dof`` degrees of freedom (scipy.special's inverse
-    survival function; scipy.stats would double the package's import time)."""
-    return None if probability is None else float(chdtri(dof, 1.0 - probability))
+    ``probability`` quantile with ``dof`` degrees of freedom (None: no gate)."""
+    return None if probability is None else chi2_quantile(probability, dof)
 
 
 class CausalPass:
