@@ -6,7 +6,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 export PATH := $(abspath $(BIN)):$(PATH)
 
-.PHONY: setup repro test test-slow lint format bench clean-outputs
+.PHONY: setup repro test test-slow lint format
 
 setup: $(VENV)/.installed
 

@@ -76,8 +76,15 @@ def kill_after(cmd: list[str], delay: float) -> bool:
         return True
 
 
-# Measured, not computed: the one field of an output that differs between two runs.
-TIMINGS = {"metrics.json": ("inference_ms_per_image",)}
+# Measured, not computed: the fields of an output that differ between two runs, at any
+# depth (metrics.json times the model and, under "baselines", each baseline's fit).
+TIMINGS = {"metrics.json": ("inference_ms_per_image", "fit_s")}
+
+
+def _without(content: object, keys: tuple[str, ...]) -> object:
+    if isinstance(content, dict):
+        return {k: _without(v, keys) for k, v in content.items() if k not in keys}
+    return content
 
 
 def checksums(path: Path) -> dict[str, str]:
@@ -86,8 +93,7 @@ def checksums(path: Path) -> dict[str, str]:
     for file in sorted(p for p in path.rglob("*") if p.is_file()):
         data = file.read_bytes()
         if file.name in TIMINGS:
-            content = json.loads(data)
-            content = {k: v for k, v in content.items() if k not in TIMINGS[file.name]}
+            content = _without(json.loads(data), TIMINGS[file.name])
             data = json.dumps(content, sort_keys=True).encode()
         found[str(file.relative_to(path))] = hashlib.sha256(data).hexdigest()
     return found

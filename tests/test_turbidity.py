@@ -247,10 +247,14 @@ def test_study_pipeline_end_to_end_on_tiny_data(tmp_path: Path):
         },
     }
     env = scratch_project(tmp_path, params)
-    shutil.copytree(ROOT / "studies", tmp_path / "studies")
+    # This study only: DVC parses every dvc.yaml in the project, and the novel-view
+    # study's needs a `novel_views` block that these params do not have.
+    shutil.copytree(ROOT / "studies" / "turbidity", tmp_path / "studies" / "turbidity")
     out = run([DVC, "repro", "studies/turbidity/dvc.yaml"], tmp_path, env).stdout
     cells = [f"{w}-{s}" for w in ("clear", "very_turbid") for s in (1, 2)]
-    stages = {f"{verb}@{c}" for verb in ("generate", "ingest", "normalise") for c in cells}
+    stages = {
+        f"{verb}@{c}" for verb in ("generate", "ingest", "normalise", "baselines") for c in cells
+    }
     stages |= {
         f"{verb}@posenet_googlenet-{a}-{c}"
         for verb in ("train", "evaluate")
