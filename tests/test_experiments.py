@@ -6,9 +6,11 @@ tests/test_pipeline.py, on one shared tiny repro.
 
 from __future__ import annotations
 
+import json
 import re
 import shlex
 import shutil
+import sys
 from pathlib import Path
 
 import pytest
@@ -64,6 +66,46 @@ def test_paper_profile_from_the_readme_sets_paper_sizes_on_every_stage(tmp_path:
     assert cfg.model.pretrained == "imagenet" and cfg.loss.beta == 30
     assert cfg.loss.position_units == "normalised"  # the paper's loss (loss=paper)
     assert cfg.trainer.accelerator == "gpu" and cfg.trainer.max_epochs == 300
+
+
+# A stage that records where uwpose puts a stage's outputs, configs and MLflow runs.
+WHERE_STAGE = """\
+import json, os
+from uwpose import config, tracking
+where = {"cwd": os.getcwd(), "root": str(config.project_root()),
+         "conf": config.config_source()[1], "mlflow": tracking.tracking_uri()}
+json.dump(where, open("where.json", "w"))
+"""
+
+
+def test_a_temp_experiment_writes_into_its_copy_and_logs_to_the_workspace(tmp_path: Path):
+    """`dvc exp run --temp` and `dvc queue start` run the stages in a copy of the workspace
+    (.dvc/tmp/exps). uwpose's outputs and configs must be the copy's (evaluate wrote its
+    reports into the workspace, and the experiment failed), even where UWPOSE_ROOT and the
+    editable install name the workspace; the MLflow store stays the workspace's."""
+    from test_pipeline import DVC, project_env, run
+
+    work = tmp_path / "ws"
+    shutil.copytree(ROOT / "conf", work / "conf")
+    (work / "where.py").write_text(WHERE_STAGE)
+    (work / "params.yaml").write_text("x: 1\n")
+    stage = {"cmd": f"{sys.executable} where.py", "params": ["x"], "outs": ["where.json"]}
+    (work / "dvc.yaml").write_text(yaml.safe_dump({"stages": {"where": stage}}))
+    env = project_env(work)  # UWPOSE_ROOT=work, as a user may set it
+    run(["git", "init", "-q"], work, env)
+    run([DVC, "init", "-q"], work, env)
+    run(["git", "add", "-A"], work, env)
+    run(["git", "commit", "-q", "-m", "init"], work, env)
+    run([DVC, "exp", "run", "--temp", "-n", "copy", "-S", "x=2"], work, env)
+    assert not (work / "where.json").exists()  # nothing landed in the workspace
+    run([DVC, "exp", "apply", "copy"], work, env)
+    where = json.loads((work / "where.json").read_text())
+    assert Path(where["cwd"]).is_relative_to(work / ".dvc" / "tmp" / "exps"), where
+    assert where["root"] == where["cwd"] and where["conf"] == "DVC stage", where
+    assert where["mlflow"] == f"sqlite:///{work.resolve() / 'mlflow.db'}", where
+    run([DVC, "repro", "--force"], work, env)  # the workspace's own run of the stage
+    where = json.loads((work / "where.json").read_text())
+    assert where["root"] == str(work.resolve()) and where["conf"] == "DVC stage", where
 
 
 def _metrics(position_m: float) -> dict:

@@ -1,7 +1,9 @@
 """uwpose outside its clone: where the configs come from, and the built wheel.
 
 - Config resolution (uwpose.config): UWPOSE_CONFIG_DIR, then the project's own conf/
-  (UWPOSE_ROOT's, or the clone's), then the conf/ shipped in the installed package.
+  (a DVC stage's repository's, UWPOSE_ROOT's, or the clone's), then the conf/ shipped in
+  the installed package; in a DVC stage the project root is the repository the stage
+  runs in (a queued experiment's copy), the MLflow store the workspace's.
 - make setup's venv holds the training stack's .pyc files (compiled after pip).
 - The wheel holds every module and every file of conf/ (as uwpose/conf).
 - Slow: the wheel installed (not editable, --no-deps) into a fresh venv that sees this
@@ -50,8 +52,9 @@ TINY_TRAIN = (
 
 @pytest.fixture
 def no_env(monkeypatch: pytest.MonkeyPatch) -> pytest.MonkeyPatch:
-    monkeypatch.delenv(config.ENV_ROOT, raising=False)
-    monkeypatch.delenv(config.ENV_CONFIG_DIR, raising=False)
+    names = (config.ENV_ROOT, config.ENV_CONFIG_DIR, config.ENV_DVC_STAGE, config.ENV_DVC_ROOT)
+    for name in (*names, "MLFLOW_TRACKING_URI"):
+        monkeypatch.delenv(name, raising=False)
     return monkeypatch
 
 
@@ -89,6 +92,32 @@ def test_uwpose_root_uses_its_conf_when_it_has_one(no_env, tmp_path: Path) -> No
     no_env.setenv(config.ENV_ROOT, str(bare))  # outputs there, configs still the clone's
     assert config.config_source() == (ROOT / "conf", "clone")
     assert config.project_root() == bare
+
+
+def test_a_dvc_stage_writes_into_the_repository_it_runs_in(no_env, tmp_path: Path) -> None:
+    """A queued or --temp experiment runs its stages in a copy under .dvc/tmp/exps; DVC
+    sets DVC_STAGE and DVC_ROOT (the workspace). Outputs and configs are the copy's,
+    whatever UWPOSE_ROOT or the editable install's clone say; MLflow stays with the
+    workspace, which outlives the copy."""
+    from uwpose import tracking
+
+    workspace = _conf_copy(tmp_path / "ws" / "conf").parent
+    copy = _conf_copy(workspace / ".dvc" / "tmp" / "exps" / "standalone" / "tmp1" / "conf").parent
+    (copy / ".dvc").mkdir()
+    (copy / "reports").mkdir()
+    no_env.setenv(config.ENV_ROOT, str(workspace))
+    no_env.setenv(config.ENV_DVC_STAGE, "evaluate@posenet_googlenet-tank1")
+    no_env.setenv(config.ENV_DVC_ROOT, str(workspace))
+    for cwd in (copy, copy / "reports"):  # a stage's wdir may be a folder of the repository
+        no_env.chdir(cwd)
+        assert config.project_root() == copy
+        assert config.config_source() == (copy / "conf", config.DVC_STAGE_SOURCE)
+        assert config.workspace_root() == workspace
+        assert tracking.tracking_uri() == f"sqlite:///{workspace / 'mlflow.db'}"
+    no_env.delenv(config.ENV_DVC_STAGE)
+    no_env.delenv(config.ENV_DVC_ROOT)  # not a stage: UWPOSE_ROOT again
+    assert config.project_root() == config.workspace_root() == workspace
+    assert config.config_source() == (workspace / "conf", config.ENV_ROOT)
 
 
 def test_outside_a_clone_the_root_is_the_working_directory(no_env, tmp_path: Path) -> None:

@@ -17,16 +17,25 @@ It comes from the first of:
 
 1. ``UWPOSE_CONFIG_DIR``, when set: a folder laid out like ``conf/`` (with
    ``train/train.yaml``, ``evaluate/evaluate.yaml`` and ``shared/``);
-2. the project's own ``conf/``: ``UWPOSE_ROOT/conf`` when UWPOSE_ROOT is set and holds
-   one, else the repository's top-level ``conf/`` when this code runs from a clone
-   (an editable install, or ``PYTHONPATH=src``);
+2. the project's own ``conf/``: in a DVC stage, the ``conf/`` of the DVC repository the
+   stage runs in; else ``UWPOSE_ROOT/conf`` when UWPOSE_ROOT is set and holds one, else
+   the repository's top-level ``conf/`` when this code runs from a clone (an editable
+   install, or ``PYTHONPATH=src``);
 3. the copy shipped in the installed package (``uwpose/conf`` in the wheel, built from
    the repository's ``conf/``), read through ``importlib.resources``.
 
-The project root, where ``data/``, ``models/``, ``reports/``, ``logs/`` and ``mlflow.db``
-go unless told otherwise, is ``UWPOSE_ROOT`` when set, else the clone, else the working
-directory (an installed package has no project of its own). Inside a clone nothing
-depends on the working directory.
+The project root, where ``data/``, ``models/``, ``reports/`` and ``logs/`` go unless told
+otherwise, is, in a DVC stage, the DVC repository the stage runs in; else ``UWPOSE_ROOT``
+when set, else the clone, else the working directory (an installed package has no
+project of its own). Inside a clone nothing depends on the working directory.
+
+Why a DVC stage comes first: a queued or ``--temp`` experiment (``dvc queue start``,
+``dvc exp run --temp``) runs its stages in a copy of the workspace under
+``.dvc/tmp/exps``, while the editable install's code, and ``UWPOSE_ROOT`` where set,
+still name the workspace. Outputs and configs must be the copy's: DVC hashed the copy's
+``conf/`` as the stage's deps and collects the outputs from the copy, and writing them to
+the workspace overwrote its results with the experiment's. ``DVC_ROOT`` names the
+workspace, where the MLflow store stays (``uwpose.tracking``): the copy is deleted.
 """
 
 from __future__ import annotations
@@ -40,6 +49,9 @@ from typing import Any
 from uwpose.errors import ConfigError, InputNotFoundError
 
 ENV_ROOT = "UWPOSE_ROOT"
+# Set by DVC for every stage command it runs: the stage's name, the workspace's root.
+ENV_DVC_STAGE, ENV_DVC_ROOT = "DVC_STAGE", "DVC_ROOT"
+DVC_STAGE_SOURCE = "DVC stage"  # config_source()'s name for the stage's repository
 ENV_CONFIG_DIR = "UWPOSE_CONFIG_DIR"
 PACKAGE_CONF = "conf"  # uwpose/conf inside an installed package
 HYDRA_APPS = ("train", "evaluate")  # conf/<app>/<app>.yaml: `uwpose <app>`'s primary config
@@ -70,11 +82,33 @@ def clone_root() -> Path | None:
     return None
 
 
+def dvc_stage_root() -> Path | None:
+    """The DVC repository this process runs in as a stage command (the nearest folder at
+    or above the working directory holding ``.dvc/``: a copy under ``.dvc/tmp/exps`` for a
+    queued or ``--temp`` experiment); None outside a DVC stage."""
+    if not (os.environ.get(ENV_DVC_STAGE) or os.environ.get(ENV_DVC_ROOT)):
+        return None
+    here = Path.cwd().resolve()
+    return next((folder for folder in (here, *here.parents) if (folder / ".dvc").is_dir()), None)
+
+
 def project_root() -> Path:
+    stage = dvc_stage_root()
+    if stage is not None:
+        return stage
     explicit = os.environ.get(ENV_ROOT)
     if explicit:
         return Path(explicit).resolve()
     return clone_root() or Path.cwd().resolve()
+
+
+def workspace_root() -> Path:
+    """Where what must outlive a DVC experiment's copy goes (the MLflow store): in a DVC
+    stage the workspace DVC was started in (``DVC_ROOT``), else ``project_root()``."""
+    dvc_root = os.environ.get(ENV_DVC_ROOT)
+    if dvc_root and dvc_stage_root() is not None:
+        return Path(dvc_root).resolve()
+    return project_root()
 
 
 def portable_path(path: str | os.PathLike) -> str:
@@ -95,8 +129,8 @@ def packaged_config_dir() -> Path | None:
 
 
 def config_source() -> tuple[Path, str]:
-    """(config directory, where it came from: 'UWPOSE_CONFIG_DIR', 'UWPOSE_ROOT', 'clone'
-    or 'package')."""
+    """(config directory, where it came from: 'UWPOSE_CONFIG_DIR', 'DVC stage',
+    'UWPOSE_ROOT', 'clone' or 'package')."""
     explicit = os.environ.get(ENV_CONFIG_DIR)
     if explicit:
         directory = Path(explicit).resolve()
@@ -114,6 +148,9 @@ def config_source() -> tuple[Path, str]:
                 )
             )
         return directory, ENV_CONFIG_DIR
+    stage = dvc_stage_root()
+    if stage is not None and _is_conf(stage / "conf"):
+        return stage / "conf", DVC_STAGE_SOURCE
     if os.environ.get(ENV_ROOT) and _is_conf(project_root() / "conf"):
         return project_root() / "conf", ENV_ROOT
     clone = clone_root()

@@ -1,7 +1,9 @@
 """MLflow helpers: where runs go, what they are tagged with, and sweep parent runs.
 
 - Tracking URI: the configured one, else MLFLOW_TRACKING_URI, else
-  ``sqlite:///<project root>/mlflow.db`` (MLflow 3 refuses a bare ./mlruns store).
+  ``sqlite:///<project root>/mlflow.db`` (MLflow 3 refuses a bare ./mlruns store); in a
+  DVC stage the workspace's (``config.workspace_root``), so that a queued or ``--temp``
+  experiment's runs stay where the MLflow UI looks, not in the copy DVC deletes.
 - Artifacts of a new experiment go beside a SQLite database (``mlartifacts/``), so
   a test's temporary store keeps its artifacts in its own folder; a server decides
   for itself.
@@ -23,7 +25,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from uwpose.config import project_root
+from uwpose.config import project_root, workspace_root
 from uwpose.errors import ConfigError
 from uwpose.markdown import table
 
@@ -36,7 +38,7 @@ PARAM_VALUE_LIMIT = 250
 def tracking_uri(configured: str | None = None) -> str:
     if configured:
         return str(configured)
-    return os.environ.get(ENV_TRACKING_URI) or f"sqlite:///{project_root() / 'mlflow.db'}"
+    return os.environ.get(ENV_TRACKING_URI) or f"sqlite:///{workspace_root() / 'mlflow.db'}"
 
 
 def artifact_location(uri: str, configured: str | None = None) -> str | None:
