@@ -6,6 +6,8 @@
 - Every `docs/<name>.md` that a Markdown file names outside its code blocks exists.
 - No file names a path outside the repository (a shared notes folder beside the clone)
   or a tracker issue by its number: a reader of the repository has neither.
+- Every abbreviated commit that a page or a module cites (where a figure came from) is
+  in the history: a reader can check it out.
 """
 
 from __future__ import annotations
@@ -127,3 +129,38 @@ def test_the_outside_pattern_catches_what_it_should() -> None:
         assert OUTSIDE.search(bad), bad
     for fine in ("dvc remote add -d -f shared /x", "treeverse/dvc#10750", "issues"):
         assert not OUTSIDE.search(fine), fine
+
+
+# An abbreviated commit as the pages write them: seven hex digits, a digit and a letter.
+COMMIT = re.compile(r"(?<![\w/#.-])(?=[0-9a-f]*[0-9])(?=[0-9a-f]*[a-f])[0-9a-f]{7}(?![\w/-])")
+
+
+def cited_commits(text: str) -> set[str]:
+    return set(COMMIT.findall(FENCE.sub("", text)))
+
+
+def test_the_commit_pattern_catches_what_it_should() -> None:
+    text = "at 74644ea (the code of 5d90aa6), sha256 0123abcd0123abcd, #1f77b4, dead"
+    assert cited_commits(text + "\n```\n9999aaa\n```\n") == {"74644ea", "5d90aa6"}
+
+
+def test_every_commit_a_page_cites_is_in_the_history() -> None:
+    """A figure is said to come from a commit: that commit must be one a reader can check
+    out (work recommitted under a new hash once left pages naming commits that never
+    landed). Skips outside a full git clone."""
+    shallow = subprocess.run(
+        ["git", "rev-parse", "--is-shallow-repository"], cwd=ROOT, capture_output=True, text=True
+    )
+    if shallow.returncode != 0 or shallow.stdout.strip() != "false":
+        pytest.skip("not a full git clone: the history to check against is missing")
+    sources = [p for p in repository_files() if p.suffix == ".md"]
+    sources += [p for p in repository_files() if p.suffix == ".py" and p.parts[-2] != "tests"]
+    cited = {c: p for p in sources for c in cited_commits(p.read_text(encoding="utf-8"))}
+    lines = "".join(f"{c}^{{commit}}\n" for c in sorted(cited))
+    checked = subprocess.run(
+        ["git", "cat-file", "--batch-check"], cwd=ROOT, input=lines, capture_output=True,
+        text=True, check=True,
+    ).stdout  # fmt: skip
+    missing = [line.split()[0].removesuffix("^{commit}") for line in checked.splitlines()
+               if line.endswith(" missing")]  # fmt: skip
+    assert not missing, {c: str(cited[c].relative_to(ROOT)) for c in missing}
