@@ -24,16 +24,20 @@ XEON = cpuinfo(
 )  # fmt: skip
 ZEN4 = cpuinfo("AMD EPYC 9B14", 25, 17, "avx2 avx512f avx512_vnni avx512_bf16")
 ZEN3 = cpuinfo("AMD EPYC", 25, 1, "avx2")
+ZEN2 = cpuinfo("AMD EPYC", 23, 49, "avx2")
+UNKNOWN = cpuinfo("AMD EPYC", 25, 999, "avx2")
 
 
 @pytest.mark.parametrize(
     ("text", "amx", "fast_bf16", "vnni", "words"),
     [
-        (XEON, True, True, True, ["Xeon", "family 6 model 143", "amx_tile", "AMX tiles"]),
-        (ZEN4, False, True, True, ["family 25 model 17", "avx512_bf16", "no AMX, AVX-512-BF16"]),
-        (ZEN3, False, False, False, ["family 25 model 1)", "; avx2;", "fp32 training"]),
+        (XEON, True, True, True, ["Xeon", "(Sapphire Rapids, family 6 model 143)", "AMX tiles"]),
+        (ZEN4, False, True, True, ["(Zen 4, family 25 model 17)", "no AMX, AVX-512-BF16"]),
+        (ZEN3, False, False, False, ["EPYC (Zen 3, family 25 model 1)", "; avx2;", "fp32"]),
+        (ZEN2, False, False, False, ["EPYC (Zen 2, family 23 model 49)", "fp32 training"]),
+        (UNKNOWN, False, False, False, ["EPYC (family 25 model 999)", "fp32 training"]),
     ],
-    ids=["xeon_amx", "zen4", "zen3"],
+    ids=["xeon_amx", "zen4", "zen3", "zen2", "unknown_generation"],
 )
 def test_each_processor_kind_is_named_with_what_decides_its_speed(
     text, amx, fast_bf16, vnni, words

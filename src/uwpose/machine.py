@@ -3,8 +3,9 @@
 Speed on a CPU depends on its instruction sets more than on its clock: bf16 is fast only
 with AVX-512-BF16 or AMX tiles (an Intel Xeon since Sapphire Rapids has both; an AMD
 EPYC Zen 4 has AVX-512-BF16 without AMX), int8 matrix products only with VNNI, and on
-AVX2 alone (an AMD EPYC Zen 3) training runs in fp32 at about half the speed. Figures
-measured on one kind do not carry over to another, so each names the kind it came from.
+AVX2 alone (an AMD EPYC Zen 2 or Zen 3) training runs in fp32 at about half the speed.
+Figures measured on one kind do not carry over to another, so each names the kind it
+came from, with its core generation where cpuinfo's numbers are known (``CORES``).
 
 Standard library only (benchmarks of the data stages import no torch); the AMX state
 is read from torch where the caller has imported it.
@@ -21,6 +22,24 @@ from pathlib import Path
 # The /proc/cpuinfo flags that decide which kernels run, in the order they are printed.
 FLAGS = ("avx2", "avx512f", "avx512_vnni", "avx_vnni", "avx512_bf16", "amx_tile", "amx_bf16")
 
+# cpuinfo's (cpu family, model) -> core generation, for the server processors a cloud
+# machine of this kind may be (a virtual machine often names its processor only "AMD
+# EPYC"; the generation decides its speed). Families do not overlap between the vendors.
+CORES = {
+    ("6", "85"): "Skylake-SP / Cascade Lake",
+    ("6", "106"): "Ice Lake-SP",
+    ("6", "143"): "Sapphire Rapids",
+    ("6", "207"): "Emerald Rapids",
+    ("6", "173"): "Granite Rapids",
+    ("23", "1"): "Zen",
+    ("23", "49"): "Zen 2",
+    ("25", "1"): "Zen 3",
+    ("25", "17"): "Zen 4",
+    ("25", "160"): "Zen 4c",
+    ("26", "2"): "Zen 5",
+    ("26", "17"): "Zen 5c",
+}
+
 
 @dataclass(frozen=True)
 class Processor:
@@ -31,6 +50,11 @@ class Processor:
     # "AMD EPYC", and family 25 is Zen 3 at model 1 and Zen 4 at model 17.
     family: str = ""
     model_number: str = ""
+
+    @property
+    def core(self) -> str | None:
+        """The core generation ('Zen 3', 'Sapphire Rapids'), None where not in CORES."""
+        return CORES.get((self.family, self.model_number))
 
     @property
     def amx(self) -> bool:
@@ -47,8 +71,8 @@ class Processor:
         return bool({"avx512_vnni", "avx_vnni"} & self.flags)
 
     def describe(self) -> str:
-        """e.g. 'AMD EPYC (family 25 model 1), 2 cores; avx2; no AMX, no fast bf16 (fp32
-        training)'."""
+        """e.g. 'AMD EPYC (Zen 3, family 25 model 1), 2 cores; avx2; no AMX, no fast bf16
+        (fp32 training)'."""
         isa = " ".join(f for f in FLAGS if f in self.flags) or "no AVX2"
         if self.amx:
             bf16 = "AMX tiles"
@@ -56,7 +80,8 @@ class Processor:
             bf16 = "no AMX, AVX-512-BF16"
         else:
             bf16 = "no AMX, no fast bf16 (fp32 training)"
-        numbers = f" (family {self.family} model {self.model_number})" if self.family else ""
+        core = f"{self.core}, " if self.core else ""
+        numbers = f" ({core}family {self.family} model {self.model_number})" if self.family else ""
         return f"{self.model}{numbers}, {self.cores} cores; {isa}; {bf16}"
 
 
