@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from uwpose.machine import processor
+from uwpose.tracking import git_commit
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATASETS = ("simulator", "tank1", "tank2")
@@ -60,17 +61,6 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "new_beta10": (*NEW, "loss.beta=10"),
     "new_20ep": (*NEW, "trainer.max_epochs=20"),
 }
-
-
-def git_commit() -> str:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
-        )
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD"], cwd=ROOT).returncode != 0
-    except OSError:
-        return "unknown"
-    return out.stdout.strip() + ("+dirty" if dirty else "")
 
 
 def val_baselines(normalised: Path) -> dict[str, float]:
@@ -201,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     variants = dict(args.variant) or VARIANTS
     refs = {d: val_baselines(args.normalised_dir / d) for d in args.datasets}
     # The same for every model's table: the recipe, the code and the processor.
-    context = f"base `{' '.join(base)}`; commit {git_commit()}; {processor().describe()}"
+    context = f"base `{' '.join(base)}`; commit {git_commit(ROOT)}; {processor().describe()}"
     rows, text = [], ""
     for model in args.models:
         model_rows = ablate(model, variants, args, base)

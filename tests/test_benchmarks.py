@@ -35,6 +35,11 @@ RUNS = {
         + ["--steps", "1", "--rounds", "1"],
         "training step time",
     ),
+    "profile_cpu224.py": (
+        ["--work", "cpu224", "--frames", "90", "--size", "64x48", "--image-size", "40"]
+        + ["--crop", "32", "--epochs", "1"],
+        "retrieval / model",
+    ),
     "quality_synthesize.py": (
         ["--work", "quality", "--frames", "40", "--waters", "clear", "--every", "10"],
         "psnr_valid",

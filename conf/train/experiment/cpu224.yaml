@@ -1,8 +1,9 @@
 # @package _global_
 # The paper's crop on a CPU: 256 px images centre-cropped to 224, FROM RANDOM
 # INITIALISATION. GoogLeNet on a 320 x 240 tank 1 recording of 1024 training frames:
-# 7.3 min of training on 2 Xeon cores with AMX (bf16), test median 2.0 cm against
-# retrieval's 3.7 cm (docs/recipe.md). The recipe is the demo's, at the paper's crop.
+# 7.2-7.3 min of training on 2 cores in bf16 (Xeon with AMX, AMD Zen 5), test median
+# 1.5-2.8 cm over three seeds against nearest-neighbour retrieval's 3.9 cm (docs/recipe.md;
+# benchmarks/profile_cpu224.py runs the whole profile). The demo's recipe at the paper's crop.
 #   uwpose generate tank1 --out data/raw/tank1_320 --size 320x240 --frames 1600
 #   uwpose ingest data/raw/tank1_320 --out data/datasets/tank1_320
 #   uwpose normalise data/datasets/tank1_320 --out data/normalised/tank1_320 --size 256
