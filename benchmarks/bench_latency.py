@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import importlib.util
 import json
 import os
 import tempfile
@@ -116,13 +117,16 @@ def op_shares(path: Path, feed: dict, threads: int, runs: int) -> list[tuple[str
 
 def openvino_call(path: Path, threads: int, feed: dict) -> Callable[[], object]:
     """A batch-1 call of ``path`` (ONNX) compiled by OpenVINO for the CPU, latency-tuned."""
-    try:
-        import openvino
-    except ImportError:
-        raise SystemExit("--openvino: the openvino package is not installed "
-                         "(.venv/bin/pip install openvino)") from None  # fmt: skip
+    import openvino
+
     core = openvino.Core()
-    settings = {"INFERENCE_NUM_THREADS": threads, "PERFORMANCE_HINT": "LATENCY"}
+    # f32: on an AVX-512-BF16 or AMX CPU OpenVINO otherwise runs the fp32 nodes in bf16 (its
+    # CPU default), 12 mm off the checkpoint's positions (Zen 5): not the exported model.
+    settings = {
+        "INFERENCE_NUM_THREADS": threads,
+        "PERFORMANCE_HINT": "LATENCY",
+        "INFERENCE_PRECISION_HINT": "f32",
+    }
     request = core.compile_model(core.read_model(str(path)), "CPU", settings).create_infer_request()
     return lambda: request.infer(feed)
 
@@ -189,6 +193,10 @@ def main() -> None:
         "--profile", action="store_true", help="op-type shares of each ONNX Runtime path"
     )
     args = parser.parse_args()
+    if args.openvino and importlib.util.find_spec("openvino") is None:
+        # Before minutes of exports and quantisation, not after them.
+        parser.error("--openvino: the openvino package is not installed "
+                     "(.venv/bin/pip install openvino)")  # fmt: skip
     torch.set_num_threads(args.threads)
     size = round(args.resolution * 256 / 224)
     print(describe())
