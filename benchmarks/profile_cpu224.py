@@ -12,7 +12,7 @@ targets hold (training within --target-minutes; test median position at least
 
     .venv/bin/python benchmarks/profile_cpu224.py                      # the profile as documented
     .venv/bin/python benchmarks/profile_cpu224.py --model posenet_resnet50 --seed 1
-    .venv/bin/python benchmarks/profile_cpu224.py --frames 60 --size 64x48 --image-size 40 \\
+    .venv/bin/python benchmarks/profile_cpu224.py --frames 90 --size 64x48 --image-size 40 \\
         --crop 32 --epochs 1                                           # smallest run (tests)
 """
 
@@ -26,6 +26,7 @@ import sys
 import time
 from pathlib import Path
 
+from uwpose.atomic import write_json
 from uwpose.machine import describe
 from uwpose.tracking import git_commit
 
@@ -156,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         print(line)
     if args.json:
         figures = {"header": header, "train_summary": summary, "results": results}
-        args.json.write_text(json.dumps(figures, indent=1, default=str))
+        write_json(args.json, figures)
     return 0
 
 
