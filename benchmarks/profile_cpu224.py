@@ -28,11 +28,11 @@ from pathlib import Path
 
 from uwpose.atomic import write_json
 from uwpose.machine import describe
+from uwpose.report import RETRIEVALS
 from uwpose.tracking import git_commit
 
 ROOT = Path(__file__).resolve().parents[1]
 DATASET = "tank1_320"
-RETRIEVAL = ("nearest_neighbour", "densevlad")
 
 
 def uwpose(*args: str) -> float:
@@ -102,32 +102,35 @@ def medians(block: dict) -> tuple[float, float]:
     return block["position_error_m"]["median"], block["orientation_error_deg"]["median"]
 
 
+def retrieval_ratio(result: dict) -> float:
+    """The better retrieval's median position error over the model's (above 1: it wins)."""
+    found = result["baselines"]
+    best = min(medians(found[name])[0] for name in RETRIEVALS if name in found)
+    return best / medians(result)[0]
+
+
 def table(results: dict[str, dict], model: str) -> str:
     head = ["pass", model, "nearest neighbour", "DenseVLAD", "mean pose", "retrieval / model"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for split, result in results.items():
         pos, ori = medians(result)
         found = result["baselines"]
-        best = min(medians(found[name])[0] for name in RETRIEVAL if name in found)
         cells = [split, f"{100 * pos:.2f} cm / {ori:.2f}°"]
-        for name in (*RETRIEVAL, "mean_pose"):
+        for name in (*RETRIEVALS, "mean_pose"):
             cells.append(f"{100 * medians(found[name])[0]:.2f} cm" if name in found else "-")
-        cells.append(f"{best / pos:.2f}")
+        cells.append(f"{retrieval_ratio(result):.2f}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def verdict(results: dict[str, dict], summary: dict, args: argparse.Namespace) -> list[str]:
-    pos, _ = medians(results["test"])
-    found = results["test"]["baselines"]
-    best = min(medians(found[name])[0] for name in RETRIEVAL if name in found)
+    ratio = retrieval_ratio(results["test"])
     minutes = summary["train_seconds"] / 60.0
     return [
         f"training {minutes:.1f} min (target {args.target_minutes:g}): "
         + ("met" if minutes <= args.target_minutes else "missed"),
-        f"test median: the better retrieval's is {best / pos:.2f}x the model's "
-        f"(target {args.target_ratio:g}x): "
-        + ("met" if best / pos >= args.target_ratio else "missed"),
+        f"test median: the better retrieval's is {ratio:.2f}x the model's "
+        f"(target {args.target_ratio:g}x): " + ("met" if ratio >= args.target_ratio else "missed"),
     ]
 
 
