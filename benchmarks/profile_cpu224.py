@@ -110,7 +110,7 @@ def retrieval_ratio(result: dict) -> float:
 
 
 def table(results: dict[str, dict], model: str) -> str:
-    head = ["pass", model, "nearest neighbour", "DenseVLAD", "mean pose", "retrieval / model"]
+    head = ["pass", model, *RETRIEVALS.values(), "mean pose", "retrieval / model"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for split, result in results.items():
         pos, ori = medians(result)
