@@ -30,17 +30,14 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
+from _uwpose_cli import ROOT, run_uwpose
 
 from uwpose.machine import processor
 from uwpose.tracking import git_commit
 
-ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATASETS = ("simulator", "tank1", "tank2")
 # The pipeline's demo settings (params.yaml train.*) that the base reproduces.
 BASE = ("experiment=demo", "data.crop=56", "trainer.max_epochs=10", "logger=none")
@@ -91,21 +88,15 @@ def train_once(
     seed: int,
     base: tuple[str, ...] = BASE,
 ) -> dict:
-    command = [
-        sys.executable, "-m", "uwpose.cli", "train", f"model={model}", f"data.name={dataset}",
-        f"data.root={normalised}", f"run_dir={run_dir}", f"seed={seed}",
-        "keep_last_checkpoint=false", *base, *overrides,
-    ]  # fmt: skip
     # The work folder is the script's own: a rerun replaces its earlier trial (train
     # refuses a run_dir that holds another run).
     shutil.rmtree(run_dir, ignore_errors=True)
-    start = time.perf_counter()
-    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
-    if done.returncode != 0:
-        tail = (done.stderr or done.stdout).strip().splitlines()[-5:]
-        raise RuntimeError(f"{' '.join(command)} failed:\n" + "\n".join(tail))
+    wall = run_uwpose(
+        "train", f"model={model}", f"data.name={dataset}", f"data.root={normalised}",
+        f"run_dir={run_dir}", f"seed={seed}", "keep_last_checkpoint=false", *base, *overrides,
+    )  # fmt: skip
     summary = json.loads((run_dir / "train_summary.json").read_text())
-    summary["wall_s"] = round(time.perf_counter() - start, 1)
+    summary["wall_s"] = round(wall, 1)
     return summary
 
 
@@ -187,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="write the Markdown table here")
     parser.add_argument("--json", type=Path, default=None, help="write every run's summary here")
     args = parser.parse_args(argv)
+    # The trainings run in the repository root: folders given relative to here, made absolute.
+    args.work, args.normalised_dir = args.work.resolve(), args.normalised_dir.resolve()
     base = BASE if args.base is None else tuple(args.base)
     variants = dict(args.variant) or VARIANTS
     refs = {d: val_baselines(args.normalised_dir / d) for d in args.datasets}

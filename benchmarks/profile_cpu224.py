@@ -21,29 +21,17 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
 import sys
-import time
 from pathlib import Path
+
+from _uwpose_cli import ROOT, run_uwpose
 
 from uwpose.atomic import write_json
 from uwpose.machine import describe
 from uwpose.report import RETRIEVALS
 from uwpose.tracking import git_commit
 
-ROOT = Path(__file__).resolve().parents[1]
 DATASET = "tank1_320"
-
-
-def uwpose(*args: str) -> float:
-    """Run one `uwpose` command; its wall seconds. A failure stops with its last lines."""
-    command = [sys.executable, "-m", "uwpose.cli", *args]
-    start = time.perf_counter()
-    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
-    if done.returncode != 0:
-        tail = (done.stderr or done.stdout).strip().splitlines()[-8:]
-        raise SystemExit(f"{' '.join(command)} failed:\n" + "\n".join(tail))
-    return time.perf_counter() - start
 
 
 def prepare(args: argparse.Namespace) -> Path:
@@ -62,7 +50,7 @@ def prepare(args: argparse.Namespace) -> Path:
         "baselines": ("baselines", str(normalised), "--out", str(baselines)),
     }  # fmt: skip
     for name, command in steps.items():
-        print(f"{name}: {uwpose(*command):.1f} s", flush=True)
+        print(f"{name}: {run_uwpose(*command):.1f} s", flush=True)
     return normalised
 
 
@@ -71,7 +59,7 @@ def train(args: argparse.Namespace, normalised: Path) -> dict:
     shutil.rmtree(run_dir, ignore_errors=True)
     overrides = [f"data.crop={args.crop}"] if args.crop else []
     overrides += [f"trainer.max_epochs={args.epochs}"] if args.epochs else []
-    wall = uwpose(
+    wall = run_uwpose(
         "train", "experiment=cpu224", f"model={args.model}", f"data.name={DATASET}",
         f"data.root={normalised}", f"run_dir={run_dir}", f"seed={args.seed}",
         f"paths.log_dir={args.work / 'logs'}", "logger=none", "keep_last_checkpoint=false",
@@ -85,7 +73,7 @@ def train(args: argparse.Namespace, normalised: Path) -> dict:
 def evaluate(args: argparse.Namespace, normalised: Path) -> dict[str, dict]:
     reports = args.work / "reports"
     shutil.rmtree(reports, ignore_errors=True)
-    uwpose(
+    run_uwpose(
         "evaluate", "-m", f"checkpoint={args.work / 'run' / 'best.ckpt'}",
         f"data.name={DATASET}", f"data.root={normalised}", f"paths.reports_dir={reports}",
         f"paths.log_dir={args.work / 'logs'}", f"baselines.dir={args.work / 'baselines'}",

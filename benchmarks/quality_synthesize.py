@@ -16,23 +16,17 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from _uwpose_cli import run_uwpose
 
 from uwpose.dataset import load_dataset
 from uwpose.geometry import Pose
 from uwpose.machine import describe, processor
 from uwpose.synthesize import measure_quality
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def uwpose(*args: str) -> None:
-    subprocess.run([sys.executable, "-m", "uwpose.cli", "-q", *args], check=True)
 
 
 def oracle_poses(raw: Path, nvs: Path, out: Path, every: int) -> None:
@@ -80,6 +74,7 @@ def main() -> int:
     parser.add_argument("--waters", nargs="+", default=["clear"])
     parser.add_argument("--every", type=int, default=4, help="measure every N-th view")
     args = parser.parse_args()
+    args.work = args.work.resolve()  # the uwpose commands run in the repository root
     print(describe())
     results = {}
     for water in args.waters:
@@ -97,15 +92,22 @@ def main() -> int:
             water,
         ]
         if not (raw / "scenario.json").is_file():
-            uwpose("generate", args.scenario, "--out", str(raw), *gen, "--no-preview")
+            run_uwpose("-q", "generate", args.scenario, "--out", str(raw), *gen, "--no-preview")
         if not (ds / "manifest.csv").is_file():
-            uwpose("ingest", str(raw), "--out", str(ds))
+            run_uwpose("-q", "ingest", str(raw), "--out", str(ds))
         if not (nvs / "views.csv").is_file():
-            uwpose("synthesize", str(ds), "--out", str(nvs))
+            run_uwpose("-q", "synthesize", str(ds), "--out", str(nvs))
         poses = base / "oracle_poses.csv"
         oracle_poses(raw, nvs, poses, args.every)
-        uwpose(
-            "generate", args.scenario, "--out", str(base / "oracle"), *gen, "--poses", str(poses)
+        run_uwpose(
+            "-q",
+            "generate",
+            args.scenario,
+            "--out",
+            str(base / "oracle"),
+            *gen,
+            "--poses",
+            str(poses),
         )
         quality = measure_quality(load_dataset(nvs), base / "oracle")
         summary = json.loads((nvs / "synthesize.json").read_text())

@@ -89,5 +89,6 @@ def test_the_benchmark_runs_at_its_smallest_size(script: str, tmp_path: Path) ->
 def test_every_benchmark_script_is_run_here_or_said_why_not() -> None:
     # data-bound or minutes-long: run by hand (docs/performance.md gives the commands)
     by_hand = {"ablate_recipe.py", "novel_views_extent.py", "uncertainty_distance.py"}
-    scripts = {p.name for p in (ROOT / "benchmarks").glob("*.py")}
+    # _-prefixed modules are the scripts' shared helpers, not benchmarks
+    scripts = {p.name for p in (ROOT / "benchmarks").glob("*.py") if not p.name.startswith("_")}
     assert scripts == set(RUNS) | by_hand
