@@ -6,7 +6,7 @@ Writes a ROS 2 MCAP bag (left/right CompressedImage at 10 Hz, CameraInfo, PoseSt
 at 30 Hz) in a temporary folder, then times the full ingestion (read, decode-check,
 write images, synchronise, write the dataset). A frame is one stereo pair. For
 reference it also times a bare pass over the bag's messages (the reading floor).
-Target on the 2-core development machine: >= 200 frames/s.
+Target on the 2-core machine of this project's kind: >= 400 frames/s.
 """
 
 from __future__ import annotations
@@ -142,7 +142,7 @@ def main() -> None:
           f"{bag_mb:.1f} MB")  # fmt: skip
     print(f"bare read+deserialise: {args.frames / read_s:8.0f} frames/s ({read_s:.2f} s)")
     print(f"uwpose ingest:         {args.frames / best:8.0f} frames/s ({best:.2f} s best of "
-          f"{args.repeats}; {bag_mb / best:.0f} MB/s)  target >= 200")  # fmt: skip
+          f"{args.repeats}; {bag_mb / best:.0f} MB/s)  target >= 400")  # fmt: skip
 
 
 if __name__ == "__main__":
