@@ -44,6 +44,10 @@ RUNS = {
         ["--work", "quality", "--frames", "40", "--waters", "clear", "--every", "10"],
         "psnr_valid",
     ),
+    "bench_step_variants.py": (
+        ["--crop", "32", "--batch", "2", "--steps", "1", "--rounds", "1", "--threads", "1"],
+        "x autocast",
+    ),
     "bench_synthesize.py": (["--pairs", "2", "--size", "64x48", "--repeat", "1"], "views/s"),
     "bench_train.py": (
         [
