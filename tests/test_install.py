@@ -4,7 +4,8 @@
   (a DVC stage's repository's, UWPOSE_ROOT's, or the clone's), then the conf/ shipped in
   the installed package; in a DVC stage the project root is the repository the stage
   runs in (a queued experiment's copy), the MLflow store the workspace's.
-- make setup's venv holds the training stack's .pyc files (compiled after pip).
+- make setup's venv holds the training stack's .pyc files (compiled after pip), and make
+  setup stops, saying so, where a new venv would not fit on the disk.
 - The wheel holds every module and every file of conf/ (as uwpose/conf).
 - Slow: the wheel installed (not editable, --no-deps) into a fresh venv that sees this
   environment's dependencies through a .pth file, run from a folder outside the clone:
@@ -150,6 +151,24 @@ def test_the_training_stack_is_byte_compiled(package: str) -> None:
         pytest.skip(f"{sys.prefix} is not this clone's make setup venv")
     cached = Path(importlib.util.cache_from_source(module.__file__))
     assert cached.is_file(), f"{cached}: not compiled (run make setup again)"
+
+
+def test_make_setup_stops_before_creating_an_environment_it_has_no_room_for(
+    tmp_path: Path,
+) -> None:
+    """A new environment needs about 7 GB: with less free, make setup says so, naming the
+    folder, and leaves no half-made venv (pip would stop mid-install with ENOSPC)."""
+    if shutil.which("make") is None:
+        pytest.skip("no make on this machine")
+    for name in ("Makefile", "pyproject.toml", "constraints.txt"):
+        shutil.copy(ROOT / name, tmp_path / name)
+    result = subprocess.run(
+        ["make", "setup", "INSTALL_FREE_GB=100000000"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert result.returncode != 0
+    assert f"GB free in {tmp_path}; a new environment needs about 7 GB" in result.stderr
+    assert not (tmp_path / ".venv").exists()
 
 
 # -- the wheel ----------------------------------------------------------------------------
