@@ -24,8 +24,10 @@ from uwpose.errors import ConfigError
 from uwpose.evaluate import mlflow_metrics, run_evaluate
 from uwpose.models import PoseRegressor
 from uwpose.models.heads import HEADS
+from uwpose.models.network import ModelConfig
 from uwpose.models.uncertainty import (
     LOG_VARIANCE_RANGE,
+    VarianceHead,
     fit_variance_scales,
     pose_residuals,
     rotation_residual,
@@ -105,6 +107,33 @@ def test_the_nll_gradient_reaches_the_variance_layer_only(head: str) -> None:
             assert param.grad is not None and param.grad.abs().sum() > 0, name
         else:
             assert param.grad is None or param.grad.abs().sum() == 0, name
+
+
+def test_the_standardised_variance_layer_ignores_the_scale_of_the_embedding() -> None:
+    """With ``uncertainty_layer_norm`` the layer sees each frame's embedding standardised:
+    a backbone whose features grow 100-fold (as around the learning-rate peak from
+    scratch) leaves the log-variances where they were; the raw layer's move with it."""
+    embedding = torch.rand(5, 16) + 0.1
+    for layer_norm in (True, False):
+        torch.manual_seed(0)
+        layer = VarianceHead(16, layer_norm=layer_norm)
+        same = torch.allclose(layer(embedding), layer(100.0 * embedding), atol=1e-3)
+        assert same == layer_norm
+
+
+def test_a_checkpoint_from_before_the_setting_keeps_the_raw_variance_layer() -> None:
+    assert ModelConfig.from_dict({"uncertainty": True}).uncertainty_layer_norm is False
+    model = PoseRegressor(
+        model={**SMALL, "head": "affine", "uncertainty": True}, normalisation=NORM, loss=LOSS
+    )
+    assert model.variance.layer_norm is False
+    new = PoseRegressor(
+        model={**SMALL, "uncertainty": True, "uncertainty_layer_norm": True},
+        normalisation=NORM, loss=LOSS,
+    )  # fmt: skip
+    assert new.variance.layer_norm is True
+    # No parameters of its own: the state dict is the same either way.
+    assert new.variance.state_dict().keys() == model.variance.state_dict().keys()
 
 
 def test_the_pose_layers_start_the_same_with_or_without_the_variance_layer() -> None:

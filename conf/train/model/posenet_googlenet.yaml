@@ -15,3 +15,4 @@ corner_channels: 256       # lstm_corners head: 1x1 conv of the feature map to t
 channels_last: true
 zero_init_residual: false  # ResNets: each residual branch starts at zero (ignored otherwise)
 uncertainty: true          # a per-frame diagonal pose covariance too (docs/uncertainty.md)
+uncertainty_layer_norm: true  # its layer reads the embedding standardised per frame

@@ -57,6 +57,9 @@ class ModelConfig:
     # (conf/train/model) set it; False here only so that checkpoints written before the
     # key existed load as what they are, models without the variance layer.
     uncertainty: bool = False
+    # The variance layer reads the embedding standardised per frame (VarianceHead). False
+    # here for checkpoints written before the key (their layer read the raw embedding).
+    uncertainty_layer_norm: bool = False
 
     @classmethod
     def from_dict(cls, config: dict[str, Any]) -> ModelConfig:
@@ -146,7 +149,7 @@ class PoseInference:
         self.variance = None
         if cfg.uncertainty:
             with torch.random.fork_rng(devices=[]):
-                self.variance = VarianceHead(self.head.embed_dim)
+                self.variance = VarianceHead(self.head.embed_dim, cfg.uncertainty_layer_norm)
 
     def _register_normalisation(self, norm: dict[str, Any]) -> None:
         mean = torch.tensor(norm[IMAGE_MEAN], dtype=torch.float32).view(1, 3, 1, 1)

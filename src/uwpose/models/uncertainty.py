@@ -6,9 +6,10 @@ the position error in the world frame W (m^2) and three of the rotation error as
 rotation vector in W, a LEFT perturbation ``R_pred = Exp(eps) R_true`` (rad^2).
 
 - ``VarianceHead``: one linear layer from the vector the pose's FC 3 / FC 4 read
-  (``head.embed``), DETACHED, to 6 log-variances, clamped to ``LOG_VARIANCE_RANGE``.
-  Detached input and detached residuals: the variance loss trains this layer only, so
-  the pose network trains exactly as without it.
+  (``head.embed``), DETACHED and (``layer_norm``) standardised per frame, to 6
+  log-variances, clamped to ``LOG_VARIANCE_RANGE``. Detached input and detached
+  residuals: the variance loss trains this layer only, so the pose network trains
+  exactly as without it.
 - ``variance_nll``: Gaussian (or Laplace) negative log-likelihood of the residuals.
 - ``fit_variance_scales``: one factor per group (position, rotation) on the validation
   split such that mean Mahalanobis^2 / 3 = 1, which is also the factor that minimises
@@ -38,15 +39,27 @@ CALIBRATION_METHOD = "mean_mahalanobis_sq_per_dof"
 
 class VarianceHead(nn.Module):
     """(B, embed_dim) -> (B, 6) clamped log-variances: position x y z (m^2), rotation
-    vector x y z in W (rad^2)."""
+    vector x y z in W (rad^2).
 
-    def __init__(self, in_dim: int):
+    ``layer_norm``: the embedding is standardised per frame (zero mean, unit variance
+    over its features, no learned parameters) before the linear layer. A backbone trained
+    from scratch changes the scale of its features by orders of magnitude around the
+    learning-rate peak; on the raw embedding the layer's log-variances jumped with it (a
+    validation NLL of 10^4 at the demo's second epoch) and ten epochs did not bring them
+    back to the residuals' level (docs/uncertainty.md, "Standardised input").
+    """
+
+    def __init__(self, in_dim: int, layer_norm: bool = False):
         super().__init__()
+        self.layer_norm = layer_norm
         self.linear = nn.Linear(in_dim, 6)
 
     def forward(self, embedding: torch.Tensor) -> torch.Tensor:
         # Detached: the variance loss must not move the pose network (docs/uncertainty.md).
-        return torch.clamp(self.linear(embedding.detach()).float(), *LOG_VARIANCE_RANGE)
+        x = embedding.detach()
+        if self.layer_norm:
+            x = nn.functional.layer_norm(x.float(), x.shape[-1:])
+        return torch.clamp(self.linear(x).float(), *LOG_VARIANCE_RANGE)
 
 
 def hamilton_product(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
