@@ -151,6 +151,7 @@ stages:
     deps: &train_deps
       - data/normalised/${item.dataset}
       - src/uwpose/train.py
+      - src/uwpose/calibration.py
       - src/uwpose/machine.py
       - src/uwpose/rundir.py
       - src/uwpose/models

@@ -431,10 +431,15 @@ def test_best_checkpoint_holds_the_validation_variance_scales(trained: Trained) 
         residuals.append(pose_residuals(p, q, batch["position"], batch["quaternion"],
                                         model.position_scale).double().numpy())  # fmt: skip
         variances.append(torch.exp(log_variance.double()).numpy())
-    expected = fit_variance_scales(np.concatenate(residuals), np.concatenate(variances))
+    residual = np.concatenate(residuals)
+    expected = fit_variance_scales(residual, np.concatenate(variances))
     for group, scale in expected.items():
         assert record["variance_scale"][group] == pytest.approx(scale, rel=1e-5)
         assert record["variance_scale"][group] > 0
+    # The constant-std baseline: the same residuals' mean square per group.
+    for k, group in enumerate(("position", "rotation")):
+        mean_square = np.mean(residual[:, 3 * k : 3 * k + 3] ** 2)
+        assert record["constant_variance"][group] == pytest.approx(mean_square, rel=1e-5)
     std = model.predict_metric_std(batch["image"])[2]
     assert std is not None and std.shape == (len(batch["image"]), 6)
 

@@ -48,6 +48,8 @@ NORM = {
     "dataset": "toy",
     "source_fingerprint": "f",
 }
+# The setup checkpoint's constant-std baseline (m^2, rad^2), as training would store it.
+CONSTANT_VARIANCE = {"position": 0.04, "rotation": 0.0025}
 SMALL = {"backbone": "resnet18", "feature_dim": 16, "lstm_hidden": 8, "lstm_grid": [4, 4]}
 LOSS = {"kind": "fixed", "beta": 0.5, "position_units": "metric"}
 
@@ -275,6 +277,33 @@ def test_coverage_of_samples_from_a_known_gaussian_is_nominal() -> None:
     assert tight["position"]["coverage"]["2sigma"] < 0.5 and not tight["position"]["calibrated"]
 
 
+def test_the_constant_baseline_is_the_best_single_std_and_loses_to_the_true_per_frame_std() -> None:
+    rng = np.random.default_rng(4)
+    std = np.hstack([rng.uniform(0.005, 0.08, (4000, 3)), rng.uniform(0.002, 0.03, (4000, 3))])
+    residual = rng.normal(0.0, std)
+    variances = calibration.constant_variances(residual)
+    for k, group in enumerate(calibration.GROUPS):
+        assert variances[group] == pytest.approx(np.mean(residual[:, 3 * k : 3 * k + 3] ** 2))
+    baseline = calibration.constant_baseline(residual, variances)
+    truth = calibration.calibration_report(residual, std, None)
+    for group in calibration.GROUPS:
+        flat = np.sqrt(variances[group])
+        for factor in (0.8, 1.25):  # the fitted constant is the best constant in NLL
+            scaled = {g: factor**2 * v for g, v in variances.items()}
+            other = calibration.constant_baseline(residual, scaled)
+            assert other[group]["nll_mean"] > baseline[group]["nll_mean"]
+        nll = calibration.gaussian_nll(residual, np.full_like(std, flat))[group]
+        assert baseline[group]["nll_mean"] == pytest.approx(np.mean(nll))
+        # The std that generated the residuals carry per-frame information: lower NLL.
+        assert truth[group]["nll_mean"] < baseline[group]["nll_mean"] - 0.5
+    # Without constant variances the report has no baseline; with them, one per group.
+    assert "constant" not in truth["position"]
+    report = calibration.calibration_report(residual, std, None, variances)
+    assert report["rotation"]["constant"] == baseline["rotation"]
+    with pytest.raises(ValueError, match=r"\(N, 6\)"):
+        calibration.constant_variances(np.zeros((0, 6)))
+
+
 def test_std_columns_are_metres_and_degrees() -> None:
     std = np.array([[0.01, 0.02, 0.03, np.radians(1.0), np.radians(2.0), np.radians(3.0)]])
     np.testing.assert_allclose(calibration.std_to_columns(std), [[0.01, 0.02, 0.03, 1, 2, 3]])
@@ -306,7 +335,8 @@ def setup(tmp_path_factory) -> dict[str, Path]:
         model={**SMALL, "head": "affine", "uncertainty": True},
         normalisation=module.normalisation(),
         calibration={"method": "test", "split": "val", "n": 3,
-                     "variance_scale": {"position": 4.0, "rotation": 9.0}},
+                     "variance_scale": {"position": 4.0, "rotation": 9.0},
+                     "constant_variance": CONSTANT_VARIANCE},
     )  # fmt: skip
     trainer = lightning.pytorch.Trainer(
         max_epochs=1, limit_train_batches=1, limit_val_batches=0, logger=False,
@@ -368,6 +398,9 @@ def test_evaluate_writes_calibrated_std_columns_and_calibration_files(setup, tmp
             calibration.coverage(m2[group], [0.9545])[0], abs=1e-9
         )
         assert len(block[group]["reliability"]) == len(calibration.RELIABILITY_LEVELS)
+    baseline = calibration.constant_baseline(residual, CONSTANT_VARIANCE)
+    for group in calibration.GROUPS:  # residuals from the CSV's rounded values: approx
+        assert block[group]["constant"] == pytest.approx(baseline[group], rel=1e-6)
     with open(out / "calibration.csv", newline="") as handle:
         curve = list(csv.reader(handle))
     assert tuple(curve[0]) == calibration.CSV_HEADER and len(curve) == 11
@@ -390,6 +423,16 @@ def test_report_says_where_the_uncertainty_is_not_calibrated(setup, tmp_path) ->
     text = "\n".join(calibration_lines(results))
     assert "95.0 %" in text and "50.0 %" in text
     assert "not calibrated (rotation: 2-sigma coverage outside 80-99 %)" in text
+    # The constant baseline's NLL beside the model's, and how often the model beat it.
+    for group in ("position", "rotation"):
+        block = data["calibration"][group]
+        assert f"{block['nll_mean']:.2f} ({block['constant']['nll_mean']:.2f})" in text
+    blocks = {g: data["calibration"][g] for g in ("position", "rotation")}
+    beaten = {g: int(b["nll_mean"] < b["constant"]["nll_mean"]) for g, b in blocks.items()}
+    assert (
+        f"per-frame std beat the constant baseline's NLL for position in {beaten['position']} "
+        f"of 1 and for rotation in {beaten['rotation']} of 1 rows"
+    ) in text
     data["calibration"]["rotation"]["coverage"]["2sigma"] = 0.9
     write_json(path, data)
     text = "\n".join(calibration_lines(load_results(eval_dir, ["toy"], ["posenet_resnet18"])))

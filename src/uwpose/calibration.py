@@ -15,6 +15,11 @@ What evaluation reports, per group (position, rotation; 3 dof each):
 - a reliability curve: observed against nominal coverage at ``RELIABILITY_LEVELS``.
 
 A group is "calibrated" when its 2-sigma coverage lies within ``CALIBRATED_2SIGMA``.
+
+The honest baseline for a per-frame std: one constant std per group, the root mean
+square of the same validation residuals the variance scales are fitted on
+(``constant_variances``). Where the model's NLL is not below the constant's, its
+per-frame std carry no information a fixed covariance would not.
 """
 
 from __future__ import annotations
@@ -108,11 +113,41 @@ def is_calibrated(coverage_2sigma: float) -> bool:
     return bool(low <= coverage_2sigma <= high)
 
 
+def constant_variances(residual: np.ndarray) -> dict[str, float]:
+    """Per group, the mean over frames and axes of r^2 (m^2, rad^2): the variance of the
+    constant isotropic std that fits ``residual`` (N, 6) best in Gaussian NLL."""
+    r2 = np.asarray(residual, float) ** 2
+    if r2.ndim != 2 or r2.shape[1] != 2 * DOF or len(r2) == 0:
+        raise ValueError(f"expected (N, 6) residuals with N > 0, got {r2.shape}")
+    return {g: float(r2[:, DOF * i : DOF * (i + 1)].mean()) for i, g in enumerate(GROUPS)}
+
+
+def constant_baseline(residual: np.ndarray, variances: dict[str, float]) -> dict[str, Any]:
+    """Per group, the mean NLL and 2-sigma coverage of ``residual`` under the constant
+    isotropic variances of ``constant_variances`` (fitted on other frames)."""
+    std = np.repeat([np.sqrt(float(variances[g])) for g in GROUPS], DOF)
+    std = np.broadcast_to(std, np.shape(residual))
+    m2, nll = mahalanobis_sq(residual, std), gaussian_nll(residual, std)
+    return {
+        g: {
+            "variance": float(variances[g]),
+            "nll_mean": float(np.mean(nll[g])),
+            "coverage_2sigma": coverage(m2[g], [SIGMA_LEVELS["2sigma"]])[0],
+        }
+        for g in GROUPS
+    }
+
+
 def calibration_report(
-    residual: np.ndarray, std: np.ndarray, variance_scale: dict[str, float] | None
+    residual: np.ndarray,
+    std: np.ndarray,
+    variance_scale: dict[str, float] | None,
+    constant_variance: dict[str, float] | None = None,
 ) -> dict[str, Any]:
     """metrics.json's ``calibration`` block: per group NLL, sigma coverages, verdict and
-    the reliability curve; ``variance_scale``: the validation scales the std include."""
+    the reliability curve; ``variance_scale``: the validation scales the std include;
+    ``constant_variance`` (from validation too): the constant-std baseline beside them
+    (``constant`` per group), left out when None."""
     m2 = mahalanobis_sq(residual, std)
     nll = gaussian_nll(residual, std)
     report: dict[str, Any] = {
@@ -133,6 +168,9 @@ def calibration_report(
             "calibrated": is_calibrated(sigma["2sigma"]),
             "reliability": coverage(m2[g], RELIABILITY_LEVELS),
         }
+    if constant_variance:
+        for g, block in constant_baseline(residual, constant_variance).items():
+            report[g]["constant"] = block
     std = np.asarray(std, float)
     report["position"]["std_median_m"] = float(np.median(std[:, :DOF]))
     report["rotation"]["std_median_deg"] = float(np.degrees(np.median(std[:, DOF:])))

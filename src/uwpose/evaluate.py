@@ -302,7 +302,9 @@ def calibration_result(model, truth: np.ndarray, pred: np.ndarray, std: np.ndarr
     record = model.calibration or {}
     if not record:
         logger.warning("the checkpoint holds no validation variance scales: raw variances")
-    return calibration.calibration_report(residual, std, record.get("variance_scale"))
+    return calibration.calibration_report(
+        residual, std, record.get("variance_scale"), record.get("constant_variance")
+    )
 
 
 def _write_outputs(

@@ -818,8 +818,27 @@ def _run(args: Any) -> int:
 
 
 def _calibration_cell(block: dict[str, Any]) -> list[str]:
-    """2-sigma coverage (%) and mean NLL of one group of metrics.json's calibration."""
-    return [f"{100 * block['coverage']['2sigma']:.1f} %", f"{block['nll_mean']:.2f}"]
+    """2-sigma coverage (%) and mean NLL of one group of metrics.json's calibration, the
+    constant-std baseline's NLL in brackets where the evaluation has it."""
+    nll = f"{block['nll_mean']:.2f}"
+    if block.get("constant"):
+        nll += f" ({block['constant']['nll_mean']:.2f})"
+    return [f"{100 * block['coverage']['2sigma']:.1f} %", nll]
+
+
+def constant_baseline_counts(results: Results) -> dict[str, tuple[int, int]]:
+    """Per group, (test rows whose per-frame std have a lower NLL than the constant
+    baseline's, test rows with the baseline)."""
+    counts = {g: [0, 0] for g in CALIBRATION_GROUPS}
+    for dataset in results.datasets:
+        for model in results.models:
+            report = (results.get(model, dataset) or {}).get("calibration") or {}
+            for g in CALIBRATION_GROUPS:
+                constant = (report.get(g) or {}).get("constant")
+                if constant:
+                    counts[g][0] += int(report[g]["nll_mean"] < constant["nll_mean"])
+                    counts[g][1] += 1
+    return {g: (better, n) for g, (better, n) in counts.items()}
 
 
 def _calibration_verdict(report: dict[str, Any]) -> str:
@@ -860,7 +879,10 @@ def calibration_lines(results: Results) -> list[str]:
         "(Mahalanobis^2 below the chi-square(3) quantile of 0.9545; nominal 95.45 %) and the "
         "mean Gaussian negative log-likelihood per frame (3 dof, metres and radians), for "
         f"position and rotation. Outside {100 * low:g}-{100 * high:g} % the uncertainty is "
-        "not calibrated there (docs/uncertainty.md).",
+        "not calibrated there (docs/uncertainty.md). In brackets, the NLL of the honest "
+        "baseline: one constant std per group, fitted on the same validation frames; a "
+        "per-frame std whose NLL is not below it tells a filter nothing a fixed covariance "
+        "would not.",
         "",
     ]
     rows = calibration_rows(results, "test")
@@ -868,6 +890,14 @@ def calibration_lines(results: Results) -> list[str]:
         rows += calibration_rows(results.unexplored, "unexplored")
     if not rows:
         return [*lines, "_No evaluation reports predicted uncertainty._"]
+    counts = constant_baseline_counts(results)
+    if any(n for _, n in counts.values()):
+        lines += [
+            "On the test pass the per-frame std beat the constant baseline's NLL for "
+            + " and for ".join(f"{g} in {b} of {n}" for g, (b, n) in counts.items())
+            + " rows.",
+            "",
+        ]
     header = ["dataset", "model", "pass", "position 2σ", "position NLL", "rotation 2σ"]
     header += ["rotation NLL", "verdict"]
     return [*lines, *table(header, rows)]

@@ -397,7 +397,9 @@ def calibrate_uncertainty(prep: Prepared) -> dict[str, Any] | None:
 
     Training residuals are smaller than held-out ones, so the raw variances are
     over-confident; one factor per group (position, rotation) corrects their level
-    (uwpose.models.uncertainty.fit_variance_scales). Only validation is read.
+    (uwpose.models.uncertainty.fit_variance_scales). The record also holds the constant
+    per-group variances of the same residuals, the baseline evaluate reports beside the
+    per-frame std (uwpose.calibration.constant_variances). Only validation is read.
     None for a model without the variance layer or without best.ckpt."""
     best = prep.run_dir / BEST_NAME
     if not prep.model.has_uncertainty or not best.is_file():
@@ -405,6 +407,7 @@ def calibrate_uncertainty(prep: Prepared) -> dict[str, Any] | None:
     import torch
 
     from uwpose.atomic import atomic_file
+    from uwpose.calibration import constant_variances
     from uwpose.checkpoint import load_model
     from uwpose.models.uncertainty import CALIBRATION_METHOD, fit_variance_scales
 
@@ -415,6 +418,8 @@ def calibrate_uncertainty(prep: Prepared) -> dict[str, Any] | None:
         "split": "val",
         "n": int(len(residual)),
         "variance_scale": fit_variance_scales(residual, variance),
+        # The baseline evaluate sets beside the per-frame std: one std per group.
+        "constant_variance": constant_variances(residual),
     }
     # The file this run has just written (not a foreign one): plain torch.load is safe.
     checkpoint = torch.load(best, map_location="cpu", weights_only=False)

@@ -199,6 +199,7 @@ stages:
     deps:
       - data/novel_views/normalised/${item.scenario}-${item.variant}
       - src/uwpose/train.py
+      - src/uwpose/calibration.py
       - src/uwpose/machine.py
       - src/uwpose/rundir.py
       - src/uwpose/models

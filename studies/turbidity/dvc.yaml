@@ -128,6 +128,7 @@ stages:
     deps:
       - data/turbidity/normalised/${item.water}-seed${item.seed}
       - src/uwpose/train.py
+      - src/uwpose/calibration.py
       - src/uwpose/machine.py
       - src/uwpose/rundir.py
       - src/uwpose/models
