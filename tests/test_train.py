@@ -414,7 +414,12 @@ def test_best_checkpoint_holds_the_validation_variance_scales(trained: Trained) 
     """The presets predict uncertainty; after training, best.ckpt carries the scales fitted
     on validation (test_training_never_opens_the_test_split covers that pass too)."""
     from uwpose.checkpoint import load_model
-    from uwpose.models.uncertainty import fit_variance_scales, pose_residuals
+    from uwpose.models.uncertainty import (
+        fit_log_affine,
+        fit_variance_scales,
+        log_affine_vectors,
+        pose_residuals,
+    )
 
     prep, summary = trained.prep, trained.summary
     assert prep.cfg.model.uncertainty is True
@@ -436,12 +441,20 @@ def test_best_checkpoint_holds_the_validation_variance_scales(trained: Trained) 
     for group, scale in expected.items():
         assert record["variance_scale"][group] == pytest.approx(scale, rel=1e-5)
         assert record["variance_scale"][group] > 0
+    for group, fitted in fit_log_affine(residual, np.concatenate(variances)).items():
+        assert record["log_affine"][group]["slope"] == pytest.approx(fitted["slope"], abs=1e-4)
+        assert record["log_affine"][group]["slope"] >= 0
+        assert record["log_affine"][group]["shift"] == pytest.approx(fitted["shift"], abs=1e-3)
     # The constant-std baseline: the same residuals' mean square per group.
     for k, group in enumerate(("position", "rotation")):
         mean_square = np.mean(residual[:, 3 * k : 3 * k + 3] ** 2)
         assert record["constant_variance"][group] == pytest.approx(mean_square, rel=1e-5)
     std = model.predict_metric_std(batch["image"])[2]
     assert std is not None and std.shape == (len(batch["image"]), 6)
+    # The std evaluate and predict write are the log-affine fit applied to the raw ones.
+    shift, slope = (torch.tensor(v) for v in log_affine_vectors(record))
+    expected_std = torch.exp(0.5 * (shift + slope * log_variance.double()))
+    torch.testing.assert_close(std, expected_std)
 
 
 def test_mlflow_run_has_tags_params_metrics_and_artifacts(trained: Trained) -> None:

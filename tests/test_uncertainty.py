@@ -28,10 +28,12 @@ from uwpose.models.network import ModelConfig
 from uwpose.models.uncertainty import (
     LOG_VARIANCE_RANGE,
     VarianceHead,
+    calibrated_log_variance,
+    fit_log_affine,
     fit_variance_scales,
+    log_affine_vectors,
     pose_residuals,
     rotation_residual,
-    scale_vector,
     uncertainty_settings,
     variance_nll,
 )
@@ -230,14 +232,74 @@ def test_scale_fit_recovers_a_known_variance() -> None:
     assert scales["position"] == pytest.approx(9.0, rel=0.03)
     assert scales["rotation"] == pytest.approx(0.25, rel=0.03)
     # The factor also minimises the Gaussian NLL among single factors.
-    std = np.sqrt(predicted_var * scale_vector({"variance_scale": scales}))
+    factors = np.repeat([scales["position"], scales["rotation"]], 3)
+    std = np.sqrt(predicted_var * factors)
     best = calibration.gaussian_nll(residual, std)["position"].mean()
     for other in (0.9, 1.1):
-        worse = np.sqrt(predicted_var * scale_vector({"variance_scale": scales}) * other)
+        worse = np.sqrt(predicted_var * factors * other)
         assert calibration.gaussian_nll(residual, worse)["position"].mean() > best
-    np.testing.assert_array_equal(scale_vector(None), np.ones(6))
     with pytest.raises(ValueError, match="no frames"):
         fit_variance_scales(np.zeros((0, 6)), np.ones((0, 6)))
+
+
+def _heteroscedastic(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(residual, true variance) with per-frame stds spread over a factor of 10."""
+    rng = np.random.default_rng(seed)
+    true_var = np.exp(rng.uniform(np.log(1e-4), np.log(1e-2), (n, 6)))
+    return rng.normal(0.0, np.sqrt(true_var)), true_var
+
+
+def test_log_affine_fit_recovers_a_known_shift_and_slope() -> None:
+    """Raw variances that exaggerate the frame-to-frame spread (true = 3 raw^0.5 in
+    position) or flatten it (true = raw^2 / 4 in rotation): the fit finds both."""
+    residual, true_var = _heteroscedastic(40000, seed=1)
+    raw = np.concatenate([(true_var[:, :3] / 3.0) ** 2, np.sqrt(4.0 * true_var[:, 3:])], 1)
+    fit = fit_log_affine(residual, raw)
+    assert fit["position"]["slope"] == pytest.approx(0.5, abs=0.02)
+    assert fit["position"]["shift"] == pytest.approx(np.log(3.0), abs=0.1)
+    assert fit["rotation"]["slope"] == pytest.approx(2.0, abs=0.05)
+    assert fit["rotation"]["shift"] == pytest.approx(-np.log(4.0), abs=0.2)
+    # Applied to the raw log variances it gives back the true ones.
+    log_var = calibrated_log_variance(torch.from_numpy(np.log(raw)), {"log_affine": fit})
+    np.testing.assert_allclose(log_var.numpy(), np.log(true_var), atol=0.3)
+
+
+def test_log_affine_fit_falls_back_to_the_constant_where_the_std_carry_nothing() -> None:
+    """Raw variances unrelated to the errors, or anti-related: slope 0 (its bound), and
+    the shift is the constant baseline's variance; the validation NLL is never above
+    the scale-only or the constant fit's."""
+    residual, true_var = _heteroscedastic(20000, seed=2)
+    rng = np.random.default_rng(3)
+    unrelated = np.exp(rng.normal(-6.0, 1.0, (len(residual), 3)))
+    raw = np.concatenate([unrelated, 1.0 / true_var[:, 3:]], 1)  # rotation: anti-related
+    fit = fit_log_affine(residual, raw)
+    constant = calibration.constant_variances(residual)
+    assert fit["rotation"]["slope"] == 0.0
+    assert fit["rotation"]["shift"] == pytest.approx(np.log(constant["rotation"]), rel=1e-6)
+    assert fit["position"]["slope"] < 0.05
+    shift, slope = log_affine_vectors({"log_affine": fit})
+    nll = calibration.gaussian_nll(residual, np.sqrt(np.exp(shift + slope * np.log(raw))))
+    scaled = np.sqrt(raw * np.repeat(list(fit_variance_scales(residual, raw).values()), 3))
+    flat = np.sqrt(np.repeat(list(constant.values()), 3) * np.ones_like(raw))
+    for other in (
+        calibration.gaussian_nll(residual, scaled),
+        calibration.gaussian_nll(residual, flat),
+    ):
+        for g in calibration.GROUPS:
+            assert nll[g].mean() <= other[g].mean() + 1e-9
+
+
+def test_calibration_records_before_the_slope_keep_their_scales() -> None:
+    """A checkpoint holding only ``variance_scale`` (the slope-1 fit) gives the std it
+    gave before; none at all gives the raw variances."""
+    log_var = torch.tensor([[-8.0, -7.0, -6.0, -9.0, -10.0, -11.0]])
+    old = {
+        "method": "mean_mahalanobis_sq_per_dof",
+        "variance_scale": {"position": 4.0, "rotation": 0.25},
+    }
+    expected = torch.exp(log_var.double()) * torch.tensor([4.0] * 3 + [0.25] * 3).double()
+    torch.testing.assert_close(torch.exp(calibrated_log_variance(log_var, old)), expected)
+    torch.testing.assert_close(calibrated_log_variance(log_var, None), log_var.double())
 
 
 @pytest.mark.parametrize("level", [*calibration.SIGMA_LEVELS.values(), 0.1, 0.5, 0.9, 0.99])
@@ -411,6 +473,43 @@ def test_evaluate_writes_calibrated_std_columns_and_calibration_files(setup, tmp
     assert flat["test_calibration_position_nll_mean"] == block["position"]["nll_mean"]
 
 
+def test_evaluate_applies_the_log_affine_calibration_and_reports_its_slopes(
+    setup, tmp_path
+) -> None:
+    """A checkpoint calibrated with a shift and a slope per group: the std columns are
+    exp(0.5 (shift + slope log var_raw)), not the stored scales', metrics.json carries the
+    fit, and the report prints the slopes."""
+    from uwpose.checkpoint import load_model
+
+    affine = {"position": {"shift": -3.0, "slope": 0.5}, "rotation": {"shift": -6.0, "slope": 0.0}}
+    checkpoint = torch.load(setup["checkpoint"], weights_only=False)
+    checkpoint["hyper_parameters"]["calibration"]["log_affine"] = affine
+    run = tmp_path / "models" / "posenet_resnet18-toy"
+    run.mkdir(parents=True)
+    torch.save(checkpoint, run / "best.ckpt")
+    (run / "train_summary.json").write_text(
+        (setup["checkpoint"].parent / "train_summary.json").read_text()
+    )
+    out = tmp_path / "eval" / "posenet_resnet18-toy"
+    _evaluate({**setup, "checkpoint": run / "best.ckpt"}, out)
+    with open(out / "predictions.csv", newline="") as handle:
+        table = np.array(
+            [[float(r[c]) for c in calibration.STD_COLUMNS] for r in csv.DictReader(handle)]
+        )
+    model = load_model(run / "best.ckpt", torch.device("cpu"))
+    data = PoseDataModule(str(setup["normalised"]), crop=32, batch_size=7, name="toy")
+    log_variance = model.predict_log_variance(next(iter(data.split_dataloader("test")))["image"])[2]
+    shift, slope = np.repeat([-3.0, -6.0], 3), np.repeat([0.5, 0.0], 3)
+    expected = np.exp(0.5 * (shift + slope * log_variance.double().numpy()))
+    np.testing.assert_allclose(table, calibration.std_to_columns(expected), rtol=1e-6)
+    assert np.ptp(table[:, 3:], axis=0).max() < 1e-9  # slope 0: one rotation std for all frames
+    assert read_json(out / "metrics.json")["calibration"]["log_affine"] == affine
+    text = "\n".join(
+        calibration_lines(load_results(tmp_path / "eval", ["toy"], ["posenet_resnet18"]))
+    )
+    assert "| 0.50 / 0.00 |" in text
+
+
 def test_report_says_where_the_uncertainty_is_not_calibrated(setup, tmp_path) -> None:
     eval_dir = tmp_path / "eval"
     _evaluate(setup, eval_dir / "posenet_resnet18-toy")
@@ -422,6 +521,7 @@ def test_report_says_where_the_uncertainty_is_not_calibrated(setup, tmp_path) ->
     results = load_results(eval_dir, ["toy"], ["posenet_resnet18"])
     text = "\n".join(calibration_lines(results))
     assert "95.0 %" in text and "50.0 %" in text
+    assert "| - | not calibrated" in text  # a scale-only checkpoint: no slopes
     assert "not calibrated (rotation: 2-sigma coverage outside 80-99 %)" in text
     # The constant baseline's NLL beside the model's, and how often the model beat it.
     for group in ("position", "rotation"):

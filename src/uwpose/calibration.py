@@ -17,9 +17,10 @@ What evaluation reports, per group (position, rotation; 3 dof each):
 A group is "calibrated" when its 2-sigma coverage lies within ``CALIBRATED_2SIGMA``.
 
 The honest baseline for a per-frame std: one constant std per group, the root mean
-square of the same validation residuals the variance scales are fitted on
+square of the same validation residuals the calibration is fitted on
 (``constant_variances``). Where the model's NLL is not below the constant's, its
-per-frame std carry no information a fixed covariance would not.
+per-frame std carry no information a fixed covariance would not. The calibration
+(uwpose.models.uncertainty.fit_log_affine) holds that constant as its slope-0 case.
 """
 
 from __future__ import annotations
@@ -143,17 +144,20 @@ def calibration_report(
     std: np.ndarray,
     variance_scale: dict[str, float] | None,
     constant_variance: dict[str, float] | None = None,
+    log_affine: dict[str, dict[str, float]] | None = None,
 ) -> dict[str, Any]:
     """metrics.json's ``calibration`` block: per group NLL, sigma coverages, verdict and
-    the reliability curve; ``variance_scale``: the validation scales the std include;
-    ``constant_variance`` (from validation too): the constant-std baseline beside them
-    (``constant`` per group), left out when None."""
+    the reliability curve; ``variance_scale``: the validation scales (slope 1);
+    ``log_affine``: the validation shift and slope per group the std went through, where
+    the checkpoint has them; ``constant_variance`` (from validation too): the
+    constant-std baseline beside them (``constant`` per group), left out when None."""
     m2 = mahalanobis_sq(residual, std)
     nll = gaussian_nll(residual, std)
     report: dict[str, Any] = {
         "convention": "diagonal; position error in W (m); rotation vector in W, "
         "R_pred = Exp(eps) R_true (rad)",
         "variance_scale": dict(variance_scale) if variance_scale else None,
+        "log_affine": {g: dict(v) for g, v in log_affine.items()} if log_affine else None,
         "nominal": dict(SIGMA_LEVELS),
         "calibrated_2sigma_range": list(CALIBRATED_2SIGMA),
         "reliability_levels": list(RELIABILITY_LEVELS),

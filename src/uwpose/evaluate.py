@@ -301,9 +301,13 @@ def calibration_result(model, truth: np.ndarray, pred: np.ndarray, std: np.ndarr
     residual = calibration.residuals(truth[:, :3], truth[:, 3:7], pred[:, :3], pred[:, 3:7])
     record = model.calibration or {}
     if not record:
-        logger.warning("the checkpoint holds no validation variance scales: raw variances")
+        logger.warning("the checkpoint holds no validation calibration: raw variances")
     return calibration.calibration_report(
-        residual, std, record.get("variance_scale"), record.get("constant_variance")
+        residual,
+        std,
+        record.get("variance_scale"),
+        record.get("constant_variance"),
+        record.get("log_affine"),
     )
 
 

@@ -826,6 +826,15 @@ def _calibration_cell(block: dict[str, Any]) -> list[str]:
     return [f"{100 * block['coverage']['2sigma']:.1f} %", nll]
 
 
+def _slopes_cell(report: dict[str, Any]) -> str:
+    """The validation slopes on the log variances, position / rotation ("-" for a
+    checkpoint calibrated by a scale alone)."""
+    affine = report.get("log_affine")
+    if not affine:
+        return "-"
+    return " / ".join(f"{affine[g]['slope']:.2f}" for g in CALIBRATION_GROUPS)
+
+
 def constant_baseline_counts(results: Results) -> dict[str, tuple[int, int]]:
     """Per group, (test rows whose per-frame std have a lower NLL than the constant
     baseline's, test rows with the baseline)."""
@@ -863,7 +872,7 @@ def calibration_rows(results: Results, pass_name: str) -> list[list[str]]:
             cells = [results.label(dataset), model, pass_name]
             for group in CALIBRATION_GROUPS:
                 cells += _calibration_cell(report[group])
-            rows.append([*cells, _calibration_verdict(report)])
+            rows.append([*cells, _slopes_cell(report), _calibration_verdict(report)])
     return rows
 
 
@@ -874,7 +883,7 @@ def calibration_lines(results: Results) -> list[str]:
     lines = [
         "## Predicted uncertainty",
         "",
-        "Each model's predicted standard deviations (scaled on the validation split) "
+        "Each model's predicted standard deviations (calibrated on the validation split) "
         "against its errors: the fraction of frames inside the predicted 2-sigma region "
         "(Mahalanobis^2 below the chi-square(3) quantile of 0.9545; nominal 95.45 %) and the "
         "mean Gaussian negative log-likelihood per frame (3 dof, metres and radians), for "
@@ -882,7 +891,9 @@ def calibration_lines(results: Results) -> list[str]:
         "not calibrated there (docs/uncertainty.md). In brackets, the NLL of the honest "
         "baseline: one constant std per group, fitted on the same validation frames; a "
         "per-frame std whose NLL is not below it tells a filter nothing a fixed covariance "
-        "would not.",
+        "would not. The slopes (position / rotation) are how much of the per-frame "
+        "variation the validation fit kept: calibrated log variance = shift + slope x "
+        "raw log variance, 1 keeping it all, 0 leaving the constant.",
         "",
     ]
     rows = calibration_rows(results, "test")
@@ -899,5 +910,5 @@ def calibration_lines(results: Results) -> list[str]:
             "",
         ]
     header = ["dataset", "model", "pass", "position 2σ", "position NLL", "rotation 2σ"]
-    header += ["rotation NLL", "verdict"]
+    header += ["rotation NLL", "slopes", "verdict"]
     return [*lines, *table(header, rows)]

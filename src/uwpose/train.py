@@ -392,15 +392,17 @@ def _validation_residuals(model: Any, datamodule: Any) -> tuple[Any, Any]:
 
 
 def calibrate_uncertainty(prep: Prepared) -> dict[str, Any] | None:
-    """Fit the variance scales of best.ckpt on the validation split and store them in
+    """Fit the variance calibration of best.ckpt on the validation split and store it in
     its hyper-parameters (``calibration``), which evaluate, predict and uwpose.load read.
 
     Training residuals are smaller than held-out ones, so the raw variances are
-    over-confident; one factor per group (position, rotation) corrects their level
-    (uwpose.models.uncertainty.fit_variance_scales). The record also holds the constant
-    per-group variances of the same residuals, the baseline evaluate reports beside the
-    per-frame std (uwpose.calibration.constant_variances). Only validation is read.
-    None for a model without the variance layer or without best.ckpt."""
+    over-confident, and how much of their frame-to-frame variation holds on new frames
+    differs by dataset; a shift and a slope per group (position, rotation) on the log
+    variances correct both (uwpose.models.uncertainty.fit_log_affine). The record also
+    holds the slope-1 scales (``variance_scale``, what checkpoints before the slope held)
+    and the constant per-group variances of the same residuals, the baseline evaluate
+    reports beside the per-frame std (uwpose.calibration.constant_variances). Only
+    validation is read. None for a model without the variance layer or without best.ckpt."""
     best = prep.run_dir / BEST_NAME
     if not prep.model.has_uncertainty or not best.is_file():
         return None
@@ -409,7 +411,11 @@ def calibrate_uncertainty(prep: Prepared) -> dict[str, Any] | None:
     from uwpose.atomic import atomic_file
     from uwpose.calibration import constant_variances
     from uwpose.checkpoint import load_model
-    from uwpose.models.uncertainty import CALIBRATION_METHOD, fit_variance_scales
+    from uwpose.models.uncertainty import (
+        CALIBRATION_METHOD,
+        fit_log_affine,
+        fit_variance_scales,
+    )
 
     model = load_model(best, prep.model.device)
     residual, variance = _validation_residuals(model, prep.datamodule)
@@ -417,6 +423,7 @@ def calibrate_uncertainty(prep: Prepared) -> dict[str, Any] | None:
         "method": CALIBRATION_METHOD,
         "split": "val",
         "n": int(len(residual)),
+        "log_affine": fit_log_affine(residual, variance),
         "variance_scale": fit_variance_scales(residual, variance),
         # The baseline evaluate sets beside the per-frame std: one std per group.
         "constant_variance": constant_variances(residual),
@@ -426,10 +433,11 @@ def calibrate_uncertainty(prep: Prepared) -> dict[str, Any] | None:
     checkpoint["hyper_parameters"] = {**checkpoint["hyper_parameters"], "calibration": record}
     with atomic_file(best, "wb") as handle:
         torch.save(checkpoint, handle)
-    scales = record["variance_scale"]
+    slopes = {g: fit["slope"] for g, fit in record["log_affine"].items()}
     logger.info(
-        f"uncertainty: validation variance scales position {scales['position']:.3g}, "
-        f"rotation {scales['rotation']:.3g} ({record['n']} frames) stored in {best}"
+        f"uncertainty: validation calibration ({record['n']} frames) stored in {best}: "
+        f"slopes on the log variances position {slopes['position']:.2f}, "
+        f"rotation {slopes['rotation']:.2f} (1: per-frame variation kept, 0: constant std)"
     )
     return record
 

@@ -29,7 +29,7 @@ from uwpose.errors import CheckpointError, ConfigError
 from uwpose.models.backbones import build_backbone
 from uwpose.models.heads import HEADS, AuxRegressor, build_head
 from uwpose.models.positions import denormalise_positions, position_scaling
-from uwpose.models.uncertainty import VarianceHead, scale_vector
+from uwpose.models.uncertainty import VarianceHead, calibrated_log_variance
 
 # A model's derived name is <family>_<backbone> (ModelConfig.display_name).
 FAMILIES = {"affine": "posenet", "lstm": "poselstm", "lstm_corners": "poselstm_corners"}
@@ -226,13 +226,13 @@ class PoseInference:
         self, images: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Metric position, unit quaternion and (B, 6) float64 standard deviations: position
-        x y z (m), rotation vector x y z in W (rad), scaled by the validation calibration
-        (raw where the checkpoint has none); None without the variance layer."""
+        x y z (m), rotation vector x y z in W (rad), through the validation calibration
+        (uwpose.models.uncertainty.calibrated_log_variance; raw where the checkpoint has
+        none); None without the variance layer."""
         position, quaternion, log_variance = self.predict_log_variance(images)
         if log_variance is None:
             return self.denormalise(position), quaternion, None
-        scale = torch.from_numpy(scale_vector(self.calibration)).to(log_variance.device)
-        std = torch.sqrt(torch.exp(log_variance.double()) * scale)
+        std = torch.exp(0.5 * calibrated_log_variance(log_variance, self.calibration))
         return self.denormalise(position), quaternion, std
 
     def describe(self) -> dict[str, Any]:

@@ -11,9 +11,12 @@ rotation vector in W, a LEFT perturbation ``R_pred = Exp(eps) R_true`` (rad^2).
   residuals: the variance loss trains this layer only, so the pose network trains
   exactly as without it.
 - ``variance_nll``: Gaussian (or Laplace) negative log-likelihood of the residuals.
-- ``fit_variance_scales``: one factor per group (position, rotation) on the validation
-  split such that mean Mahalanobis^2 / 3 = 1, which is also the factor that minimises
-  the validation Gaussian NLL of the scaled variances (d NLL / d log s = 0 there).
+- ``fit_log_affine``: per group (position, rotation), calibrated log variance = shift +
+  slope * raw log variance, fitted on the validation split by Gaussian NLL (slope >= 0):
+  slope 1 is a variance scale, slope 0 a constant std; ``calibrated_log_variance``
+  applies it. ``fit_variance_scales``: the slope-1 fit alone, one factor per group such
+  that mean Mahalanobis^2 / 3 = 1 (the factor minimising the validation NLL), which
+  checkpoints before the log-affine fit hold.
 """
 
 from __future__ import annotations
@@ -34,7 +37,8 @@ LOG_VARIANCE_RANGE = (-20.0, 10.0)
 GROUPS = ("position", "rotation")  # the two 3-dof blocks, in the order of the 6 outputs
 NLL_KINDS = ("gaussian", "laplace")
 # The calibration record stored in the checkpoint's hyper-parameters (``calibration``).
-CALIBRATION_METHOD = "mean_mahalanobis_sq_per_dof"
+# (Before it: "mean_mahalanobis_sq_per_dof", a variance scale alone; still read.)
+CALIBRATION_METHOD = "log_affine_nll"
 
 
 class VarianceHead(nn.Module):
@@ -151,18 +155,88 @@ def fit_variance_scales(residual: np.ndarray, variance: np.ndarray) -> dict[str,
     group's mean Gaussian NLL over all single factors. ``residual`` and ``variance``:
     (N, 6), metres and radians.
     """
-    residual, variance = np.asarray(residual, float), np.asarray(variance, float)
-    if residual.shape != variance.shape or residual.ndim != 2 or residual.shape[1] != 6:
-        raise ValueError(f"expected two (N, 6) arrays, got {residual.shape}, {variance.shape}")
-    if len(residual) == 0:
-        raise ValueError("no frames to fit the variance scales on")
+    residual, variance = _check_pair(residual, variance)
     m2 = residual**2 / variance
     return {
         g: float(np.mean(m2[:, 3 * i : 3 * i + 3].sum(axis=1)) / 3.0) for i, g in enumerate(GROUPS)
     }
 
 
-def scale_vector(calibration: dict[str, Any] | None) -> np.ndarray:
-    """(6,) factors on the six variances: the fitted scales, or ones when uncalibrated."""
-    scales = (calibration or {}).get("variance_scale") or {}
-    return np.repeat([float(scales.get(g, 1.0)) for g in GROUPS], 3)
+def _check_pair(residual: np.ndarray, variance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    residual, variance = np.asarray(residual, float), np.asarray(variance, float)
+    if residual.shape != variance.shape or residual.ndim != 2 or residual.shape[1] != 6:
+        raise ValueError(f"expected two (N, 6) arrays, got {residual.shape}, {variance.shape}")
+    if len(residual) == 0:
+        raise ValueError("no frames to fit the variance calibration on")
+    return residual, variance
+
+
+def _fit_log_affine_group(r2: np.ndarray, log_var: np.ndarray) -> dict[str, float]:
+    """(shift, slope) minimising the mean Gaussian NLL of r2 (N, 3) under log variances
+    shift + slope * log_var, slope >= 0. Convex in both; fitted on log_var centred on its
+    mean (the two parameters then nearly decouple), starting from the constant."""
+    from scipy.optimize import minimize  # scipy on use, as uwpose.calibration does
+
+    centre = float(log_var.mean())
+    x = log_var - centre
+
+    def nll_and_gradient(params: np.ndarray) -> tuple[float, np.ndarray]:
+        log_v = params[0] + params[1] * x
+        excess = 1.0 - r2 * np.exp(-log_v)  # d/d log_v of 0.5 (r2 / v + log v), doubled
+        value = 0.5 * float(np.mean((r2 * np.exp(-log_v) + log_v).sum(axis=1)))
+        gradient = 0.5 * np.array([np.mean(excess.sum(axis=1)), np.mean((excess * x).sum(axis=1))])
+        return value, gradient
+
+    start = np.array([np.log(max(float(r2.mean()), 1e-300)), 0.0])
+    # Bounds: slope >= 0 (a negative one would rank frames against their std); the rest
+    # only keep a degenerate validation set (all residuals zero) finite.
+    bounds = [(-80.0, 40.0), (0.0, 10.0)]
+    result = minimize(nll_and_gradient, start, jac=True, method="L-BFGS-B", bounds=bounds)
+    level, slope = (float(v) for v in result.x)
+    return {"shift": level - slope * centre, "slope": slope}
+
+
+def fit_log_affine(residual: np.ndarray, variance: np.ndarray) -> dict[str, dict[str, float]]:
+    """Per group, calibrated log variance = shift + slope * raw log variance, fitted by
+    minimising the validation Gaussian NLL with slope >= 0.
+
+    It holds both one-parameter calibrations: slope 1 is a variance scale (exp(shift) =
+    ``fit_variance_scales``'s factor), slope 0 the constant isotropic std of
+    ``uwpose.calibration.constant_variances``. A slope below 1 shrinks the per-frame
+    variation towards the constant by as much as validation says it is worth: on the
+    tank 1 recordings the per-frame std lost to the constant on every test pass
+    (docs/uncertainty.md, "Shift and slope"). ``residual``, ``variance``: (N, 6), metres
+    and radians.
+    """
+    residual, variance = _check_pair(residual, variance)
+    log_var = np.log(np.clip(variance, np.exp(LOG_VARIANCE_RANGE[0]), None))
+    return {
+        g: _fit_log_affine_group(residual[:, 3 * i : 3 * i + 3] ** 2, log_var[:, 3 * i : 3 * i + 3])
+        for i, g in enumerate(GROUPS)
+    }
+
+
+def log_affine_vectors(calibration: dict[str, Any] | None) -> tuple[np.ndarray, np.ndarray]:
+    """(6,) shifts and (6,) slopes on the six raw log variances, from the checkpoint's
+    calibration record: its ``log_affine`` fit, else (checkpoints before it) the log of its
+    ``variance_scale`` with slope 1, else the raw variances (shift 0, slope 1)."""
+    record = calibration or {}
+    affine = record.get("log_affine")
+    if affine:
+        shift = [float(affine[g]["shift"]) for g in GROUPS]
+        slope = [float(affine[g]["slope"]) for g in GROUPS]
+    else:
+        scales = record.get("variance_scale") or {}
+        shift = [math.log(float(scales.get(g, 1.0))) for g in GROUPS]
+        slope = [1.0, 1.0]
+    return np.repeat(shift, 3), np.repeat(slope, 3)
+
+
+def calibrated_log_variance(
+    log_variance: torch.Tensor, calibration: dict[str, Any] | None
+) -> torch.Tensor:
+    """(B, 6) raw log variances -> calibrated ones, float64 (``log_affine_vectors``)."""
+    shift, slope = (
+        torch.from_numpy(v).to(log_variance.device) for v in log_affine_vectors(calibration)
+    )
+    return shift + slope * log_variance.double()
