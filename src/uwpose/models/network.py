@@ -109,7 +109,7 @@ class PoseInference:
         self.config = ModelConfig.from_dict(dict(model))
         check_normalisation_fields(dict(normalisation))
         self._build_network(load_pretrained)
-        # The validation variance scales (train.calibrate_uncertainty); None: uncalibrated.
+        # The validation calibration record (train.calibrate_uncertainty); None: uncalibrated.
         self.calibration = dict(calibration) if calibration else None
         self._register_normalisation(dict(normalisation))
         self.best_val: dict[str, float] = {}

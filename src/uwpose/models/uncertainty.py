@@ -1,4 +1,4 @@
-"""Predicted pose uncertainty: the variance layer, its loss, and the validation scaling.
+"""Predicted pose uncertainty: the variance layer, its loss, and the validation calibration.
 
 The regressor may predict, per frame, a diagonal 6 x 6 covariance of its pose error in
 the convention of ``uwpose.fusion.streams.PoseStream.covariance``: three variances of
