@@ -30,12 +30,14 @@ import torchvision
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from lightning.pytorch import Callback
+from omegaconf import OmegaConf
 from scipy.spatial.transform import Rotation
 
 from uwpose.config import app_config_dir, register_resolvers
 from uwpose.data import EpochShuffleSampler, PoseDataModule
 from uwpose.data.module import EPOCHS, frame_groups
 from uwpose.dataset import DatasetError, Manifest, base_metadata, write_dataset
+from uwpose.errors import ConfigError
 from uwpose.geometry import canonical_quat
 from uwpose.models import PoseRegressor, WeightsError
 from uwpose.models.checkpoint_io import AtomicCheckpointIO
@@ -455,6 +457,45 @@ def test_best_checkpoint_holds_the_validation_variance_scales(trained: Trained) 
     shift, slope = (torch.tensor(v) for v in log_affine_vectors(record))
     expected_std = torch.exp(0.5 * (shift + slope * log_variance.double()))
     torch.testing.assert_close(std, expected_std)
+
+
+def test_scale_calibration_keeps_the_per_frame_variation_whole(
+    trained: Trained, tmp_path: Path
+) -> None:
+    """uncertainty_calibration=scale: the record holds no log-affine fit, its method says
+    so, and the std are the raw ones times the scales' roots (slope 1)."""
+    import dataclasses
+    import shutil
+
+    from uwpose.checkpoint import load_model
+    from uwpose.models.uncertainty import CALIBRATION_METHODS
+    from uwpose.train import calibrate_uncertainty
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(trained.prep.run_dir, run_dir)
+    cfg = trained.prep.cfg.copy()
+    OmegaConf.update(cfg, "uncertainty_calibration", "scale")
+    record = calibrate_uncertainty(dataclasses.replace(trained.prep, cfg=cfg, run_dir=run_dir))
+    assert record is not None and record["log_affine"] is None
+    assert record["method"] == CALIBRATION_METHODS["scale"]
+    assert record["variance_scale"] == trained.summary["uncertainty_calibration"]["variance_scale"]
+    model = load_model(run_dir / "best.ckpt", torch.device("cpu"))
+    batch = next(iter(trained.prep.datamodule.split_dataloader("val")))
+    log_variance = model.predict_log_variance(batch["image"])[2].double()
+    scales = torch.tensor([record["variance_scale"][g] for g in ("position", "rotation")])
+    expected = torch.sqrt(torch.exp(log_variance) * scales.double().repeat_interleave(3))
+    torch.testing.assert_close(model.predict_metric_std(batch["image"])[2], expected)
+
+
+def test_an_unknown_calibration_method_is_refused_before_training() -> None:
+    from uwpose.train import calibration_method
+
+    assert calibration_method(OmegaConf.create({})) == "log_affine"
+    with pytest.raises(
+        ConfigError,
+        match="uncertainty_calibration: expected one of log_affine, scale, got 'temperature'",
+    ):
+        calibration_method(OmegaConf.create({"uncertainty_calibration": "temperature"}))
 
 
 def test_mlflow_run_has_tags_params_metrics_and_artifacts(trained: Trained) -> None:

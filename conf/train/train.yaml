@@ -28,6 +28,13 @@ seed: 42
 selection:
   score: pose
   view_distance_m: 1.0
+# How the predicted variances are calibrated on validation after training (models with
+# the variance layer; docs/uncertainty.md). `log_affine`: a shift and a slope per group
+# on the log variances, fitted by NLL; it shrinks the per-frame variation towards one
+# constant std where validation finds it worth little. `scale`: one factor per group,
+# the per-frame variation kept whole (earlier uwpose releases); fusion outside the
+# training envelope did better with it, inside worse (docs/uncertainty.md, "Shift and slope").
+uncertainty_calibration: log_affine
 # Where best.ckpt, last.ckpt and train_summary.json go. Default: Hydra's output
 # directory, so sweep trials never overwrite each other; DVC passes models/<model>-<dataset>
 # (and empties it first). A run_dir holding another run's files is refused unless resuming.

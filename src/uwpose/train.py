@@ -259,6 +259,7 @@ def prepare(cfg: DictConfig) -> Prepared:
     import torch
 
     check_stopping(cfg)
+    calibration_method(cfg)  # a typo stops here, not after the training
     run_dir = Path(str(cfg.run_dir))
     check_run_dir(cfg, run_dir)
     if cfg.get("threads"):
@@ -391,6 +392,19 @@ def _validation_residuals(model: Any, datamodule: Any) -> tuple[Any, Any]:
     return np.concatenate(residuals), np.concatenate(variances)
 
 
+def calibration_method(cfg: DictConfig) -> str:
+    """The checked ``uncertainty_calibration`` (conf/train/train.yaml)."""
+    from uwpose.models.uncertainty import CALIBRATION_METHODS
+
+    method = str(cfg.get("uncertainty_calibration", "log_affine"))
+    if method not in CALIBRATION_METHODS:
+        raise ConfigError(
+            f"uncertainty_calibration: expected one of {', '.join(CALIBRATION_METHODS)}, "
+            f"got {method!r}"
+        )
+    return method
+
+
 def calibrate_uncertainty(prep: Prepared) -> dict[str, Any] | None:
     """Fit the variance calibration of best.ckpt on the validation split and store it in
     its hyper-parameters (``calibration``), which evaluate, predict and uwpose.load read.
@@ -411,19 +425,17 @@ def calibrate_uncertainty(prep: Prepared) -> dict[str, Any] | None:
     from uwpose.atomic import atomic_file
     from uwpose.calibration import constant_variances
     from uwpose.checkpoint import load_model
-    from uwpose.models.uncertainty import (
-        CALIBRATION_METHOD,
-        fit_log_affine,
-        fit_variance_scales,
-    )
+    from uwpose.models.uncertainty import CALIBRATION_METHODS, fit_log_affine, fit_variance_scales
 
+    method = calibration_method(prep.cfg)
     model = load_model(best, prep.model.device)
     residual, variance = _validation_residuals(model, prep.datamodule)
     record = {
-        "method": CALIBRATION_METHOD,
+        "method": CALIBRATION_METHODS[method],
         "split": "val",
         "n": int(len(residual)),
-        "log_affine": fit_log_affine(residual, variance),
+        # None under `scale`: evaluate and predict then apply variance_scale alone.
+        "log_affine": fit_log_affine(residual, variance) if method == "log_affine" else None,
         "variance_scale": fit_variance_scales(residual, variance),
         # The baseline evaluate sets beside the per-frame std: one std per group.
         "constant_variance": constant_variances(residual),
@@ -433,12 +445,13 @@ def calibrate_uncertainty(prep: Prepared) -> dict[str, Any] | None:
     checkpoint["hyper_parameters"] = {**checkpoint["hyper_parameters"], "calibration": record}
     with atomic_file(best, "wb") as handle:
         torch.save(checkpoint, handle)
-    slopes = {g: fit["slope"] for g, fit in record["log_affine"].items()}
-    logger.info(
-        f"uncertainty: validation calibration ({record['n']} frames) stored in {best}: "
-        f"slopes on the log variances position {slopes['position']:.2f}, "
-        f"rotation {slopes['rotation']:.2f} (1: per-frame variation kept, 0: constant std)"
-    )
+    logger.info(f"uncertainty: validation calibration ({record['n']} frames) stored in {best}")
+    if record["log_affine"]:
+        slopes = {g: fit["slope"] for g, fit in record["log_affine"].items()}
+        logger.info(
+            f"uncertainty: slopes on the log variances position {slopes['position']:.2f}, "
+            f"rotation {slopes['rotation']:.2f} (1: per-frame variation kept, 0: constant std)"
+        )
     return record
 
 

@@ -36,9 +36,9 @@ from uwpose.errors import ConfigError
 LOG_VARIANCE_RANGE = (-20.0, 10.0)
 GROUPS = ("position", "rotation")  # the two 3-dof blocks, in the order of the 6 outputs
 NLL_KINDS = ("gaussian", "laplace")
-# The calibration record stored in the checkpoint's hyper-parameters (``calibration``).
-# (Before it: "mean_mahalanobis_sq_per_dof", a variance scale alone; still read.)
-CALIBRATION_METHOD = "log_affine_nll"
+# The calibration methods (train's ``uncertainty_calibration``) and the ``method`` each
+# writes into the record in the checkpoint's hyper-parameters (``calibration``).
+CALIBRATION_METHODS = {"log_affine": "log_affine_nll", "scale": "mean_mahalanobis_sq_per_dof"}
 
 
 class VarianceHead(nn.Module):
