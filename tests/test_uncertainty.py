@@ -527,11 +527,18 @@ def test_report_says_where_the_uncertainty_is_not_calibrated(setup, tmp_path) ->
     for group in ("position", "rotation"):
         block = data["calibration"][group]
         assert f"{block['nll_mean']:.2f} ({block['constant']['nll_mean']:.2f})" in text
-    blocks = {g: data["calibration"][g] for g in ("position", "rotation")}
-    beaten = {g: int(b["nll_mean"] < b["constant"]["nll_mean"]) for g, b in blocks.items()}
+    # Set the two groups apart from the baseline by hand: one beaten, one tied.
+    data["calibration"]["position"]["nll_mean"] = (
+        data["calibration"]["position"]["constant"]["nll_mean"] - 0.5
+    )
+    data["calibration"]["rotation"]["nll_mean"] = (
+        data["calibration"]["rotation"]["constant"]["nll_mean"] - 0.004
+    )
+    write_json(path, data)
+    text = "\n".join(calibration_lines(load_results(eval_dir, ["toy"], ["posenet_resnet18"])))
     assert (
-        f"per-frame std beat the constant baseline's NLL for position in {beaten['position']} "
-        f"of 1 and for rotation in {beaten['rotation']} of 1 rows"
+        "per-frame std beat the constant baseline's NLL for position in 1 of 1 and for "
+        "rotation in 0 of 1 (1 tied) rows (tied: within 0.005)"
     ) in text
     data["calibration"]["rotation"]["coverage"]["2sigma"] = 0.9
     write_json(path, data)

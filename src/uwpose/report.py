@@ -835,19 +835,26 @@ def _slopes_cell(report: dict[str, Any]) -> str:
     return " / ".join(f"{affine[g]['slope']:.2f}" for g in CALIBRATION_GROUPS)
 
 
-def constant_baseline_counts(results: Results) -> dict[str, tuple[int, int]]:
+# An NLL within this of the constant baseline's is a tie (the table prints two decimals):
+# a validation slope of 0 gives the constant itself, up to the fit's tolerance.
+NLL_TIE = 0.005
+
+
+def constant_baseline_counts(results: Results) -> dict[str, tuple[int, int, int]]:
     """Per group, (test rows whose per-frame std have a lower NLL than the constant
-    baseline's, test rows with the baseline)."""
-    counts = {g: [0, 0] for g in CALIBRATION_GROUPS}
+    baseline's by more than ``NLL_TIE``, rows within it, test rows with the baseline)."""
+    counts = {g: [0, 0, 0] for g in CALIBRATION_GROUPS}
     for dataset in results.datasets:
         for model in results.models:
             report = (results.get(model, dataset) or {}).get("calibration") or {}
             for g in CALIBRATION_GROUPS:
                 constant = (report.get(g) or {}).get("constant")
                 if constant:
-                    counts[g][0] += int(report[g]["nll_mean"] < constant["nll_mean"])
-                    counts[g][1] += 1
-    return {g: (better, n) for g, (better, n) in counts.items()}
+                    lead = constant["nll_mean"] - report[g]["nll_mean"]
+                    counts[g][0] += int(lead > NLL_TIE)
+                    counts[g][1] += int(abs(lead) <= NLL_TIE)
+                    counts[g][2] += 1
+    return {g: (better, tied, n) for g, (better, tied, n) in counts.items()}
 
 
 def _calibration_verdict(report: dict[str, Any]) -> str:
@@ -902,11 +909,14 @@ def calibration_lines(results: Results) -> list[str]:
     if not rows:
         return [*lines, "_No evaluation reports predicted uncertainty._"]
     counts = constant_baseline_counts(results)
-    if any(n for _, n in counts.values()):
+    if any(n for *_, n in counts.values()):
         lines += [
             "On the test pass the per-frame std beat the constant baseline's NLL for "
-            + " and for ".join(f"{g} in {b} of {n}" for g, (b, n) in counts.items())
-            + " rows.",
+            + " and for ".join(
+                f"{g} in {b} of {n}" + (f" ({t} tied)" if t else "")
+                for g, (b, t, n) in counts.items()
+            )
+            + f" rows (tied: within {NLL_TIE:g}).",
             "",
         ]
     header = ["dataset", "model", "pass", "position 2σ", "position NLL", "rotation 2σ"]
