@@ -148,6 +148,15 @@ def uncertainty_settings(loss: dict[str, Any]) -> tuple[float, str]:
     return weight, kind
 
 
+def _check_pair(residual: np.ndarray, variance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    residual, variance = np.asarray(residual, float), np.asarray(variance, float)
+    if residual.shape != variance.shape or residual.ndim != 2 or residual.shape[1] != 6:
+        raise ValueError(f"expected two (N, 6) arrays, got {residual.shape}, {variance.shape}")
+    if len(residual) == 0:
+        raise ValueError("no frames to fit the variance calibration on")
+    return residual, variance
+
+
 def fit_variance_scales(residual: np.ndarray, variance: np.ndarray) -> dict[str, float]:
     """Per group, s = mean over frames of (sum_k r_k^2 / var_k) / 3.
 
@@ -162,15 +171,6 @@ def fit_variance_scales(residual: np.ndarray, variance: np.ndarray) -> dict[str,
     }
 
 
-def _check_pair(residual: np.ndarray, variance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    residual, variance = np.asarray(residual, float), np.asarray(variance, float)
-    if residual.shape != variance.shape or residual.ndim != 2 or residual.shape[1] != 6:
-        raise ValueError(f"expected two (N, 6) arrays, got {residual.shape}, {variance.shape}")
-    if len(residual) == 0:
-        raise ValueError("no frames to fit the variance calibration on")
-    return residual, variance
-
-
 def _fit_log_affine_group(r2: np.ndarray, log_var: np.ndarray) -> dict[str, float]:
     """(shift, slope) minimising the mean Gaussian NLL of r2 (N, 3) under log variances
     shift + slope * log_var, slope >= 0. Convex in both; fitted on log_var centred on its
@@ -182,8 +182,9 @@ def _fit_log_affine_group(r2: np.ndarray, log_var: np.ndarray) -> dict[str, floa
 
     def nll_and_gradient(params: np.ndarray) -> tuple[float, np.ndarray]:
         log_v = params[0] + params[1] * x
-        excess = 1.0 - r2 * np.exp(-log_v)  # d/d log_v of 0.5 (r2 / v + log v), doubled
-        value = 0.5 * float(np.mean((r2 * np.exp(-log_v) + log_v).sum(axis=1)))
+        ratio = r2 * np.exp(-log_v)  # r^2 / v
+        excess = 1.0 - ratio  # d/d log_v of 0.5 (r2 / v + log v), doubled
+        value = 0.5 * float(np.mean((ratio + log_v).sum(axis=1)))
         gradient = 0.5 * np.array([np.mean(excess.sum(axis=1)), np.mean((excess * x).sum(axis=1))])
         return value, gradient
 
